@@ -1,0 +1,1 @@
+"""Shared pieces of the TacTip perception graph (see docs/architecture.md)."""

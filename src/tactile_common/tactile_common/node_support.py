@@ -1,0 +1,51 @@
+"""Helpers every node uses: the entry point, parameter declaration, status messages."""
+from __future__ import annotations
+
+import sys
+
+import rclpy
+from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.executors import ExternalShutdownException
+
+LEVELS = {'ok': DiagnosticStatus.OK, 'warn': DiagnosticStatus.WARN,
+          'error': DiagnosticStatus.ERROR, 'stale': DiagnosticStatus.STALE}
+
+
+def spin_node(node_factory, args=None) -> int:
+    """Run one node until Ctrl-C or SIGTERM, then tear down cleanly.
+
+    Clean teardown matters: a process killed without it leaks Fast DDS
+    shared-memory segments in /dev/shm. A node whose parameters are invalid
+    raises ValueError in its constructor; that ends the process with code 2
+    and the reason on stderr.
+    """
+    rclpy.init(args=args)
+    node = None
+    try:
+        try:
+            node = node_factory()
+        except ValueError as error:
+            print(f'error: {error}', file=sys.stderr, flush=True)
+            return 2
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+def declare(node, name: str, default, description: str, read_only: bool = False):
+    """Declare a parameter with a description and return its current value."""
+    descriptor = ParameterDescriptor(description=description, read_only=read_only)
+    return node.declare_parameter(name, default, descriptor).value
+
+
+def status_message(name: str, level: str, message: str, values: dict) -> DiagnosticStatus:
+    """A diagnostic_msgs/DiagnosticStatus for a node's ~/status topic."""
+    return DiagnosticStatus(
+        level=LEVELS[level], name=name, message=message, hardware_id='',
+        values=[KeyValue(key=str(k), value=str(v)) for k, v in values.items()])

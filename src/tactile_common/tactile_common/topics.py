@@ -1,0 +1,15 @@
+"""Default topic, action and service names of the graph (all remappable)."""
+
+IMAGE_RAW = '/tactip/image_raw'
+DISPLACEMENT = '/tactip/displacement'
+TAP_OBSERVATION = '/tactip/tap'
+DEBUG_IMAGE = '/tactip/debug_image'
+PREDICTION = '/tactip/prediction'
+DECISION = '/tactip/decision'
+SIM_MARKERS = '/tactip/sim/markers'
+SIM_SENSOR_POSE = '/sim/sensor_pose'
+ROBOT_TAP_ACTION = '/robot/tap'
+ROBOT_TAP_EVENT = '/robot/tap_event'
+ROBOT_POSE = '/robot/pose'
+ROBOT_MOVE_SERVICE = '/robot/move_to'
+STATUS = '~/status'

@@ -1,0 +1,73 @@
+"""Shared fixtures: a private rclpy context and executor per test.
+
+Tests never use the global context, so nodes of one test cannot see
+another's, and teardown order is the one that leaves no shared memory behind:
+executor.shutdown(), thread.join(), node.destroy_node(), context.shutdown().
+"""
+import os
+import threading
+import time
+
+import pytest
+
+os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+
+
+class RosHarness:
+    """A private context with a spinning SingleThreadedExecutor."""
+
+    def __init__(self):
+        import rclpy
+        from rclpy.executors import SingleThreadedExecutor
+
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context, domain_id=int(os.environ.get('ROS_DOMAIN_ID', '0')))
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.nodes = []
+        self._thread = threading.Thread(target=self._spin, daemon=True)
+        self._thread.start()
+
+    def _spin(self):
+        from rclpy.executors import ExternalShutdownException
+        try:
+            self.executor.spin()
+        except (ExternalShutdownException, Exception):
+            pass
+
+    def add(self, node):
+        """Spin ``node`` (created with ``context=harness.context``) until teardown."""
+        self.nodes.append(node)
+        self.executor.add_node(node)
+        return node
+
+    def node(self, name, **kwargs):
+        import rclpy.node
+        return self.add(rclpy.node.Node(name, context=self.context, **kwargs))
+
+    @staticmethod
+    def wait_for(predicate, timeout=10.0, period=0.02):
+        """Poll ``predicate`` until it is truthy; return its value or raise TimeoutError."""
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            value = predicate()
+            if value:
+                return value
+            time.sleep(period)
+        raise TimeoutError(f'condition not met within {timeout} s')
+
+    def close(self):
+        self.executor.shutdown()
+        self._thread.join(timeout=10)
+        for node in self.nodes:
+            node.destroy_node()
+        self.context.try_shutdown()
+
+
+@pytest.fixture
+def ros():
+    """A private rclpy context with an executor spinning in a thread."""
+    harness = RosHarness()
+    try:
+        yield harness
+    finally:
+        harness.close()
