@@ -1,0 +1,260 @@
+"""The tap data-set file format: HDF5 written so an interruption never lies.
+
+One row per tap: ``displacement`` (N, 2*n_markers) float32 pixels (x0, y0,
+x1, y1, ...), labels ``position_mm``, ``orientation_deg``, ``lroc`` (float32),
+``stimulus`` (int16, 1..9, 0 = unknown) and ``contact`` (bool). File
+attributes: ``format_version``, ``n_markers``, ``source`` ('sim' or
+'recording'), ``params_json``, ``seed``, ``complete``.
+
+A writer fills ``PATH.partial``; only ``finish()`` marks it complete, fsyncs
+it and renames it to ``PATH``. So a file at ``PATH`` is always whole, and an
+interrupted run leaves a ``.partial`` that ``resume=True`` continues. The
+``n_rows`` attribute is updated after every appended batch, so rows of a
+batch that was being written when the process died are dropped on resume.
+"""
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import dataclass, field
+
+import h5py
+import numpy as np
+
+FORMAT_VERSION = 1
+LABELS = ('position_mm', 'orientation_deg', 'lroc', 'stimulus', 'contact')
+DTYPES = {'displacement': np.float32, 'position_mm': np.float32,
+          'orientation_deg': np.float32, 'lroc': np.float32,
+          'stimulus': np.int16, 'contact': np.bool_}
+SOURCES = ('sim', 'recording')
+
+
+class DatasetError(Exception):
+    """A data-set file is missing, incomplete, malformed or cannot be written."""
+
+
+def partial_path(path: str) -> str:
+    """Where a writer keeps the file until it is complete."""
+    return os.fspath(path) + '.partial'
+
+
+def _default_attrs(n_markers: int) -> dict:
+    return {'format_version': FORMAT_VERSION, 'n_markers': n_markers, 'source': 'sim',
+            'params_json': '{}', 'seed': -1, 'complete': False, 'n_rows': 0}
+
+
+def _plain(value):
+    """An HDF5 attribute value as a plain Python value."""
+    if isinstance(value, bytes):
+        return value.decode()
+    if isinstance(value, np.generic):
+        return value.item()
+    return value
+
+
+class DatasetWriter:
+    """Append tap batches to ``path + '.partial'``; ``finish()`` publishes ``path``.
+
+    ``attrs`` may set ``source``, ``params_json`` (a JSON string, or a dict that
+    is serialised), ``seed`` and any other scalar attribute. With
+    ``resume=True`` an existing ``.partial`` is continued (its attributes must
+    agree with ``attrs`` and ``n_markers``); without one a new file is started.
+    Leaving the ``with`` block without ``finish()`` keeps the ``.partial``.
+    """
+
+    def __init__(self, path, n_markers: int = 127, attrs: dict | None = None,
+                 resume: bool = False):
+        if n_markers <= 0:
+            raise DatasetError(f'n_markers must be positive, got {n_markers}')
+        self.path = os.fspath(path)
+        self.partial = partial_path(self.path)
+        self.n_markers = int(n_markers)
+        wanted = dict(attrs or {})
+        if isinstance(wanted.get('params_json'), dict):
+            wanted['params_json'] = json.dumps(wanted['params_json'], sort_keys=True)
+        if 'source' in wanted and wanted['source'] not in SOURCES:
+            raise DatasetError(f"source must be one of {SOURCES}, got {wanted['source']!r}")
+        for reserved in ('complete', 'n_rows', 'format_version', 'n_markers'):
+            wanted.pop(reserved, None)
+        directory = os.path.dirname(os.path.abspath(self.path))
+        if not os.path.isdir(directory):
+            raise DatasetError(f'cannot write {self.path}: directory {directory} does not exist')
+        if not os.access(directory, os.W_OK):
+            raise DatasetError(f'cannot write {self.path}: directory {directory} is not writable')
+        if resume and os.path.exists(self.partial):
+            self._file = self._open_existing(wanted)
+        else:
+            self._file = self._create(wanted)
+
+    def _create(self, wanted: dict) -> h5py.File:
+        try:
+            handle = h5py.File(self.partial, 'w')
+        except OSError as error:
+            raise DatasetError(f'cannot create {self.partial}: {error}') from error
+        for key, value in {**_default_attrs(self.n_markers), **wanted}.items():
+            handle.attrs[key] = value
+        width = 2 * self.n_markers
+        handle.create_dataset('displacement', shape=(0, width), maxshape=(None, width),
+                              dtype=np.float32, chunks=(256, width))
+        for name in LABELS:
+            handle.create_dataset(name, shape=(0,), maxshape=(None,), dtype=DTYPES[name],
+                                  chunks=(4096,))
+        handle.flush()
+        return handle
+
+    def _open_existing(self, wanted: dict) -> h5py.File:
+        try:
+            handle = h5py.File(self.partial, 'r+')
+        except OSError as error:
+            raise DatasetError(f'cannot resume {self.partial}: not a readable HDF5 file '
+                               f'({error}); delete it to start again') from error
+        try:
+            _check_layout(handle, self.partial)
+            stored = {key: _plain(value) for key, value in handle.attrs.items()}
+            if stored['n_markers'] != self.n_markers:
+                raise DatasetError(f'cannot resume {self.partial}: it has {stored["n_markers"]} '
+                                   f'markers, this run {self.n_markers}')
+            for key, value in wanted.items():
+                if key in stored and stored[key] != _plain(value):
+                    raise DatasetError(
+                        f'cannot resume {self.partial}: attribute {key!r} is {stored[key]!r} '
+                        f'in the file but {value!r} in this run; delete it to start again')
+            rows = int(stored.get('n_rows', 0))
+            for name in ('displacement',) + LABELS:
+                handle[name].resize(rows, axis=0)
+        except Exception:
+            handle.close()
+            raise
+        return handle
+
+    @property
+    def n_written(self) -> int:
+        """Rows safely in the file (including those of a resumed run)."""
+        return int(self._file.attrs['n_rows'])
+
+    def append(self, displacement, position_mm, orientation_deg, lroc, stimulus, contact) -> None:
+        """Append one batch of rows and flush it to disk."""
+        columns = {'displacement': np.asarray(displacement, dtype=np.float32)}
+        for name, values in zip(LABELS, (position_mm, orientation_deg, lroc, stimulus, contact)):
+            columns[name] = np.atleast_1d(np.asarray(values)).astype(DTYPES[name])
+        batch = columns['displacement']
+        if batch.ndim == 1:
+            batch = columns['displacement'] = batch[None, :]
+        if batch.ndim != 2 or batch.shape[1] != 2 * self.n_markers:
+            raise DatasetError(f'displacement must be (N, {2 * self.n_markers}), '
+                               f'got {tuple(np.shape(displacement))}')
+        rows = batch.shape[0]
+        for name in LABELS:
+            if columns[name].shape != (rows,):
+                raise DatasetError(f'{name} must have shape ({rows},), '
+                                   f'got {columns[name].shape}')
+        start = self.n_written
+        for name, values in columns.items():
+            dataset = self._file[name]
+            dataset.resize(start + rows, axis=0)
+            dataset[start:start + rows] = values
+        self._file.flush()
+        self._file.attrs['n_rows'] = start + rows
+        self._file.flush()
+
+    def finish(self) -> str:
+        """Mark the file complete, fsync it and rename it to ``path``; return ``path``."""
+        self._file.attrs['complete'] = True
+        self._file.flush()
+        self._file.close()
+        with open(self.partial, 'rb+') as raw:
+            os.fsync(raw.fileno())
+        os.replace(self.partial, self.path)
+        directory = os.open(os.path.dirname(os.path.abspath(self.path)), os.O_RDONLY)
+        try:
+            os.fsync(directory)
+        finally:
+            os.close(directory)
+        return self.path
+
+    def close(self) -> None:
+        """Close without finishing: the ``.partial`` stays, resumable."""
+        if self._file.id.valid:
+            self._file.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc_info):
+        self.close()
+        return False
+
+
+@dataclass
+class Dataset:
+    """A loaded data set: one numpy array per column, plus the file attributes."""
+
+    displacement: np.ndarray
+    position_mm: np.ndarray
+    orientation_deg: np.ndarray
+    lroc: np.ndarray
+    stimulus: np.ndarray
+    contact: np.ndarray
+    attrs: dict = field(default_factory=dict)
+
+    def __len__(self) -> int:
+        return int(self.displacement.shape[0])
+
+    @property
+    def n_markers(self) -> int:
+        return int(self.attrs['n_markers'])
+
+    @property
+    def params(self) -> dict:
+        """``params_json`` decoded."""
+        return json.loads(self.attrs.get('params_json', '{}'))
+
+
+def _check_layout(handle: h5py.File, path: str) -> None:
+    for key in ('format_version', 'n_markers', 'complete'):
+        if key not in handle.attrs:
+            raise DatasetError(f'{path} is not a tap data set: attribute {key!r} missing')
+    version = _plain(handle.attrs['format_version'])
+    if version != FORMAT_VERSION:
+        raise DatasetError(f'{path} has format_version {version}, this code reads '
+                           f'{FORMAT_VERSION}')
+    for name in ('displacement',) + LABELS:
+        if name not in handle:
+            raise DatasetError(f'{path} is not a tap data set: dataset {name!r} missing')
+    width = 2 * int(_plain(handle.attrs['n_markers']))
+    shape = handle['displacement'].shape
+    if len(shape) != 2 or shape[1] != width:
+        raise DatasetError(f'{path}: displacement has shape {shape}, expected (N, {width})')
+
+
+def load_dataset(path, allow_incomplete: bool = False) -> Dataset:
+    """Read a whole data set into memory.
+
+    Raises DatasetError for a missing file, a file that is not a tap data set,
+    inconsistent column lengths, or (unless ``allow_incomplete``) a file whose
+    ``complete`` flag is not set.
+    """
+    path = os.fspath(path)
+    if not os.path.exists(path):
+        hint = ' (an unfinished run left a .partial: resume it)' \
+            if os.path.exists(partial_path(path)) else ''
+        raise DatasetError(f'data set {path} does not exist{hint}')
+    try:
+        handle = h5py.File(path, 'r')
+    except OSError as error:
+        raise DatasetError(f'{path} is not a readable HDF5 file: {error}') from error
+    with handle:
+        _check_layout(handle, path)
+        attrs = {key: _plain(value) for key, value in handle.attrs.items()}
+        if not bool(attrs['complete']) and not allow_incomplete:
+            raise DatasetError(f'data set {path} is incomplete (complete flag not set)')
+        columns = {name: handle[name][...] for name in ('displacement',) + LABELS}
+    rows = columns['displacement'].shape[0]
+    if 'n_rows' in attrs:
+        rows = min(rows, int(attrs['n_rows']))
+    for name, values in columns.items():
+        if values.shape[0] < rows:
+            raise DatasetError(f'{path}: column {name} has {values.shape[0]} rows, '
+                               f'displacement has {rows}')
+        columns[name] = values[:rows]
+    return Dataset(attrs=attrs, **columns)
