@@ -18,7 +18,7 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
-            'ros2 = tactile_common.cli:main',
+            'graph_probe = tactile_common.bringup:main',
         ],
     },
 )

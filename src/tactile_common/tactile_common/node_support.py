@@ -31,6 +31,11 @@ def spin_node(node_factory, args=None) -> int:
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except Exception:
+        # A callback that was running when SIGINT shut the context down fails
+        # with "context is invalid"; that is the shutdown, not a bug.
+        if rclpy.ok():
+            raise
     finally:
         if node is not None:
             node.destroy_node()

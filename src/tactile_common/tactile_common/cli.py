@@ -1,0 +1,470 @@
+"""The project's minimal ``ros2`` command line, for machines without ros2cli.
+
+The PyPI ROS 2 wheels ship no ros2cli, so ``tactile_ws/env.sh`` puts this on
+PATH as ``ros2`` when no real one exists. It implements the verbs users of
+this graph rely on, with ros2cli's syntax and output shape:
+
+  ros2 run PKG EXE [args...]
+  ros2 topic list [-t]
+  ros2 topic echo TOPIC [--once] [--field F] [--no-arr] [--truncate-length N]
+  ros2 topic hz TOPIC [--window N]
+  ros2 topic info TOPIC [-v]
+  ros2 node list
+  ros2 param list NODE | get NODE NAME | set NODE NAME VALUE
+  ros2 interface show TYPE
+"""
+from __future__ import annotations
+
+import argparse
+import importlib
+import os
+import statistics
+import sys
+import time
+
+VERBS = {
+    'run': 'run an executable of a package: run PKG EXE [args...]',
+    'topic': 'list | echo TOPIC | hz TOPIC | info TOPIC',
+    'node': 'list',
+    'param': 'list NODE | get NODE NAME | set NODE NAME VALUE',
+    'interface': 'show TYPE',
+}
+
+
+class CliError(Exception):
+    """A user-facing failure; printed without a traceback, exit code 1."""
+
+
+def _usage_text() -> str:
+    lines = ['This is the minimal built-in ros2 CLI of the tactile workspace (ros2cli is not installed).',
+             'Verbs it has:']
+    lines += [f'  {verb:10s} {text}' for verb, text in VERBS.items()]
+    lines.append('A full ROS 2 Jazzy install provides the real ros2 with every verb.')
+    return '\n'.join(lines)
+
+
+# ----------------------------------------------------------------------------- types
+
+def import_type(type_name: str):
+    """Class for 'pkg/msg/Name' or 'pkg/Name' (msg, srv or action)."""
+    parts = type_name.split('/')
+    if len(parts) == 2:
+        parts = [parts[0], 'msg', parts[1]]
+    if len(parts) != 3 or parts[1] not in ('msg', 'srv', 'action'):
+        raise CliError(f"'{type_name}' is not a type name like pkg/msg/Name")
+    try:
+        module = importlib.import_module(f'{parts[0]}.{parts[1]}')
+        if hasattr(module, parts[2]):
+            return getattr(module, parts[2])
+        # srv/action parts travel as e.g. Tap_Goal: the Goal class nested in Tap
+        interface, _, part = parts[2].rpartition('_')
+        return getattr(getattr(module, interface), part)
+    except (ImportError, AttributeError):
+        raise CliError(f"The passed type '{type_name}' is invalid or not installed") from None
+
+
+def interface_text(type_name: str, indent: str = '') -> str:
+    """The definition file of a type, nested message types expanded and tab-indented."""
+    from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
+
+    parts = type_name.split('/')
+    if len(parts) == 2:
+        parts = [parts[0], 'msg', parts[1]]
+    if len(parts) != 3:
+        raise CliError(f"'{type_name}' is not a type name like pkg/msg/Name")
+    package, kind, name = parts
+    try:
+        share = get_package_share_directory(package)
+    except PackageNotFoundError:
+        raise CliError(f"Unknown package '{package}'") from None
+    path = os.path.join(share, kind, f'{name}.{kind}')
+    if not os.path.isfile(path):
+        raise CliError(f"Could not find the interface '{type_name}' ({path} does not exist)")
+    out = []
+    with open(path, encoding='utf-8') as handle:
+        for line in handle.read().splitlines():
+            out.append(indent + line)
+            nested = _nested_type(line, package)
+            if nested:
+                out.append(interface_text(nested, indent + '\t'))
+    return '\n'.join(out)
+
+
+PRIMITIVES = {'bool', 'byte', 'char', 'float32', 'float64', 'int8', 'uint8', 'int16', 'uint16',
+              'int32', 'uint32', 'int64', 'uint64', 'string', 'wstring'}
+
+
+def _nested_type(line: str, package: str) -> str | None:
+    code = line.split('#', 1)[0].strip()
+    if not code or code == '---' or '=' in code.split()[0]:
+        return None
+    field_type = code.split()[0].split('[', 1)[0].split('<=', 1)[0]
+    if field_type in PRIMITIVES or len(code.split()) < 2 or '=' in code:
+        return None
+    if field_type == 'Header':
+        return 'std_msgs/msg/Header'
+    pkg, _, name = field_type.rpartition('/')
+    return f'{pkg or package}/msg/{name}'
+
+
+# ----------------------------------------------------------------------------- graph
+
+class GraphClient:
+    """A short-lived node in its own context for graph queries and subscriptions."""
+
+    def __init__(self):
+        import rclpy
+        from rclpy.executors import SingleThreadedExecutor
+
+        self.rclpy = rclpy
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context)
+        self.node = rclpy.create_node(f'_ros2cli_{os.getpid()}', context=self.context,
+                                      start_parameter_services=False)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+
+    def spin_for(self, seconds: float) -> None:
+        deadline = time.monotonic() + seconds
+        while time.monotonic() < deadline and self.context.ok():
+            self.executor.spin_once(timeout_sec=min(0.05, max(0.0, deadline - time.monotonic())))
+
+    def spin_until(self, predicate, timeout: float):
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline and self.context.ok():
+            value = predicate()
+            if value:
+                return value
+            self.executor.spin_once(timeout_sec=0.05)
+        return predicate()
+
+    def topic_types(self, topic: str) -> list[str]:
+        return dict(self.node.get_topic_names_and_types()).get(topic, [])
+
+    def wait_for_topic_type(self, topic: str, timeout: float = 5.0) -> str:
+        types = self.spin_until(lambda: self.topic_types(topic), timeout)
+        if not types:
+            raise CliError(f"Could not determine the type for the passed topic '{topic}' "
+                           f'(no publisher or subscriber seen within {timeout:.0f} s)')
+        return types[0]
+
+    def node_names(self) -> list[str]:
+        names = []
+        for name, namespace in self.node.get_node_names_and_namespaces():
+            if name.startswith('_ros2cli_'):
+                continue
+            names.append(namespace.rstrip('/') + '/' + name)
+        return sorted(names)
+
+    def call(self, srv_type, service: str, request, timeout: float = 5.0):
+        client = self.node.create_client(srv_type, service)
+        if not client.wait_for_service(timeout_sec=timeout):
+            raise CliError(f"Service '{service}' is not available (is the node running?)")
+        future = client.call_async(request)
+        self.spin_until(future.done, timeout)
+        if not future.done():
+            raise CliError(f"No reply from '{service}' within {timeout:.0f} s")
+        return future.result()
+
+    def close(self):
+        self.executor.shutdown()
+        self.node.destroy_node()
+        self.context.try_shutdown()
+
+
+def _with_graph(function):
+    def wrapper(args):
+        graph = GraphClient()
+        try:
+            return function(graph, args)
+        finally:
+            graph.close()
+    return wrapper
+
+
+def _matching_qos(graph: GraphClient, topic: str):
+    """Reliable unless some publisher is best-effort (then best-effort, like ros2cli)."""
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+    qos = QoSProfile(depth=10)
+    infos = graph.node.get_publishers_info_by_topic(topic)
+    if any(info.qos_profile.reliability == ReliabilityPolicy.BEST_EFFORT for info in infos):
+        qos.reliability = ReliabilityPolicy.BEST_EFFORT
+    return qos
+
+
+# ----------------------------------------------------------------------------- verbs
+
+def cmd_run(args) -> int:
+    from ament_index_python.packages import PackageNotFoundError, get_package_prefix
+
+    try:
+        prefix = get_package_prefix(args.package)
+    except PackageNotFoundError:
+        raise CliError(f"Package '{args.package}' not found") from None
+    exe_dir = os.path.join(prefix, 'lib', args.package)
+    path = os.path.join(exe_dir, args.executable)
+    if not (os.path.isfile(path) and os.access(path, os.X_OK)):
+        available = sorted(os.listdir(exe_dir)) if os.path.isdir(exe_dir) else []
+        raise CliError(f"No executable '{args.executable}' in package '{args.package}'"
+                       + (f"; it has: {', '.join(available)}" if available else ''))
+    sys.stdout.flush()
+    os.execv(path, [path, *args.argv])
+    return 0  # not reached
+
+
+@_with_graph
+def cmd_topic_list(graph, args) -> int:
+    graph.spin_for(args.spin_time)
+    for name, types in sorted(graph.node.get_topic_names_and_types()):
+        print(f'{name} [{", ".join(types)}]' if args.show_types else name)
+    return 0
+
+
+@_with_graph
+def cmd_topic_info(graph, args) -> int:
+    type_name = graph.wait_for_topic_type(args.topic, args.spin_time + 2.0)
+    graph.spin_for(args.spin_time)
+    publishers = graph.node.get_publishers_info_by_topic(args.topic)
+    subscriptions = [s for s in graph.node.get_subscriptions_info_by_topic(args.topic)
+                     if not s.node_name.startswith('_ros2cli_')]
+    print(f'Type: {type_name}')
+    for label, infos in (('Publisher', publishers), ('Subscription', subscriptions)):
+        print(f'{label} count: {len(infos)}')
+        if args.verbose:
+            for info in infos:
+                print(f'  Node name: {info.node_name}')
+                print(f'  Node namespace: {info.node_namespace}')
+                print(f'  Endpoint type: {info.endpoint_type.name}')
+                print(f'  Reliability: {info.qos_profile.reliability.name}')
+                print(f'  History (Depth): {info.qos_profile.history.name} ({info.qos_profile.depth})')
+                print(f'  Durability: {info.qos_profile.durability.name}')
+    return 0
+
+
+@_with_graph
+def cmd_topic_echo(graph, args) -> int:
+    from tactile_common.message_text import field_value, message_to_yaml, value_to_yaml
+
+    type_name = graph.wait_for_topic_type(args.topic, args.timeout)
+    msg_class = import_type(type_name)
+    truncate = None if args.full_length else args.truncate_length
+    received = [0]
+
+    def on_message(msg):
+        if args.field:
+            try:
+                text = value_to_yaml(field_value(msg, args.field), truncate, args.no_arr)
+            except KeyError as error:
+                raise CliError(f"Invalid field '{args.field}': {error.args[0]}") from None
+        else:
+            text = message_to_yaml(msg, truncate, args.no_arr)
+        sys.stdout.write(text + '---\n')
+        sys.stdout.flush()
+        received[0] += 1
+
+    graph.node.create_subscription(msg_class, args.topic, on_message, _matching_qos(graph, args.topic))
+    while graph.context.ok():
+        graph.executor.spin_once(timeout_sec=0.1)
+        if args.once and received[0]:
+            break
+    return 0
+
+
+@_with_graph
+def cmd_topic_hz(graph, args) -> int:
+    type_name = graph.wait_for_topic_type(args.topic, args.timeout)
+    arrivals: list[float] = []
+
+    def on_message(_msg):
+        arrivals.append(time.monotonic())
+        del arrivals[:-(args.window + 1)]
+
+    graph.node.create_subscription(import_type(type_name), args.topic, on_message,
+                                   _matching_qos(graph, args.topic))
+    next_report = time.monotonic() + 1.0
+    while graph.context.ok():
+        graph.executor.spin_once(timeout_sec=0.05)
+        if time.monotonic() < next_report:
+            continue
+        next_report += 1.0
+        if len(arrivals) < 2:
+            print('no new messages', flush=True)
+            continue
+        gaps = [b - a for a, b in zip(arrivals, arrivals[1:])]
+        mean = statistics.fmean(gaps)
+        print(f'average rate: {1.0 / mean:.3f}\n\tmin: {min(gaps):.3f}s max: {max(gaps):.3f}s '
+              f'std dev: {statistics.pstdev(gaps):.5f}s window: {len(gaps)}', flush=True)
+    return 0
+
+
+@_with_graph
+def cmd_node_list(graph, args) -> int:
+    graph.spin_for(args.spin_time)
+    for name in graph.node_names():
+        print(name)
+    return 0
+
+
+def _full_node_name(name: str) -> str:
+    return name if name.startswith('/') else '/' + name
+
+
+@_with_graph
+def cmd_param_list(graph, args) -> int:
+    from rcl_interfaces.srv import ListParameters
+
+    result = graph.call(ListParameters, f'{_full_node_name(args.node)}/list_parameters',
+                        ListParameters.Request())
+    for name in sorted(result.result.names):
+        print(f'  {name}')
+    return 0
+
+
+_TYPE_LABELS = {1: 'Boolean value is', 2: 'Integer value is', 3: 'Double value is', 4: 'String value is',
+                5: 'Byte values are', 6: 'Boolean values are', 7: 'Integer values are',
+                8: 'Double values are', 9: 'String values are'}
+
+
+@_with_graph
+def cmd_param_get(graph, args) -> int:
+    from rcl_interfaces.srv import GetParameters
+    from rclpy.parameter import parameter_value_to_python
+
+    result = graph.call(GetParameters, f'{_full_node_name(args.node)}/get_parameters',
+                        GetParameters.Request(names=[args.name]))
+    if not result.values or result.values[0].type == 0:
+        print(f'Parameter not set: {args.name}')
+        return 1
+    value = result.values[0]
+    python_value = parameter_value_to_python(value)
+    if isinstance(python_value, (list, tuple)) or hasattr(python_value, 'tolist'):
+        python_value = list(python_value)
+    print(f'{_TYPE_LABELS[value.type]}: {python_value}')
+    return 0
+
+
+@_with_graph
+def cmd_param_set(graph, args) -> int:
+    import yaml
+    from rcl_interfaces.srv import SetParameters
+    from rclpy.parameter import Parameter
+
+    try:
+        value = yaml.safe_load(args.value)
+    except yaml.YAMLError:
+        value = args.value
+    if value is None:
+        value = args.value
+    try:
+        parameter = Parameter(args.name, value=value).to_parameter_msg()
+    except (TypeError, ValueError) as error:
+        raise CliError(f'Cannot set {args.name} to {args.value!r}: {error}') from None
+    result = graph.call(SetParameters, f'{_full_node_name(args.node)}/set_parameters',
+                        SetParameters.Request(parameters=[parameter]))
+    outcome = result.results[0]
+    if outcome.successful:
+        print('Set parameter successful')
+        return 0
+    print(f'Setting parameter failed: {outcome.reason}')
+    return 1
+
+
+def cmd_interface_show(args) -> int:
+    print(interface_text(args.type))
+    return 0
+
+
+# ----------------------------------------------------------------------------- parser
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog='ros2', description=_usage_text(),
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    verbs = parser.add_subparsers(dest='verb', metavar='VERB')
+
+    run = verbs.add_parser('run', help=VERBS['run'])
+    run.add_argument('package')
+    run.add_argument('executable')
+    run.add_argument('argv', nargs=argparse.REMAINDER)
+    run.set_defaults(handler=cmd_run)
+
+    topic = verbs.add_parser('topic', help=VERBS['topic']).add_subparsers(dest='topic_verb', metavar='SUBVERB',
+                                                                           required=True)
+    listing = topic.add_parser('list', help='list the topics of the graph')
+    listing.add_argument('-t', '--show-types', action='store_true', help='also print each topic type')
+    listing.add_argument('--spin-time', type=float, default=1.0, help='seconds to wait for discovery')
+    listing.set_defaults(handler=cmd_topic_list)
+
+    echo = topic.add_parser('echo', help='print the messages of a topic')
+    echo.add_argument('topic')
+    echo.add_argument('--once', action='store_true', help='print the first message and exit')
+    echo.add_argument('--field', help='print only this (dotted) field, e.g. estimates or header.stamp')
+    echo.add_argument('--no-arr', action='store_true', help='print sequence lengths instead of values')
+    echo.add_argument('--truncate-length', type=int, default=128, help='longest array or string printed')
+    echo.add_argument('--full-length', '-f', action='store_true', help='never truncate')
+    echo.add_argument('--timeout', type=float, default=5.0, help='seconds to wait for the topic to appear')
+    echo.set_defaults(handler=cmd_topic_echo)
+
+    hz = topic.add_parser('hz', help='print the publishing rate of a topic')
+    hz.add_argument('topic')
+    hz.add_argument('--window', '-w', type=int, default=10000, help='messages in the rate window')
+    hz.add_argument('--timeout', type=float, default=5.0, help='seconds to wait for the topic to appear')
+    hz.set_defaults(handler=cmd_topic_hz)
+
+    info = topic.add_parser('info', help='print type, publisher and subscription counts of a topic')
+    info.add_argument('topic')
+    info.add_argument('-v', '--verbose', action='store_true', help='also list endpoints with their QoS')
+    info.add_argument('--spin-time', type=float, default=1.0, help='seconds to wait for discovery')
+    info.set_defaults(handler=cmd_topic_info)
+
+    node = verbs.add_parser('node', help=VERBS['node']).add_subparsers(dest='node_verb', metavar='SUBVERB',
+                                                                        required=True)
+    node_list = node.add_parser('list', help='list the running nodes')
+    node_list.add_argument('--spin-time', type=float, default=1.5, help='seconds to wait for discovery')
+    node_list.set_defaults(handler=cmd_node_list)
+
+    param = verbs.add_parser('param', help=VERBS['param']).add_subparsers(dest='param_verb', metavar='SUBVERB',
+                                                                           required=True)
+    param_list = param.add_parser('list', help='list the parameters of a node')
+    param_list.add_argument('node')
+    param_list.set_defaults(handler=cmd_param_list)
+    param_get = param.add_parser('get', help='print a parameter value')
+    param_get.add_argument('node')
+    param_get.add_argument('name')
+    param_get.set_defaults(handler=cmd_param_get)
+    param_set = param.add_parser('set', help='set a parameter (value parsed as YAML)')
+    param_set.add_argument('node')
+    param_set.add_argument('name')
+    param_set.add_argument('value')
+    param_set.set_defaults(handler=cmd_param_set)
+
+    interface = verbs.add_parser('interface', help=VERBS['interface']).add_subparsers(
+        dest='interface_verb', metavar='SUBVERB', required=True)
+    show = interface.add_parser('show', help='print the definition of a message, service or action')
+    show.add_argument('type', help='e.g. tactile_msgs/msg/TactilePrediction')
+    show.set_defaults(handler=cmd_interface_show)
+    return parser
+
+
+def main(argv=None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    if not argv or argv[0] in ('-h', '--help'):
+        build_parser().print_help()
+        return 0
+    if argv[0] not in VERBS:
+        print(f"ros2: '{argv[0]}' is not a verb of this CLI.\n{_usage_text()}", file=sys.stderr)
+        return 2
+    args = build_parser().parse_args(argv)
+    try:
+        return args.handler(args)
+    except CliError as error:
+        print(error, file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        return 0
+    except BrokenPipeError:
+        return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,82 @@
+#!/usr/bin/env bash
+# Bring up the graph without launch files: each node of tactile_ws/graph.conf
+# through `ros2 run`, in the background, with its log and pid file under
+# runs/<time>/ (runs/current points at the latest). Waits until each node and
+# its topics exist, then reports.
+#
+# usage: tactile_ws/up.sh [--sim|--real] [--params FILE] [--timeout SECONDS]
+set -euo pipefail
+source "$(dirname "${BASH_SOURCE[0]}")/lib.sh"
+
+MODE=sim
+PARAMS="$TACTILE_ROOT/tactile_ws/params/graph.yaml"
+TIMEOUT=60
+while [ $# -gt 0 ]; do
+  case "$1" in
+    --sim) MODE=sim ;;
+    --real) MODE=real ;;
+    --params) PARAMS="$(cd "$(dirname "$2")" && pwd)/$(basename "$2")"; shift ;;
+    --timeout) TIMEOUT="$2"; shift ;;
+    -h|--help) sed -n '2,8p' "$0"; exit 0 ;;
+    *) echo "up.sh: unknown argument '$1' (see --help)" >&2; exit 2 ;;
+  esac
+  shift
+done
+[ -f "$PARAMS" ] || { echo "up.sh: parameter file $PARAMS does not exist" >&2; exit 2; }
+
+if [ -L "$CURRENT_RUN" ] && compgen -G "$CURRENT_RUN/*.pid" >/dev/null; then
+  for pid_file in "$CURRENT_RUN"/*.pid; do
+    if pid_alive "$pid_file"; then
+      echo "up.sh: a graph is already running ($(readlink -f "$CURRENT_RUN")); stop it with tactile_ws/down.sh" >&2
+      exit 1
+    fi
+  done
+fi
+
+"$TACTILE_ROOT/tactile_ws/setup.sh" >/dev/null
+# shellcheck disable=SC1091
+source "$TACTILE_ROOT/tactile_ws/env.sh"
+
+RUN="$RUNS_DIR/$(date +%Y%m%d-%H%M%S)-$MODE"
+mkdir -p "$RUN"
+ln -sfn "$RUN" "$CURRENT_RUN"
+echo "up.sh: mode $MODE, parameters $PARAMS, run directory $RUN"
+
+# Job control gives each background node its own process group, so SIGINT
+# from down.sh reaches it instead of being ignored as in a plain script.
+set -m
+started_names=()
+wait_topics=()
+while read -r name mode package executable topics; do
+  [ "$mode" = both ] || [ "$mode" = "$MODE" ] || continue
+  if ! prefix="$(python3 -c "from ament_index_python.packages import get_package_prefix as p; print(p('$package'))" 2>/dev/null)" \
+      || [ ! -x "$prefix/lib/$package/$executable" ]; then
+    echo "  $name: SKIPPED ($package $executable is not built in this workspace)"
+    continue
+  fi
+  ros2 run "$package" "$executable" --ros-args -r "__node:=$name" --params-file "$PARAMS" \
+    >"$RUN/$name.log" 2>&1 </dev/null &
+  echo $! >"$RUN/$name.pid"
+  echo "  $name: started ($package $executable, pid $!, log $RUN/$name.log)"
+  started_names+=("$name")
+  wait_topics+=("$topics")
+done < <(graph_nodes)
+set +m
+
+if [ ${#started_names[@]} -eq 0 ]; then
+  echo "up.sh: no node of mode $MODE is built; nothing runs" >&2
+  exit 1
+fi
+
+nodes_csv="$(IFS=,; echo "${started_names[*]}")"
+topics_csv="$(IFS=,; echo "${wait_topics[*]}")"
+if graph_probe_out="$(ros2 run tactile_common graph_probe wait --nodes "$nodes_csv" --topics "$topics_csv" --timeout "$TIMEOUT" 2>&1)"; then
+  echo "up.sh: all ${#started_names[@]} nodes are up with their topics"
+else
+  echo "up.sh: $graph_probe_out" >&2
+  for name in "${started_names[@]}"; do
+    pid_alive "$RUN/$name.pid" || { echo "  $name exited; last log lines:" >&2; tail -n 5 "$RUN/$name.log" >&2; }
+  done
+  echo "up.sh: bring-up incomplete; tactile_ws/down.sh stops what did start" >&2
+  exit 1
+fi
