@@ -1,0 +1,181 @@
+"""Marker detection in one TacTip frame: bright blobs on dark gel, sub-pixel centres.
+
+Pipeline (all OpenCV, one pass over the image):
+gray -> optional crop -> Gaussian pre-blur -> subtract the local mean (box filter,
+which flattens uneven LED lighting) -> threshold at ``threshold`` gray levels above
+it -> optional circular mask -> connected components -> shape filter (area,
+compactness, elongation: rejects rim glare arcs and noise specks) ->
+intensity-weighted centroids over each blob's pixels, weighted by their height
+above the local mean (sub-pixel, unbiased for a symmetric blob).
+
+The detector never assumes a marker count: it returns every blob that passes
+the filters. Choosing the reference set of ``n_markers`` is ``ordering``'s job.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, fields, replace
+
+import cv2
+import numpy as np
+
+
+@dataclass(frozen=True)
+class DetectorConfig:
+    """Named detection parameters; the defaults suit a 640x480 TacTip frame."""
+
+    #: Gaussian pre-blur sigma in px (0 = none); suppresses pixel noise before thresholding.
+    blur_sigma: float = 1.0
+    #: Side of the local-mean window in px (odd, > 2 marker diameters): the lighting baseline.
+    block_size: int = 31
+    #: A pixel belongs to a marker when it is this many gray levels above the local mean.
+    #: Low enough for the dim markers at the rim, high enough to ignore gel texture and noise.
+    threshold: float = 8.0
+    #: Blob area limits in px (markers at the rim are small; glare patches are big).
+    min_area: int = 6
+    max_area: int = 1500
+    #: Minimum compactness: blob area / area of the ellipse with the blob's second moments
+    #: (a filled disc or ellipse is 1; glare arcs and ragged patches are far less).
+    min_fill: float = 0.6
+    #: Maximum elongation: long / short axis of that ellipse.
+    max_aspect: float = 2.5
+    #: Region of interest (x, y, width, height) in px, or None for the whole frame.
+    crop: tuple[int, int, int, int] | None = None
+    #: Circular mask radius as a fraction of half the shorter ROI side (0 = no mask):
+    #: drops glare and the housing outside the tip.
+    mask_radius: float = 0.0
+    #: Mask centre (x, y) in px of the ROI; None = ROI centre.
+    mask_center: tuple[float, float] | None = None
+    #: True for dark markers on a bright background.
+    invert: bool = False
+
+    def validated(self) -> 'DetectorConfig':
+        """Return self, or raise ValueError saying which parameter is invalid and why."""
+        if not (0.0 <= self.blur_sigma <= 10.0):
+            raise ValueError(f'blur_sigma must be in [0, 10] px, got {self.blur_sigma}')
+        if self.block_size < 3 or self.block_size % 2 == 0:
+            raise ValueError(f'block_size must be an odd number >= 3, got {self.block_size}')
+        if not (0.0 < self.threshold < 255.0):
+            raise ValueError(f'threshold must be in (0, 255) gray levels, got {self.threshold}')
+        if self.min_area < 1 or self.max_area < self.min_area:
+            raise ValueError(f'need 1 <= min_area <= max_area, got {self.min_area}, {self.max_area}')
+        if not (0.0 <= self.min_fill <= 1.0):
+            raise ValueError(f'min_fill must be in [0, 1], got {self.min_fill}')
+        if self.max_aspect < 1.0:
+            raise ValueError(f'max_aspect must be >= 1, got {self.max_aspect}')
+        if self.crop is not None:
+            if len(self.crop) != 4 or self.crop[0] < 0 or self.crop[1] < 0 or self.crop[2] < 1 or self.crop[3] < 1:
+                raise ValueError(f'crop must be (x >= 0, y >= 0, width >= 1, height >= 1), got {self.crop}')
+        if not (0.0 <= self.mask_radius <= 2.0):
+            raise ValueError(f'mask_radius must be in [0, 2] (fraction of half the ROI), got {self.mask_radius}')
+        if self.mask_center is not None and len(self.mask_center) != 2:
+            raise ValueError(f'mask_center must be (x, y), got {self.mask_center}')
+        return self
+
+    def updated(self, **changes) -> 'DetectorConfig':
+        """A validated copy with some fields changed (unknown names raise ValueError)."""
+        names = {f.name for f in fields(self)}
+        unknown = set(changes) - names
+        if unknown:
+            raise ValueError(f'unknown detector parameter(s): {", ".join(sorted(unknown))}')
+        return replace(self, **changes).validated()
+
+
+class DetectionError(ValueError):
+    """A frame the detector cannot process (wrong type, shape, or smaller than the crop)."""
+
+
+class MarkerDetector:
+    """Finds marker centres in mono8 frames; caches the mask for the frame size."""
+
+    def __init__(self, config: DetectorConfig | None = None):
+        self.config = (config or DetectorConfig()).validated()
+        self._mask_key = None
+        self._mask = None
+
+    def _roi(self, gray: np.ndarray) -> tuple[np.ndarray, int, int]:
+        crop = self.config.crop
+        if crop is None:
+            return gray, 0, 0
+        x, y, w, h = crop
+        if x + w > gray.shape[1] or y + h > gray.shape[0]:
+            raise DetectionError(
+                f'crop {crop} does not fit in a {gray.shape[1]}x{gray.shape[0]} frame')
+        return gray[y:y + h, x:x + w], x, y
+
+    def _circular_mask(self, shape) -> np.ndarray | None:
+        cfg = self.config
+        if cfg.mask_radius <= 0.0:
+            return None
+        key = (shape, cfg.mask_radius, cfg.mask_center)
+        if key != self._mask_key:
+            h, w = shape
+            cx, cy = cfg.mask_center if cfg.mask_center is not None else ((w - 1) / 2.0, (h - 1) / 2.0)
+            radius = cfg.mask_radius * min(w, h) / 2.0
+            mask = np.zeros(shape, np.uint8)
+            cv2.circle(mask, (int(round(cx * 16)), int(round(cy * 16))), int(round(radius * 16)), 255, -1,
+                       lineType=cv2.LINE_8, shift=4)
+            self._mask_key, self._mask = key, mask
+        return self._mask
+
+    def detect(self, gray: np.ndarray) -> np.ndarray:
+        """Return the (M, 2) float64 sub-pixel centres (x, y) in frame px of every marker found."""
+        return self.detect_with_areas(gray)[0]
+
+    def detect_with_areas(self, gray: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Centres (M, 2) and blob areas (M,) in px."""
+        if not isinstance(gray, np.ndarray) or gray.dtype != np.uint8 or gray.ndim != 2:
+            raise DetectionError(
+                f'expected a 2-D uint8 (mono8) image, got {getattr(gray, "dtype", type(gray))} '
+                f'with shape {getattr(gray, "shape", None)}')
+        if gray.shape[0] < 3 or gray.shape[1] < 3:
+            raise DetectionError(f'image too small: {gray.shape[1]}x{gray.shape[0]}')
+        cfg = self.config
+        roi, x0, y0 = self._roi(gray)
+        if cfg.invert:
+            roi = cv2.bitwise_not(roi)
+        if cfg.blur_sigma > 0:
+            ksize = 2 * int(np.ceil(2.0 * cfg.blur_sigma)) + 1  # +-2 sigma is plenty for 8-bit data
+            smooth = cv2.GaussianBlur(roi, (ksize, ksize), cfg.blur_sigma)
+        else:
+            smooth = roi
+        background = cv2.blur(smooth, (cfg.block_size, cfg.block_size), borderType=cv2.BORDER_REPLICATE)
+        height = cv2.subtract(smooth, background)  # saturates at 0: only bright-above-background remains
+        _, binary = cv2.threshold(height, cfg.threshold, 255, cv2.THRESH_BINARY)
+        mask = self._circular_mask(roi.shape)
+        if mask is not None:
+            binary = cv2.bitwise_and(binary, mask)
+        # connectedComponentsWithStats is several times slower than labelling alone here;
+        # the statistics come from bincounts over the foreground pixels instead.
+        count, labels = cv2.connectedComponents(binary, connectivity=8, ltype=cv2.CV_32S)
+        if count <= 1:
+            return np.empty((0, 2)), np.empty(0)
+        points = cv2.findNonZero(binary).reshape(-1, 2)
+        xs = points[:, 0].astype(np.float64)
+        ys = points[:, 1].astype(np.float64)
+        flat = points[:, 1] * binary.shape[1] + points[:, 0]
+        label = labels.ravel()[flat]
+        weight = height.ravel()[flat].astype(np.float64)
+
+        def per_blob(values=None):
+            return np.bincount(label, values, minlength=count)[1:]
+
+        area = per_blob()
+        mx, my = per_blob(xs) / area, per_blob(ys) / area
+        # Second moments about the blob mean, plus the 1/12 px^2 of a pixel's own extent.
+        sxx = per_blob(xs * xs) / area - mx * mx + 1.0 / 12.0
+        syy = per_blob(ys * ys) / area - my * my + 1.0 / 12.0
+        sxy = per_blob(xs * ys) / area - mx * my
+        half_trace, det = (sxx + syy) / 2.0, np.maximum(sxx * syy - sxy * sxy, 1e-12)
+        root = np.sqrt(np.maximum(half_trace ** 2 - det, 0.0))
+        major, minor = half_trace + root, np.maximum(half_trace - root, 1e-12)
+        elongation = np.sqrt(major / minor)
+        # Filled ellipse: area = 4 pi sqrt(det); arcs and ragged glare have less area than their spread.
+        compactness = area / (4.0 * np.pi * np.sqrt(det))
+        keep = ((area >= cfg.min_area) & (area <= cfg.max_area) & (compactness >= cfg.min_fill)
+                & (elongation <= cfg.max_aspect))
+        if not keep.any():
+            return np.empty((0, 2)), np.empty(0)
+        total = per_blob(weight)
+        cx = per_blob(weight * xs)[keep] / total[keep]
+        cy = per_blob(weight * ys)[keep] / total[keep]
+        return np.column_stack([cx + x0, cy + y0]), area[keep].astype(np.float64)

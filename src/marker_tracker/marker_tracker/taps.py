@@ -1,0 +1,120 @@
+"""One observation per robot tap: the mean displacement of the N frames taken at depth.
+
+The paper's protocol: when the robot reports AT_DEPTH for a tap, the next
+``n_frames`` frames (5) are averaged into one 2n-vector. Frames captured before
+the AT_DEPTH stamp (still in flight when the event arrived) do not count, nor do
+frames where fewer than ``min_tracked`` markers were matched. If the frames do
+not arrive within ``timeout_s`` of the event, or the tap ends (DONE, FAILED, or a
+new AT_DEPTH) first, nothing is emitted and the failure is reported instead:
+a short average is never passed off as a full one.
+
+Times are plain float seconds (the node passes ROS times); ROS-free.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+# TapEvent phases (tactile_msgs/TapEvent constants).
+STARTED, AT_DEPTH, DONE, FAILED = 0, 1, 2, 3
+
+
+@dataclass
+class TapObservationData:
+    """An averaged tap observation."""
+
+    tap_id: int
+    displacement: np.ndarray  # (2n,) float32, px
+    n_tracked: int            # markers tracked in every averaged frame
+    frames_averaged: int
+    stamp: float              # capture time of the last averaged frame, s
+
+
+@dataclass
+class TapFailure:
+    """A tap that produced no observation, and why."""
+
+    tap_id: int
+    reason: str   # 'timeout', 'ended' or 'superseded'
+    frames_collected: int
+    message: str
+
+
+class TapAggregator:
+    """Collects the frames after AT_DEPTH; at most one tap pending at a time."""
+
+    def __init__(self, n_frames: int = 5, timeout_s: float = 2.0, min_tracked: int = 1):
+        if n_frames < 1:
+            raise ValueError(f'tap n_frames must be >= 1, got {n_frames}')
+        if timeout_s <= 0:
+            raise ValueError(f'tap timeout_s must be > 0, got {timeout_s}')
+        self.n_frames = n_frames
+        self.timeout_s = timeout_s
+        self.min_tracked = min_tracked
+        self._pending = None
+
+    @property
+    def pending_tap(self) -> int | None:
+        return None if self._pending is None else self._pending['tap_id']
+
+    def on_event(self, tap_id: int, phase: int, stamp: float, now: float) -> TapFailure | None:
+        """Handle a TapEvent; returns the failure of a pending tap that this event ends, if any."""
+        pending = self._pending
+        if phase == AT_DEPTH:
+            failure = None
+            if pending is not None:
+                failure = self._fail('superseded', f'tap {tap_id} reached depth before tap '
+                                                   f'{pending["tap_id"]} collected its frames')
+            self._pending = {'tap_id': tap_id, 'stamp': stamp, 'deadline': now + self.timeout_s,
+                             'sum': None, 'frames': 0, 'tracked': None, 'last_stamp': stamp}
+            return failure
+        if phase in (DONE, FAILED) and pending is not None and pending['tap_id'] == tap_id:
+            return self._fail('ended', f'tap {tap_id} {"finished" if phase == DONE else "failed"} after '
+                                       f'{pending["frames"]} of {self.n_frames} frames at depth')
+        return None
+
+    def on_frame(self, displacement: np.ndarray, tracked: np.ndarray, stamp: float,
+                 now: float) -> TapObservationData | TapFailure | None:
+        """Offer one tracked frame; returns an observation when the tap's frames are complete."""
+        pending = self._pending
+        if pending is None:
+            return None
+        if now > pending['deadline']:
+            return self.check_timeout(now)
+        if stamp < pending['stamp'] or int(np.sum(tracked)) < self.min_tracked:
+            return None
+        displacement = np.asarray(displacement, dtype=np.float64)
+        if pending['sum'] is None:
+            pending['sum'] = np.zeros_like(displacement)
+            pending['tracked'] = np.ones(len(tracked), bool)
+        pending['sum'] += displacement
+        pending['tracked'] &= np.asarray(tracked, bool)
+        pending['frames'] += 1
+        pending['last_stamp'] = stamp
+        if pending['frames'] < self.n_frames:
+            return None
+        self._pending = None
+        return TapObservationData(
+            tap_id=pending['tap_id'],
+            displacement=(pending['sum'] / pending['frames']).astype(np.float32),
+            n_tracked=int(pending['tracked'].sum()), frames_averaged=pending['frames'],
+            stamp=pending['last_stamp'])
+
+    def check_timeout(self, now: float) -> TapFailure | None:
+        """Fail the pending tap if its deadline passed (call periodically)."""
+        pending = self._pending
+        if pending is None or now <= pending['deadline']:
+            return None
+        return self._fail('timeout', f'tap {pending["tap_id"]}: only {pending["frames"]} of '
+                                     f'{self.n_frames} frames within {self.timeout_s:g} s of AT_DEPTH')
+
+    def cancel(self) -> TapFailure | None:
+        """Drop the pending tap (e.g. the reference was reset under it)."""
+        if self._pending is None:
+            return None
+        return self._fail('ended', f'tap {self._pending["tap_id"]} cancelled: tracker reset')
+
+    def _fail(self, reason: str, message: str) -> TapFailure:
+        pending, self._pending = self._pending, None
+        return TapFailure(pending['tap_id'], reason, pending['frames'], message)
