@@ -279,7 +279,9 @@ class SimController:
         self._thread = threading.Thread(target=self._serve_forever, name='sim-controller', daemon=True)
 
     def start(self) -> 'SimController':
-        self._thread.start()
+        """Serve in a background thread (idempotent)."""
+        if not self._thread.is_alive():
+            self._thread.start()
         return self
 
     def stop(self) -> None:
