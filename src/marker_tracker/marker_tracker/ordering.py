@@ -12,8 +12,8 @@ restart, so the order is defined by the lattice itself, not by detection order:
 3. Ring k = graph hops from the centre. In a hex lattice this is the hexagonal
    ring index (1 + 6 + 12 + ... pins: 127 = rings 0-6, 331 = rings 0-10).
 4. Within a ring, by angle about the centre pin, clockwise as seen in the image
-   (x right, y down), starting at the ring-1 direction nearest ``start_angle_deg``
-   (0 = image +x). The cut is placed half a pin gap before that direction, so
+   (x right, y down), starting at the lattice axis (ring-corner direction)
+   nearest ``start_angle_deg`` (0 = image +x). The cut is placed half a pin gap before that direction, so
    no pin sits near it and noise cannot move a pin from the end of a ring to its
    start.
 
@@ -60,6 +60,29 @@ def ring_indices(points: np.ndarray, centre: int) -> np.ndarray:
     return hops
 
 
+def lattice_direction(points: np.ndarray, hops: np.ndarray, start: float) -> float:
+    """The lattice axis (a ring-corner direction, radians) nearest ``start``.
+
+    The hex orientation is the circular mean of 6 x the neighbour-edge angles of
+    the inner rings (hops <= 3, least distorted by the dome), which averages the
+    noise of some hundred edges instead of trusting one ring-1 pin.
+    """
+    inner = np.flatnonzero((hops >= 0) & (hops <= 3))
+    if len(inner) < 2:
+        return start
+    nn = nearest_neighbour_distances(points)
+    k = min(7, len(points))
+    distances, neighbours = cKDTree(points).query(points[inner], k=k)
+    edges = points[neighbours[:, 1:]] - points[inner][:, None, :]
+    linked = distances[:, 1:] < NEIGHBOUR_FACTOR * nn[inner][:, None]
+    angles = np.arctan2(edges[..., 1], edges[..., 0])[linked]
+    if angles.size == 0:
+        return start
+    axis = np.angle(np.mean(np.exp(6j * angles))) / 6.0
+    turns = np.round((start - axis) / (np.pi / 3.0))
+    return float(axis + turns * np.pi / 3.0)
+
+
 def canonical_order(points: np.ndarray, n_markers: int, start_angle_deg: float = 0.0,
                     centre_hint: tuple[float, float] | None = None) -> np.ndarray:
     """Indices into ``points`` of the ``n_markers`` reference pins, in canonical order."""
@@ -79,13 +102,7 @@ def canonical_order(points: np.ndarray, n_markers: int, start_angle_deg: float =
     rel = points[chosen] - points[centre]
     angle = np.arctan2(rel[:, 1], rel[:, 0])
     ring_chosen = ring[chosen]
-    first_ring = ring_chosen == 1
-    if first_ring.any():
-        start = np.deg2rad(start_angle_deg)
-        gaps = np.angle(np.exp(1j * (angle[first_ring] - start)))
-        theta0 = angle[first_ring][np.argmin(np.abs(gaps))]
-    else:
-        theta0 = np.deg2rad(start_angle_deg)
+    theta0 = lattice_direction(points, hops, np.deg2rad(start_angle_deg))
     key = np.zeros(len(chosen))
     for k in np.unique(ring_chosen):
         members = ring_chosen == k

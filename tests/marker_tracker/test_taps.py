@@ -1,0 +1,91 @@
+"""Tap aggregation: N frames after AT_DEPTH into one observation, or a reported failure."""
+import numpy as np
+import pytest
+
+from marker_tracker.taps import AT_DEPTH, DONE, FAILED, STARTED, TapAggregator, TapFailure, TapObservationData
+
+TRACKED = np.ones(4, bool)
+
+
+def frame(value):
+    return np.full(8, float(value))
+
+
+def test_averages_the_n_frames_after_at_depth():
+    taps = TapAggregator(n_frames=5, timeout_s=1.0)
+    assert taps.on_frame(frame(100), TRACKED, stamp=5, now=0.0) is None  # no tap pending
+    assert taps.on_event(7, STARTED, stamp=8, now=0.0) is None
+    assert taps.on_event(7, AT_DEPTH, stamp=10, now=0.0) is None
+    assert taps.on_frame(frame(100), TRACKED, stamp=9, now=0.01) is None  # captured before depth
+    outputs = [taps.on_frame(frame(v), TRACKED, stamp=10 + v, now=0.02 * v) for v in range(1, 6)]
+    assert outputs[:4] == [None] * 4
+    observation = outputs[4]
+    assert isinstance(observation, TapObservationData)
+    assert observation.tap_id == 7 and observation.frames_averaged == 5 and observation.stamp == 15
+    np.testing.assert_allclose(observation.displacement, frame(3.0))
+    assert observation.displacement.dtype == np.float32
+    assert taps.pending_tap is None
+    assert taps.on_frame(frame(1), TRACKED, stamp=20, now=0.2) is None  # one observation per tap
+
+
+def test_n_tracked_counts_markers_tracked_in_every_frame():
+    taps = TapAggregator(n_frames=2, timeout_s=1.0, min_tracked=2)
+    taps.on_event(1, AT_DEPTH, 0, 0.0)
+    taps.on_frame(frame(0), np.array([True, False, True, True]), 1, 0.0)
+    observation = taps.on_frame(frame(0), np.array([True, True, False, True]), 2, 0.0)
+    assert observation.n_tracked == 2
+
+
+def test_frames_with_too_few_tracked_markers_are_skipped():
+    taps = TapAggregator(n_frames=1, timeout_s=1.0, min_tracked=3)
+    taps.on_event(1, AT_DEPTH, 0, 0.0)
+    assert taps.on_frame(frame(9), np.array([True, False, False, True]), 1, 0.0) is None
+    assert taps.on_frame(frame(2), TRACKED, 2, 0.0).displacement[0] == 2
+
+
+def test_timeout_emits_nothing_and_reports():
+    taps = TapAggregator(n_frames=5, timeout_s=0.5)
+    taps.on_event(3, AT_DEPTH, 0, now=10.0)
+    taps.on_frame(frame(1), TRACKED, 1, now=10.1)
+    assert taps.check_timeout(now=10.4) is None
+    failure = taps.check_timeout(now=10.6)
+    assert isinstance(failure, TapFailure) and failure.reason == 'timeout' and failure.frames_collected == 1
+    assert taps.pending_tap is None
+    assert taps.on_frame(frame(1), TRACKED, 2, now=10.7) is None
+
+
+def test_a_late_frame_after_the_deadline_reports_timeout_not_an_average():
+    taps = TapAggregator(n_frames=2, timeout_s=0.5)
+    taps.on_event(3, AT_DEPTH, 0, now=0.0)
+    taps.on_frame(frame(1), TRACKED, 1, now=0.1)
+    outcome = taps.on_frame(frame(1), TRACKED, 2, now=0.9)
+    assert isinstance(outcome, TapFailure) and outcome.reason == 'timeout'
+
+
+@pytest.mark.parametrize('phase', [DONE, FAILED])
+def test_tap_ending_early_reports_and_clears(phase):
+    taps = TapAggregator(n_frames=5, timeout_s=1.0)
+    taps.on_event(4, AT_DEPTH, 0, 0.0)
+    assert taps.on_event(99, phase, 0, 0.0) is None  # another tap's event changes nothing
+    failure = taps.on_event(4, phase, 0, 0.0)
+    assert failure.reason == 'ended' and failure.tap_id == 4 and taps.pending_tap is None
+
+
+def test_new_tap_supersedes_an_unfinished_one():
+    taps = TapAggregator(n_frames=5, timeout_s=1.0)
+    taps.on_event(1, AT_DEPTH, 0, 0.0)
+    failure = taps.on_event(2, AT_DEPTH, 1, 0.0)
+    assert failure.tap_id == 1 and failure.reason == 'superseded' and taps.pending_tap == 2
+
+
+def test_cancel():
+    taps = TapAggregator()
+    assert taps.cancel() is None
+    taps.on_event(5, AT_DEPTH, 0, 0.0)
+    assert taps.cancel().tap_id == 5
+
+
+@pytest.mark.parametrize('kwargs', [dict(n_frames=0), dict(timeout_s=0.0)])
+def test_invalid_settings(kwargs):
+    with pytest.raises(ValueError):
+        TapAggregator(**kwargs)

@@ -1,0 +1,101 @@
+"""Tracking: one-to-one gated assignment, reference building, lost markers, re-acquisition."""
+import numpy as np
+import pytest
+
+from marker_tracker.ordering import nearest_neighbour_distances
+from marker_tracker.tracking import MarkerTracker, assign
+
+
+def test_assign_is_one_to_one_and_gated():
+    predicted = np.array([[0.0, 0.0], [10.0, 0.0], [20.0, 0.0]])
+    detections = np.array([[10.4, 0.0], [0.2, 0.0], [0.5, 0.0], [50.0, 0.0]])
+    rows, cols = assign(predicted, detections, gate=3.0)
+    pairs = dict(zip(rows.tolist(), cols.tolist()))
+    assert pairs == {0: 1, 1: 0}  # marker 2 has nothing within the gate; detection 3 is nobody's
+    assert len(set(cols.tolist())) == len(cols)
+
+
+def test_assign_prefers_more_pairs_over_a_shorter_total():
+    predicted = np.array([[0.0, 0.0], [4.0, 0.0]])
+    detections = np.array([[2.0, 0.0], [6.5, 0.0]])
+    # Greedy nearest would give marker 1 -> detection 0 and lose marker 0; two gated pairs exist.
+    rows, cols = assign(predicted, detections, gate=3.0)
+    assert dict(zip(rows.tolist(), cols.tolist())) == {0: 0, 1: 1}
+
+
+def test_assign_handles_empty_inputs():
+    assert assign(np.zeros((0, 2)), np.zeros((3, 2)), 1.0)[0].size == 0
+    assert assign(np.zeros((3, 2)), np.zeros((0, 2)), 1.0)[0].size == 0
+
+
+def tracker_with_reference(lattice, frames=3, seed=0):
+    rng = np.random.default_rng(seed)
+    tracker = MarkerTracker(len(lattice), reference_frames=frames)
+    states = [tracker.update(rng.permutation(lattice + rng.normal(0, 0.1, lattice.shape))).state
+              for _ in range(frames)]
+    assert states == ['building'] * (frames - 1) + ['tracking']
+    return tracker
+
+
+def test_waits_until_enough_markers_are_seen(lattice):
+    tracker = MarkerTracker(127)
+    result = tracker.update(lattice[:100])
+    assert result.state == 'waiting' and 'found 100 of 127' in result.message
+    assert result.displacement is None
+
+
+def test_reference_is_the_mean_of_the_reference_frames_in_canonical_order(lattice):
+    tracker = tracker_with_reference(lattice, frames=5)
+    np.testing.assert_allclose(tracker.reference, lattice, atol=0.3)  # mean of 5 frames, noise 0.1
+    assert tracker.spacing == pytest.approx(np.median(nearest_neighbour_distances(lattice)), rel=0.02)
+
+
+def test_identities_survive_a_press_with_large_motion(lattice):
+    tracker = tracker_with_reference(lattice)
+    rng = np.random.default_rng(1)
+    centre = lattice[40]
+    for depth in list(np.linspace(0, 1, 8)) + list(np.linspace(1, 0, 8)):
+        offset = lattice - centre
+        push = 12.0 * depth * np.exp(-np.hypot(*offset.T) ** 2 / (2 * 60.0 ** 2))
+        truth = lattice + push[:, None] * offset / np.maximum(np.hypot(*offset.T), 1)[:, None]
+        result = tracker.update(rng.permutation(truth + rng.normal(0, 0.2, truth.shape)))
+        assert result.n_tracked == 127
+        np.testing.assert_allclose(result.positions, truth, atol=1.0)
+        np.testing.assert_allclose(result.displacement, (truth - tracker.reference).ravel(), atol=1.0)
+
+
+def test_lost_markers_keep_a_flagged_last_position_and_are_reacquired(lattice):
+    tracker = tracker_with_reference(lattice)
+    hidden = np.array([3, 10, 50, 51, 52, 60, 61, 90, 100, 126])
+    shift = np.array([2.0, -1.0])
+    before = tracker.update(lattice + shift)
+    visible = np.setdiff1d(np.arange(127), hidden)
+    for step in range(4):  # markers move on while hidden
+        moved = lattice + shift * (step + 2)
+        result = tracker.update(moved[visible])
+        assert not result.tracked[hidden].any() and result.tracked[visible].all()
+        np.testing.assert_allclose(result.positions[hidden], before.positions[hidden])
+        np.testing.assert_allclose(result.positions[visible], moved[visible])
+    moved = lattice + shift * 6  # reappear 12 px from where they were last seen
+    result = tracker.update(moved)
+    assert result.tracked.all()
+    np.testing.assert_allclose(result.positions, moved)
+
+
+def test_a_spurious_detection_far_from_any_marker_is_not_matched(lattice):
+    tracker = tracker_with_reference(lattice)
+    result = tracker.update(np.vstack([lattice[1:], [[lattice[0, 0] + 25.0, lattice[0, 1] + 15.0]]]))
+    assert not result.tracked[0] and result.n_tracked == 126
+
+
+def test_reset_forgets_the_reference(lattice):
+    tracker = tracker_with_reference(lattice)
+    tracker.reset()
+    assert not tracker.reference_ready
+    assert tracker.update(lattice + 5.0).state == 'building'
+
+
+@pytest.mark.parametrize('kwargs', [dict(n_markers=1), dict(reference_frames=0), dict(max_jump=0.0)])
+def test_invalid_tracker_settings(kwargs):
+    with pytest.raises(ValueError):
+        MarkerTracker(**kwargs)
