@@ -1,0 +1,236 @@
+"""The ROS-free capture core: real decode paths (OpenCV video, PNG folder), pacing, failure and recovery."""
+import threading
+import time
+
+import cv2
+import numpy as np
+import pytest
+
+from driver_helpers import frame_index, synthetic_frame
+from tactip_driver.capture import Capture, CaptureSettings, to_output
+from tactip_driver.sources import (BadFrame, Frame, ImageFolderSource, ReadError, SourceError, VideoFileSource,
+                                   open_source)
+
+
+class Collector:
+    """on_frame / on_event sink that remembers what it got."""
+
+    def __init__(self):
+        self.images, self.frames, self.events = [], [], []
+        self.done = threading.Event()
+
+    def on_frame(self, image, frame):
+        self.images.append(image)
+        self.frames.append(frame)
+
+    def on_event(self, kind, text):
+        self.events.append((kind, text))
+        if kind == 'end':
+            self.done.set()
+
+
+def run_to_end(source, **settings):
+    sink = Collector()
+    capture = Capture(source, CaptureSettings(**settings), sink.on_frame, on_event=sink.on_event)
+    started = time.monotonic()
+    capture.start()
+    assert sink.done.wait(30), f'no end of file; events: {sink.events}'
+    elapsed = time.monotonic() - started
+    capture.stop()
+    return sink, capture, elapsed
+
+
+def test_video_file_frames_arrive_in_order_at_the_file_rate(video_file):
+    source = open_source(str(video_file))
+    assert isinstance(source, VideoFileSource) and source.nominal_fps == pytest.approx(20.0)
+    sink, capture, elapsed = run_to_end(source, encoding='mono8')
+    assert [frame_index(image) for image in sink.images] == list(range(30))
+    assert all(image.shape == (480, 640) and image.dtype == np.uint8 for image in sink.images)
+    # Paced at 20 frames/s: 29 intervals cannot take less than 1.45 s (sleeping only ever delays).
+    assert elapsed >= 29 / 20.0 * 0.98
+    media = [frame.media_ns for frame in sink.frames]
+    assert media == [round(i * 1e9 / 20.0) for i in range(30)]
+    status = capture.status()
+    assert status['state'] == 'finished' and status['frames'] == 30 and status['read_failures'] == 0
+
+
+def test_replay_rate_speeds_a_video_up(video_file):
+    sink, _, elapsed = run_to_end(open_source(str(video_file)), rate=4.0)
+    assert len(sink.images) == 30 and elapsed >= 29 / 80.0 * 0.98
+
+
+def test_bgr8_output_and_resize(video_file):
+    sink, _, _ = run_to_end(open_source(str(video_file)), encoding='bgr8', width=320, height=240, rate=10.0)
+    assert sink.images[0].shape == (240, 320, 3)
+    assert [frame_index(image) for image in sink.images] == list(range(30))
+
+
+def test_image_folder_in_name_order_with_colour_and_a_corrupt_file(image_folder):
+    (image_folder / 'frame_005.png').write_bytes(b'not a png')
+    (image_folder / 'notes.txt').write_text('ignored: not an image extension')
+    source = open_source(str(image_folder), fps=200.0)
+    assert isinstance(source, ImageFolderSource)
+    sink, capture, _ = run_to_end(source)
+    assert [frame_index(image) for image in sink.images] == [0, 1, 2, 3, 4, 6, 7, 8, 9, 10, 11]
+    assert all(image.ndim == 2 for image in sink.images)  # the colour PNG became mono8 too
+    status = capture.status()
+    assert status['bad_frames'] == 1 and 'frame_005.png' in status['last_error']
+    assert ('bad_frame', status['last_error']) in sink.events
+
+
+def test_loop_starts_the_file_again(image_folder):
+    sink = Collector()
+    capture = Capture(open_source(str(image_folder), fps=500.0), CaptureSettings(at_end='loop'), sink.on_frame,
+                      on_event=sink.on_event)
+    capture.start()
+    try:
+        deadline = time.monotonic() + 20
+        while len(sink.images) < 30 and time.monotonic() < deadline:
+            time.sleep(0.01)
+    finally:
+        capture.stop()
+    indices = [frame_index(image) for image in sink.images[:30]]
+    assert indices == list(range(12)) + list(range(12)) + list(range(6))
+    assert capture.status()['loops'] >= 2 and capture.status()['state'] == 'running'
+
+
+class FlakyCamera:
+    """A live source that fails like an unplugged camera: reads fail, then reopening fails a few times."""
+
+    live = True
+    description = 'flaky test camera'
+
+    def __init__(self, fail_after=8, failed_opens=2, fps=100.0):
+        self.nominal_fps = fps
+        self.fail_after = fail_after
+        self.failed_opens = failed_opens
+        self.opened = 1
+        self.open_attempts = 0
+        self.count = 0
+        self.plugged = True
+        self.lock = threading.Lock()
+
+    def open(self):
+        self.open_attempts += 1
+        if self.failed_opens > 0:
+            self.failed_opens -= 1
+            raise SourceError('cannot open camera /dev/video9: the device does not exist')
+        self.opened += 1
+        self.plugged = True
+
+    def read(self):
+        time.sleep(1.0 / self.nominal_fps)
+        if self.opened == 1 and self.count == self.fail_after:
+            self.plugged = False
+        if not self.plugged:
+            raise ReadError('flaky test camera: no frame (unplugged or stalled)')
+        self.count += 1
+        return Frame(synthetic_frame(self.count % 30), 'mono8', time.time_ns())
+
+    def close(self):
+        pass
+
+
+def test_a_failing_camera_is_reported_retried_with_backoff_and_resumes():
+    camera = FlakyCamera()
+    sink = Collector()
+    capture = Capture(camera, CaptureSettings(drop_frames=3, retry_initial_s=0.01, retry_max_s=0.04),
+                      sink.on_frame, on_event=sink.on_event)
+    capture.start()
+    try:
+        deadline = time.monotonic() + 20
+        while (capture.status()['reconnects'] < 1 or len(sink.images) < 10) and time.monotonic() < deadline:
+            time.sleep(0.01)
+    finally:
+        capture.stop()
+    status = capture.status()
+    kinds = [kind for kind, _ in sink.events]
+    assert kinds[0] == 'error' and 'recovered' in kinds
+    assert status['read_failures'] == 1 and status['reconnects'] == 1 and camera.open_attempts == 3
+    assert status['state'] == 'running' and 'unplugged' in status['last_error']
+    # Three frames dropped at start and three after the reconnect: frames 1-3 and 9-11 never arrive.
+    assert status['discarded_at_start'] == 6
+    indices = [frame_index(image) for image in sink.images]
+    assert indices[:5] == [4, 5, 6, 7, 8] and indices[5:8] == [12, 13, 14]
+
+
+class SlowStart(FlakyCamera):
+    def __init__(self):
+        super().__init__(fail_after=10**9, failed_opens=0)
+
+
+def test_gaps_in_capture_times_count_as_dropped_frames():
+    camera = SlowStart()
+    frames = iter([0, 10, 20, 50, 60, 100])  # ms at 100 frames/s: 2 missing after 20, 3 after 60
+
+    def read():
+        try:
+            stamp = next(frames)
+        except StopIteration:
+            raise ReadError('done') from None
+        return Frame(synthetic_frame(1), 'mono8', stamp * 1_000_000)
+
+    camera.read = read
+    sink = Collector()
+    capture = Capture(camera, CaptureSettings(retry_initial_s=60, retry_max_s=60), sink.on_frame,
+                      on_event=sink.on_event)
+    capture.start()
+    deadline = time.monotonic() + 10
+    while not sink.events and time.monotonic() < deadline:
+        time.sleep(0.01)
+    capture.stop(timeout=1)
+    assert capture.status()['frames'] == 6 and capture.status()['dropped'] == 5
+
+
+@pytest.mark.parametrize('spec,needle', [
+    ('/no/such/video.avi', 'no file or folder of that name'),
+    ('/dev/video97', 'the device does not exist'),
+    ('', 'no source given'),
+])
+def test_unopenable_sources_say_what_was_tried(spec, needle):
+    with pytest.raises(SourceError, match=needle):
+        open_source(spec)
+
+
+def test_a_camera_index_that_does_not_open_lists_the_backends_tried():
+    with pytest.raises(SourceError) as error:
+        open_source('7')
+    assert 'V4L2: not opened' in str(error.value) and 'video devices present' in str(error.value)
+
+
+def test_empty_folder_and_non_video_file(tmp_path):
+    with pytest.raises(SourceError, match='no .png'):
+        open_source(str(tmp_path))
+    text = tmp_path / 'notes.txt'
+    text.write_text('not a video')
+    with pytest.raises(SourceError, match='not a video it can decode'):
+        open_source(str(text))
+
+
+def test_to_output_conversions():
+    rgb = np.zeros((2, 3, 3), np.uint8)
+    rgb[..., 0] = 200  # red in RGB order
+    assert to_output(rgb, 'rgb8', 'bgr8')[0, 0].tolist() == [0, 0, 200]
+    assert to_output(rgb, 'rgb8', 'mono8')[0, 0] == round(0.299 * 200)
+    assert to_output(np.full((1, 2), 0xAB00, np.uint16), 'mono16', 'mono8').tolist() == [[0xAB, 0xAB]]
+    assert to_output(np.zeros((4, 6), np.uint8), 'mono8', 'bgr8', 3, 2).shape == (2, 3, 3)
+    with pytest.raises(BadFrame, match='cannot convert'):
+        to_output(np.zeros((2, 2), np.uint8), 'yuv422', 'mono8')
+
+
+@pytest.mark.parametrize('settings,needle', [
+    (dict(encoding='rgb8'), 'encoding'), (dict(at_end='rewind'), 'at_end'), (dict(width=640), 'width'),
+    (dict(drop_frames=-1), 'drop_frames'), (dict(rate=0.0), 'rate'), (dict(retry_initial_s=0.0), 'retry'),
+])
+def test_invalid_settings_are_refused(settings, needle):
+    with pytest.raises(ValueError, match=needle):
+        CaptureSettings(**settings).validate()
+
+
+def test_mjpg_decode_really_happened(video_file):
+    """The .avi holds JPEG frames, not raw pixels: decoded frames differ slightly from the originals."""
+    capture = cv2.VideoCapture(str(video_file))
+    ok, first = capture.read()
+    capture.release()
+    assert ok and int(cv2.VideoCapture(str(video_file)).get(cv2.CAP_PROP_FOURCC)) == cv2.VideoWriter_fourcc(*'MJPG')
+    assert not np.array_equal(first[..., 0], synthetic_frame(0))
