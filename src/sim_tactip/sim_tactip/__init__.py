@@ -1,0 +1,1 @@
+"""PyBullet TacTip simulation: scene, soft-tip model, renderer, sim camera, data sets."""
