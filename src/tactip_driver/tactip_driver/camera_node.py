@@ -107,7 +107,8 @@ class CameraNode(Node):
         self._passthrough = {}
         if isinstance(source, McapSource):
             self._open_passthrough(source)
-        self.capture = Capture(source, settings, self._publish_frame, self._publish_passthrough, self._log_event)
+        self.capture = Capture(source, settings, self._publish_frame, self._publish_passthrough, self._log_event,
+                               clock=clock)
         self.create_timer(p['status_period_s'], self._publish_status)
         self.get_logger().info(f'publishing {source.description} on {self._image_pub.topic_name} '
                                f'as {self._encoding}')

@@ -82,11 +82,12 @@ class Capture:
 
     ``on_passthrough(message)`` gets a recording's other topics at their
     times; ``on_event(kind, text)`` hears 'error', 'recovered', 'bad_frame',
-    'end' and 'loop', for logging.
+    'end' and 'loop', for logging. A file's frames are stamped with ``clock``
+    when they are released on schedule (a camera stamps its own at capture).
     """
 
     def __init__(self, source, settings: CaptureSettings, on_frame, on_passthrough=None, on_event=None,
-                 monotonic=time.monotonic):
+                 monotonic=time.monotonic, clock=time.time_ns):
         settings.validate()
         self.source = source
         self.settings = settings
@@ -94,6 +95,7 @@ class Capture:
         self._on_passthrough = on_passthrough or (lambda message: None)
         self._on_event = on_event or (lambda kind, text: None)
         self._monotonic = monotonic
+        self._clock = clock
         self._stop = threading.Event()
         self._lock = threading.Lock()
         self._thread = None
@@ -167,6 +169,8 @@ class Capture:
                 continue
             if not self._pace(item.media_ns):
                 return
+            if isinstance(item, Frame) and not self.source.live:
+                item.capture_ns = self._clock()
             if isinstance(item, Passthrough):
                 self._count('passthrough')
                 self._on_passthrough(item)
