@@ -1,4 +1,4 @@
-"""Canonical order: centre, then hex rings clockwise from the +x corner, whatever the input order."""
+"""Canonical order: centre, then hex rings counter-clockwise on screen from the +x corner, any input order."""
 import numpy as np
 import pytest
 
@@ -27,7 +27,7 @@ def test_order_is_recovered_from_shuffled_noisy_detections(n_markers, rotation):
 def test_start_angle_picks_the_first_ring_direction():
     truth = hex_lattice(19, 20.0) + 100.0
     order = canonical_order(truth, 19, start_angle_deg=60.0)
-    assert order[0] == 0 and order[1] == 2  # ring 1 starts at the 60 deg corner, then clockwise
+    assert order[0] == 0 and order[1] == 2  # ring 1 starts at the 60 deg corner, then counter-clockwise
 
 
 def test_extra_detections_outside_the_lattice_are_left_out():

@@ -99,3 +99,10 @@ def test_reset_forgets_the_reference(lattice):
 def test_invalid_tracker_settings(kwargs):
     with pytest.raises(ValueError):
         MarkerTracker(**kwargs)
+
+
+def test_a_single_reference_frame_fixes_the_reference_at_once(lattice):
+    tracker = MarkerTracker(127, reference_frames=1)
+    result = tracker.update(lattice)
+    assert result.state == 'tracking' and tracker.reference_ready
+    np.testing.assert_allclose(result.displacement, 0.0)

@@ -11,9 +11,12 @@ restart, so the order is defined by the lattice itself, not by detection order:
    while second neighbours, at sqrt(3) spacings, do not).
 3. Ring k = graph hops from the centre. In a hex lattice this is the hexagonal
    ring index (1 + 6 + 12 + ... pins: 127 = rings 0-6, 331 = rings 0-10).
-4. Within a ring, by angle about the centre pin, clockwise as seen in the image
-   (x right, y down), starting at the lattice axis (ring-corner direction)
-   nearest ``start_angle_deg`` (0 = image +x). The cut is placed half a pin gap before that direction, so
+4. Within a ring, by angle about the centre pin, counter-clockwise as seen in
+   the image (from image +x towards image up, i.e. -y), starting at the lattice
+   axis (ring-corner direction) nearest ``start_angle_deg`` (0 = image +x, 90 =
+   image up). This is sim_tactip's order (docs/sim_tactip.md: start at the
+   sensor +x corner, go towards sensor +y, which the camera shows as image up),
+   so simulated data sets and live tracking agree index for index. The cut is placed half a pin gap before that direction, so
    no pin sits near it and noise cannot move a pin from the end of a ring to its
    start.
 
@@ -75,7 +78,7 @@ def lattice_direction(points: np.ndarray, hops: np.ndarray, start: float) -> flo
     distances, neighbours = cKDTree(points).query(points[inner], k=k)
     edges = points[neighbours[:, 1:]] - points[inner][:, None, :]
     linked = distances[:, 1:] < NEIGHBOUR_FACTOR * nn[inner][:, None]
-    angles = np.arctan2(edges[..., 1], edges[..., 0])[linked]
+    angles = np.arctan2(-edges[..., 1], edges[..., 0])[linked]
     if angles.size == 0:
         return start
     axis = np.angle(np.mean(np.exp(6j * angles))) / 6.0
@@ -100,7 +103,7 @@ def canonical_order(points: np.ndarray, n_markers: int, start_angle_deg: float =
     chosen = np.lexsort((radius, ring))[:n_markers]
 
     rel = points[chosen] - points[centre]
-    angle = np.arctan2(rel[:, 1], rel[:, 0])
+    angle = np.arctan2(-rel[:, 1], rel[:, 0])  # counter-clockwise on screen
     ring_chosen = ring[chosen]
     theta0 = lattice_direction(points, hops, np.deg2rad(start_angle_deg))
     key = np.zeros(len(chosen))

@@ -1,7 +1,7 @@
 """Synthetic TacTip frames with known marker centres, for tests and benchmarks.
 
 ``hex_lattice`` lays out pins in the canonical order of ``ordering`` (centre,
-then hexagonal rings walked clockwise on screen from the +x corner), built by
+then hexagonal rings walked counter-clockwise on screen from the +x corner), built by
 walking the rings, independently of the sorting code it is used to test.
 ``render`` draws anti-aliased discs (exact sub-pixel centres) with blur, noise
 and gain. ``realistic_frame`` imitates a real TacTip image: bright pins on dark
@@ -17,7 +17,7 @@ import numpy as np
 
 def hex_lattice(n_markers: int, spacing: float = 1.0) -> np.ndarray:
     """(n, 2) pin offsets from the centre pin, canonical order, image axes (y down)."""
-    directions = np.array([[np.cos(a), np.sin(a)] for a in np.deg2rad(np.arange(0, 360, 60))])
+    directions = np.array([[np.cos(a), -np.sin(a)] for a in np.deg2rad(np.arange(0, 360, 60))])
     points = [np.zeros(2)]
     ring = 0
     while len(points) < n_markers:

@@ -69,7 +69,7 @@ class TrackerNode(Node):
                                 'in reference marker spacings'),
             'start_angle_deg': declare(self, 'start_angle_deg', 0.0,
                                        'canonical order: rings start at the ring-1 direction nearest this '
-                                       'image angle, deg (0 = +x, clockwise on screen)'),
+                                       'image angle, deg (0 = image +x, 90 = image up; rings run counter-clockwise on screen)'),
             'tap_frames': declare(self, 'tap_frames', 5, 'frames averaged per tap after AT_DEPTH'),
             'tap_timeout_s': declare(self, 'tap_timeout_s', 2.0,
                                      'seconds after AT_DEPTH within which tap_frames must arrive; '

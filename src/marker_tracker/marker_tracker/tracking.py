@@ -107,9 +107,10 @@ class MarkerTracker:
         self.positions = detections[order].copy()
         self.tracked = np.ones(self.n_markers, bool)
         self._fix_reference(self.positions.copy())
-        self._sum = self.positions.copy()
-        self._count = np.ones(self.n_markers)
         self._frames_in_reference = 1
+        if self.reference_frames > 1:
+            self._sum = self.positions.copy()
+            self._count = np.ones(self.n_markers)
 
     def _fix_reference(self, reference: np.ndarray) -> None:
         self.reference = reference
