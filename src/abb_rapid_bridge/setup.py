@@ -23,6 +23,7 @@ setup(
         'console_scripts': [
             'bridge_node = abb_rapid_bridge.bridge_node:main',
             'sim_controller = abb_rapid_bridge.sim_controller_node:main',
+            'tap = abb_rapid_bridge.tap_cli:main',
         ],
     },
 )
