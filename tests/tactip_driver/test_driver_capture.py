@@ -234,3 +234,13 @@ def test_mjpg_decode_really_happened(video_file):
     capture.release()
     assert ok and int(cv2.VideoCapture(str(video_file)).get(cv2.CAP_PROP_FOURCC)) == cv2.VideoWriter_fourcc(*'MJPG')
     assert not np.array_equal(first[..., 0], synthetic_frame(0))
+
+
+def test_simulated_tactip_frames_survive_the_video_round_trip(sim_video):
+    path, originals = sim_video
+    sink, capture, _ = run_to_end(open_source(str(path)), rate=5.0)
+    assert len(sink.images) == len(originals) and capture.status()['bad_frames'] == 0
+    errors = np.array([[np.abs(image.astype(np.int16) - original).mean() for original in originals]
+                       for image in sink.images])
+    assert np.all(np.diag(errors) < 3.0)  # JPEG loss only
+    assert list(errors.argmin(axis=1)) == list(range(len(originals)))  # each frame is its own original

@@ -59,10 +59,11 @@ def yaw_of(q) -> float:
 
 
 def _pose_of(pose) -> tuple | None:
-    q = pose.orientation
-    if all(v == 0.0 for v in (pose.position.x, pose.position.y, pose.position.z, q.x, q.y, q.z, q.w)):
+    """(x, y, yaw), or None for the all-zero position that stands for an unknown pose (the
+    quaternion of a default Pose is the identity, not zero)."""
+    if pose.position.x == 0.0 and pose.position.y == 0.0 and pose.position.z == 0.0:
         return None
-    return (pose.position.x, pose.position.y, yaw_of(q))
+    return (pose.position.x, pose.position.y, yaw_of(pose.orientation))
 
 
 def _stamp(header) -> int:
@@ -216,8 +217,8 @@ def convert(recording: str, out: str, labels: str | None = None, scene_path: str
         writer = DatasetWriter(out, n_markers=n_markers, attrs={'source': 'recording', 'params_json': params})
         with writer:
             writer.append(np.stack(columns['displacement']), *(columns[name] for name in LABEL_COLUMNS))
-            writer.finish()
             report.written = writer.n_written
+            writer.finish()
     except DatasetError as error:
         raise ConversionError(str(error)) from error
     return report
