@@ -1,0 +1,206 @@
+"""bridge_node + sim_controller as processes: the Tap action end to end, busy, cancel, MoveTo, reconnect.
+
+With sim_tactip's sim_camera installed, it runs too and the test checks that
+camera frames arrive during the dwell (between AT_DEPTH and DONE).
+"""
+import importlib.util
+import math
+import os
+import threading
+
+import pytest
+
+from abb_graph import Process, executable, free_port
+
+DOMAIN_ID = 31
+DWELL = 0.6
+HAVE_CAMERA = (executable('sim_tactip', 'sim_camera').exists()
+               and importlib.util.find_spec('sim_tactip.camera_node') is not None)
+
+
+@pytest.fixture(autouse=True)
+def _domain(monkeypatch):
+    monkeypatch.setenv('ROS_DOMAIN_ID', str(DOMAIN_ID))
+
+
+class Graph:
+    def __init__(self, tmp_path):
+        self.tmp = tmp_path
+        self.port = free_port()
+        self.sim = None
+        self.start_sim()
+        self.bridge = Process('abb_rapid_bridge', 'bridge_node', {
+            'port': self.port, 'dwell': DWELL, 'tap_speed': 0.02, 'travel_speed': 0.05,
+            'reconnect_backoff': '[0.2, 0.5]', 'reply_timeout': 1.0, 'connect_timeout': 1.0},
+            DOMAIN_ID, tmp_path, node_name='bridge')
+        self.camera = Process('sim_tactip', 'sim_camera', {}, DOMAIN_ID, tmp_path) if HAVE_CAMERA else None
+
+    def start_sim(self):
+        self.sim = Process('abb_rapid_bridge', 'sim_controller', {'port': self.port}, DOMAIN_ID, self.tmp,
+                           node_name='sim_controller')
+
+    def stop(self):
+        for p in (self.camera, self.bridge, self.sim):
+            if p is not None:
+                p.stop()
+
+
+@pytest.fixture(scope='module')
+def graph(tmp_path_factory):
+    os.environ['ROS_DOMAIN_ID'] = str(DOMAIN_ID)
+    g = Graph(tmp_path_factory.mktemp('abb_nodes'))
+    yield g
+    g.stop()
+    assert g.bridge.proc.returncode == 0, g.bridge.log()
+
+
+class Probe:
+    """Subscriptions and clients of one test, on the ros fixture's executor."""
+
+    def __init__(self, ros):
+        from diagnostic_msgs.msg import DiagnosticStatus
+        from geometry_msgs.msg import PoseStamped
+        from rclpy.action import ActionClient
+        from sensor_msgs.msg import Image
+        from tactile_msgs.action import Tap
+        from tactile_msgs.msg import TapEvent
+        from tactile_msgs.srv import MoveTo
+
+        from tactile_common.qos import EVENT_QOS, SENSOR_QOS, STATUS_QOS
+
+        self.ros = ros
+        self.node = ros.node('abb_probe')
+        self.lock = threading.Lock()
+        self.events, self.sim_poses, self.robot_poses, self.images, self.status = [], [], [], [], {}
+        self.node.create_subscription(TapEvent, '/robot/tap_event', self._on(self.events), EVENT_QOS)
+        self.node.create_subscription(PoseStamped, '/sim/sensor_pose', self._on(self.sim_poses), EVENT_QOS)
+        self.node.create_subscription(PoseStamped, '/robot/pose', self._on(self.robot_poses), EVENT_QOS)
+        self.node.create_subscription(Image, '/tactip/image_raw', self._on(self.images), SENSOR_QOS)
+        self.node.create_subscription(DiagnosticStatus, '/bridge/status', self._on_status, STATUS_QOS)
+        self.tap = ActionClient(self.node, Tap, '/robot/tap')
+        self.move = self.node.create_client(MoveTo, '/robot/move_to')
+        self.Tap, self.MoveTo, self.TapEvent = Tap, MoveTo, TapEvent
+        ros.wait_for(lambda: self.tap.server_is_ready() and self.move.service_is_ready(), timeout=30)
+        ros.wait_for(lambda: self.status.get('connected') == 'True', timeout=30)
+
+    def _on(self, store):
+        def callback(msg):
+            with self.lock:
+                store.append((self.node.get_clock().now().nanoseconds, msg))
+        return callback
+
+    def _on_status(self, msg):
+        self.status = {kv.key: kv.value for kv in msg.values}
+
+    def send_tap(self, x=0.0, theta=0.0, depth=0.004, approach=0.001, wait=True):
+        future = self.tap.send_goal_async(self.Tap.Goal(x=x, y=0.0, theta=theta, depth=depth,
+                                                        approach_height=approach))
+        self.ros.wait_for(future.done, timeout=10)
+        handle = future.result()
+        if not wait or not handle.accepted:
+            return handle
+        return self.result(handle)
+
+    def result(self, handle):
+        future = handle.get_result_async()
+        self.ros.wait_for(future.done, timeout=30)
+        return future.result()
+
+    def phases(self, tap_id):
+        with self.lock:
+            return [(t, e.phase) for t, e in self.events if e.tap_id == tap_id]
+
+    def call_move(self, x, y, z, yaw=0.0, speed=0.0):
+        from geometry_msgs.msg import Pose
+        pose = Pose()
+        pose.position.x, pose.position.y, pose.position.z = x, y, z
+        pose.orientation.w, pose.orientation.z = math.cos(yaw / 2), math.sin(yaw / 2)
+        future = self.move.call_async(self.MoveTo.Request(pose=pose, speed=speed))
+        self.ros.wait_for(future.done, timeout=30)
+        return future.result()
+
+    def last_sim_z(self):
+        with self.lock:
+            return self.sim_poses[-1][1].pose.position.z
+
+
+def test_tap_end_to_end(graph, ros):
+    probe = Probe(ros)
+    if HAVE_CAMERA:
+        ros.wait_for(lambda: probe.images, timeout=60)
+    result = probe.send_tap(x=0.002, theta=0.5).result
+    assert result.success, result.message
+    assert result.tap_id >= 1
+    ros.wait_for(lambda: len(probe.phases(result.tap_id)) == 3, timeout=5)
+    phases = probe.phases(result.tap_id)
+    E = probe.TapEvent
+    assert [p for _, p in phases] == [E.STARTED, E.AT_DEPTH, E.DONE]
+    with probe.lock:
+        zs = [m.pose.position.z for _, m in probe.sim_poses]
+        at_depth_t, done_t = phases[1][0], phases[2][0]
+        frames_in_dwell = sum(1 for t, _ in probe.images if at_depth_t <= t <= done_t)
+    assert min(zs) == pytest.approx(0.010 - 0.004, abs=2e-5)  # pressed exactly 4 mm below the crest
+    assert min(zs) >= 0.006 - 2e-5                             # and never deeper
+    ros.wait_for(lambda: probe.robot_poses, timeout=5)
+    robot_pose = probe.robot_poses[-1][1]
+    assert robot_pose.header.frame_id == 'work'
+    assert robot_pose.pose.position.z == pytest.approx(0.015, abs=1e-5)  # retracted to clearance
+    assert robot_pose.pose.position.x == pytest.approx(0.002, abs=1e-5)
+    if HAVE_CAMERA:
+        assert frames_in_dwell >= 5, f'{frames_in_dwell} camera frames between AT_DEPTH and DONE'
+
+
+def test_second_goal_while_busy_is_rejected(graph, ros):
+    probe = Probe(ros)
+    first = probe.send_tap(x=-0.003, wait=False)
+    assert first.accepted
+    second = probe.send_tap(x=0.003, wait=False)
+    assert not second.accepted
+    assert probe.result(first).result.success
+    ros.wait_for(lambda: 'busy with tap' in probe.status.get('last_refusal', ''), timeout=5)
+
+
+def test_cancel_during_dwell_retracts(graph, ros):
+    from action_msgs.msg import GoalStatus
+    probe = Probe(ros)
+    handle = probe.send_tap(x=0.0, wait=False)
+    assert handle.accepted
+    ros.wait_for(lambda: any(e.phase == probe.TapEvent.AT_DEPTH for _, e in list(probe.events)), timeout=20)
+    cancel = handle.cancel_goal_async()
+    ros.wait_for(cancel.done, timeout=5)
+    response = probe.result(handle)
+    assert response.status == GoalStatus.STATUS_CANCELED
+    assert not response.result.success and 'retracted' in response.result.message
+    ros.wait_for(lambda: abs(probe.last_sim_z() - 0.015) < 1e-5, timeout=5)
+
+
+def test_move_to_outside_workspace_is_refused_with_reason(graph, ros):
+    probe = Probe(ros)
+    ros.wait_for(lambda: probe.sim_poses, timeout=5)
+    z_before = probe.last_sim_z()
+    response = probe.call_move(0.0, 0.0, 0.2)
+    assert not response.success
+    assert 'z = 200.0 mm is outside the workspace' in response.message
+    response = probe.call_move(0.0, 0.0, 0.02, speed=0.5)
+    assert not response.success and 'exceeds the limit 50.0 mm/s' in response.message
+    response = probe.call_move(0.0, 0.0, 0.02, yaw=2.5)
+    assert not response.success and 'yaw' in response.message
+    assert probe.last_sim_z() == pytest.approx(z_before, abs=1e-9)
+    response = probe.call_move(0.01, 0.01, 0.02)
+    assert response.success, response.message
+    ros.wait_for(lambda: abs(probe.last_sim_z() - 0.02) < 1e-6, timeout=5)
+
+
+def test_controller_restart_fails_taps_clearly_then_reconnects(graph, ros):
+    probe = Probe(ros)
+    graph.sim.stop()
+    ros.wait_for(lambda: probe.status.get('connected') == 'False', timeout=10)
+    response = probe.send_tap(x=0.0)
+    assert not response.result.success
+    assert 'current pose unknown' in response.result.message
+    connects = int(probe.status['connects'])
+    graph.start_sim()
+    ros.wait_for(lambda: probe.status.get('connected') == 'True' and int(probe.status['connects']) > connects,
+                 timeout=20)
+    response = probe.call_move(0.0, 0.0, 0.025)
+    assert response.success, response.message
