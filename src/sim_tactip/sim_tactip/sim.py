@@ -40,7 +40,7 @@ class NoiseModel:
 
     position_sigma: float = 1e-4            # m, x/y/z robot repeatability
     theta_sigma: float = math.radians(0.1)  # rad
-    marker_sigma_px: float = 0.4            # px per coordinate per frame
+    marker_sigma_px: float = 0.8            # px per coordinate per frame
     frames: int = 5                         # frames averaged per tap (paper protocol)
 
     @classmethod
