@@ -40,7 +40,7 @@ def status_of(msg):
 
 def test_video_frames_are_published_in_order_stamped_at_the_file_rate(ros, video_file):
     images = listen(ros, '/tactip/image_raw', Image, DEEP_SENSOR_QOS)
-    statuses = listen(ros, '/tactip_camera/status', DiagnosticStatus, STATUS_QOS)
+    statuses = listen(ros, '/camera/status', DiagnosticStatus, STATUS_QOS)
     time.sleep(0.5)  # let the listener be discovered before the first frame goes out
     node = make_node(ros, {'source': str(video_file), 'frame_id': 'tactip_cam', 'status_period_s': 0.2})
     ros.wait_for(lambda: node.capture.status()['state'] == 'finished', timeout=30)
@@ -71,7 +71,7 @@ def test_bgr8_from_an_image_folder(ros, image_folder):
 
 
 def test_a_failing_camera_shows_in_status_and_frames_resume(ros):
-    statuses = listen(ros, '/tactip_camera/status', DiagnosticStatus, STATUS_QOS)
+    statuses = listen(ros, '/camera/status', DiagnosticStatus, STATUS_QOS)
     images = listen(ros, '/tactip/image_raw', Image, DEEP_SENSOR_QOS)
     camera = FlakyCamera(fail_after=5, failed_opens=3, fps=50.0)
     node = make_node(ros, {'drop_frames': 0, 'retry_initial_s': 0.3, 'retry_max_s': 0.6,

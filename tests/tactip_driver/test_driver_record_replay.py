@@ -4,6 +4,7 @@ import signal
 import subprocess
 import time
 
+import numpy as np
 import pytest
 from diagnostic_msgs.msg import DiagnosticStatus
 from rclpy.parameter import Parameter
@@ -78,7 +79,7 @@ def test_record_then_replay_gives_the_same_images_and_taps(ros, recorder_process
     image_pub = talker.create_publisher(Image, '/tactip/image_raw', RELIABLE_IMAGES)
     event_pub = talker.create_publisher(TapEvent, '/robot/tap_event', EVENT_QOS)
     statuses = []
-    talker.create_subscription(DiagnosticStatus, '/tactip_recorder/status', statuses.append, STATUS_QOS)
+    talker.create_subscription(DiagnosticStatus, '/recorder/status', statuses.append, STATUS_QOS)
     ros.wait_for(lambda: image_pub.get_subscription_count() and event_pub.get_subscription_count(), timeout=30)
     start = talker.get_clock().now().nanoseconds
     for index in range(24):
@@ -128,7 +129,7 @@ def test_sigterm_also_closes_the_file_cleanly(ros, recorder_process, tmp_path):
     talker = ros.node('rig2')
     event_pub = talker.create_publisher(TapEvent, '/robot/tap_event', EVENT_QOS)
     statuses = []
-    talker.create_subscription(DiagnosticStatus, '/tactip_recorder/status', statuses.append, STATUS_QOS)
+    talker.create_subscription(DiagnosticStatus, '/recorder/status', statuses.append, STATUS_QOS)
     ros.wait_for(lambda: event_pub.get_subscription_count(), timeout=30)
     for tap_id in range(1, 6):
         event_pub.publish(TapEvent(tap_id=tap_id, phase=TapEvent.DONE))
@@ -147,3 +148,35 @@ def test_record_refuses_to_overwrite(tmp_path):
                             capture_output=True, text=True, timeout=30)
     assert result.returncode == 2 and 'already exists' in result.stderr
     assert path.read_bytes() == b'keep me'
+
+
+def test_replay_with_stamps_moved_to_now_keeps_images_and_taps_in_step(ros, tmp_path):
+    from rclpy.serialization import serialize_message
+    from tactip_driver.mcap_io import McapRecorder
+    path = tmp_path / 'old.mcap'
+    recorded_start = 1_600_000_000 * 10**9  # a session from 2020
+    with McapRecorder(str(path)) as recorder:
+        recorder.add_topic('/tactip/image_raw', 'sensor_msgs/msg/Image')
+        recorder.add_topic('/robot/tap_event', 'tactile_msgs/msg/TapEvent')
+        for index in range(10):
+            stamp = recorded_start + index * 30_000_000
+            image = numpy_to_image(synthetic_frame(index), 'mono8', ros_time(stamp), 'tactip_camera')
+            recorder.write('/tactip/image_raw', serialize_message(image), stamp + 2_000_000)
+            if index == 5:
+                event = TapEvent(header=Header(stamp=ros_time(stamp + 1_000_000)), tap_id=9, phase=TapEvent.AT_DEPTH)
+                recorder.write('/robot/tap_event', serialize_message(event), stamp + 3_000_000)
+    listener = ros.node('now_listener')
+    images, events = [], []
+    listener.create_subscription(Image, '/tactip/image_raw', images.append, BEST_EFFORT_DEEP)
+    listener.create_subscription(TapEvent, '/robot/tap_event', events.append, EVENT_QOS)
+    time.sleep(0.5)
+    overrides = [Parameter('source', value=str(path)), Parameter('replay_topics', value=['/robot/tap_event']),
+                 Parameter('replay_stamps', value='now')]
+    node = ros.add(CameraNode(context=ros.context, parameter_overrides=overrides))
+    ros.wait_for(lambda: len(images) >= 10 and len(events) >= 1, timeout=20)
+    now = node.get_clock().now().nanoseconds
+    stamps = np.array([stamp_ns(msg.header.stamp) for msg in images])
+    assert np.all(np.abs(now - stamps) < 60e9)  # moved to the present
+    assert np.all(np.diff(stamps) > 0)
+    # The tap event still falls between images 5 and 6, as recorded.
+    assert stamps[5] < stamp_ns(events[0].header.stamp) < stamps[6]

@@ -44,7 +44,7 @@ class CameraNode(Node):
 
     def __init__(self, source=None, **kwargs):
         """``source``: an already open source object to use instead of the ``source`` parameter (tests)."""
-        super().__init__('tactip_camera', **kwargs)
+        super().__init__('camera', **kwargs)
         p = {
             'source': declare(self, 'source', '0', 'camera index (0), /dev/video path, video file, image folder, '
                               'or .mcap recording to replay'),

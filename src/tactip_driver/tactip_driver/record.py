@@ -42,7 +42,7 @@ class Recorder(Node):
 
     def __init__(self, output: str, wanted, compression='zstd', overwrite=False, flush_period_s=1.0,
                  discovery_period_s=0.1, **kwargs):
-        super().__init__('tactip_recorder', **kwargs)
+        super().__init__('recorder', **kwargs)
         if not flush_period_s > 0:
             raise ValueError(f'flush period must be > 0 s, got {flush_period_s}')
         self.wanted = [self.resolve_topic_name(topic) for topic in wanted]
