@@ -244,3 +244,92 @@ def test_simulated_tactip_frames_survive_the_video_round_trip(sim_video):
                        for image in sink.images])
     assert np.all(np.diag(errors) < 3.0)  # JPEG loss only
     assert list(errors.argmin(axis=1)) == list(range(len(originals)))  # each frame is its own original
+
+
+class FakeVideoCapture:
+    """Stands in for cv2.VideoCapture of a V4L2 camera: remembers settings, can be unplugged."""
+
+    instances = []
+    openable = True
+    plugged = True
+
+    def __init__(self, device, backend):
+        self.device, self.backend = device, backend
+        self.settings = []
+        self.values = {cv2.CAP_PROP_FRAME_WIDTH: 1280.0, cv2.CAP_PROP_FRAME_HEIGHT: 720.0,
+                       cv2.CAP_PROP_FPS: 30.0}
+        FakeVideoCapture.instances.append(self)
+
+    def isOpened(self):
+        return self.openable and self.backend == cv2.CAP_V4L2
+
+    def set(self, prop, value):
+        self.settings.append((prop, value))
+        self.values[prop] = value
+        return True
+
+    def get(self, prop):
+        return self.values.get(prop, -1.0)
+
+    def grab(self):
+        return FakeVideoCapture.plugged
+
+    def retrieve(self):
+        return True, np.full((int(self.values[cv2.CAP_PROP_FRAME_HEIGHT]),
+                              int(self.values[cv2.CAP_PROP_FRAME_WIDTH]), 3), 90, np.uint8)
+
+    def release(self):
+        pass
+
+
+@pytest.fixture
+def fake_v4l2(monkeypatch):
+    import tactip_driver.sources as sources
+    FakeVideoCapture.instances, FakeVideoCapture.openable, FakeVideoCapture.plugged = [], True, True
+    monkeypatch.setattr(sources.cv2, 'VideoCapture', FakeVideoCapture)
+    return FakeVideoCapture
+
+
+def test_camera_settings_reach_the_driver_in_order(fake_v4l2):
+    source = open_source('2', width=640, height=480, fps=60.0, exposure=156.0, brightness=-12.0)
+    capture = fake_v4l2.instances[-1]
+    assert capture.device == 2 and capture.backend == cv2.CAP_V4L2
+    props = [prop for prop, _ in capture.settings]
+    assert props == [cv2.CAP_PROP_FRAME_WIDTH, cv2.CAP_PROP_FRAME_HEIGHT, cv2.CAP_PROP_FPS,
+                     cv2.CAP_PROP_AUTO_EXPOSURE, cv2.CAP_PROP_EXPOSURE, cv2.CAP_PROP_BRIGHTNESS]
+    assert dict(capture.settings)[cv2.CAP_PROP_AUTO_EXPOSURE] == 1  # manual, before the exposure value
+    assert dict(capture.settings)[cv2.CAP_PROP_EXPOSURE] == 156.0
+    assert cv2.CAP_PROP_CONTRAST not in props  # NaN: left as the camera has it
+    assert source.actual['width'] == 640 and source.actual['fps'] == 60.0 and source.nominal_fps == 60.0
+    frame = source.read()
+    assert frame.encoding == 'bgr8' and frame.pixels.shape == (480, 640, 3) and frame.media_ns is None
+
+
+def test_camera_left_at_its_defaults_and_unplugged(fake_v4l2):
+    source = open_source('/dev/null', width=0, height=0)  # /dev/null exists, so the fake "opens" it
+    assert fake_v4l2.instances[-1].settings == [(cv2.CAP_PROP_FPS, 30.0)]  # size, exposure... untouched
+    assert source.actual['width'] == 1280
+    fake_v4l2.plugged = False
+    with pytest.raises(ReadError, match='unplugged'):
+        source.read()
+    source.close()
+    fake_v4l2.openable = False
+    with pytest.raises(SourceError, match='V4L2: not opened.*any OpenCV backend: not opened'):
+        source.open()
+
+
+def test_a_consumer_that_raises_does_not_stop_the_capture(image_folder):
+    sink = Collector()
+
+    def on_frame(image, frame):
+        if frame_index(image) == 2:
+            raise RuntimeError('publisher gone')
+        sink.on_frame(image, frame)
+
+    capture = Capture(open_source(str(image_folder), fps=500.0), CaptureSettings(), on_frame,
+                      on_event=sink.on_event)
+    capture.start()
+    assert sink.done.wait(20)
+    capture.stop()
+    assert [frame_index(image) for image in sink.images] == [0, 1] + list(range(3, 12))
+    assert capture.status()['publish_errors'] == 1 and 'publisher gone' in capture.status()['last_error']

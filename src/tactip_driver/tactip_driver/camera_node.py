@@ -120,8 +120,13 @@ class CameraNode(Node):
                                       f'its last complete chunk')
         for topic in source.missing_topics:
             self.get_logger().warning(f'replay topic {topic} is not in {source.path}; not replayed')
-        for topic, type_name in source.topic_types.items():
-            cls = message_class(type_name)
+        for topic, type_name in list(source.topic_types.items()):
+            try:
+                cls = message_class(type_name)
+            except (ImportError, AttributeError, ValueError) as error:
+                self.get_logger().warning(f'replay topic {topic}: type {type_name} is not installed here '
+                                          f'({error}); not replayed')
+                continue
             self._passthrough[topic] = (cls, self.create_publisher(cls, topic, EVENT_QOS))
 
     def _stamp(self, frame) -> int:
@@ -136,6 +141,8 @@ class CameraNode(Node):
         self._image_pub.publish(msg)
 
     def _publish_passthrough(self, item) -> None:
+        if item.topic not in self._passthrough:
+            return
         cls, publisher = self._passthrough[item.topic]
         if not self._replay_now or item.header_stamp_ns is None:
             publisher.publish(item.data)
@@ -147,7 +154,7 @@ class CameraNode(Node):
 
     def _log_event(self, kind: str, text: str) -> None:
         logger = self.get_logger()
-        if kind in ('error', 'bad_frame'):
+        if kind in ('error', 'bad_frame', 'publish_error'):
             if self._health.reject(kind):
                 logger.warning(text + ('; retrying' if kind == 'error' else '; skipped'))
         elif kind in ('recovered', 'end', 'loop'):

@@ -82,8 +82,9 @@ class Capture:
 
     ``on_passthrough(message)`` gets a recording's other topics at their
     times; ``on_event(kind, text)`` hears 'error', 'recovered', 'bad_frame',
-    'end' and 'loop', for logging. A file's frames are stamped with ``clock``
-    when they are released on schedule (a camera stamps its own at capture).
+    'publish_error', 'end' and 'loop', for logging. A file's frames are
+    stamped with ``clock`` when they are released on schedule (a camera
+    stamps its own at capture).
     """
 
     def __init__(self, source, settings: CaptureSettings, on_frame, on_passthrough=None, on_event=None,
@@ -106,7 +107,8 @@ class Capture:
         self.state = 'running'
         self.last_error = ''
         self.counts = {'frames': 0, 'dropped': 0, 'discarded_at_start': 0, 'bad_frames': 0,
-                       'read_failures': 0, 'reconnects': 0, 'loops': 0, 'passthrough': 0, 'late': 0}
+                       'read_failures': 0, 'reconnects': 0, 'loops': 0, 'passthrough': 0, 'late': 0,
+                       'publish_errors': 0}
 
     def start(self) -> None:
         self._thread = threading.Thread(target=self._run, name='tactip-capture', daemon=True)
@@ -171,11 +173,16 @@ class Capture:
                 return
             if isinstance(item, Frame) and not self.source.live:
                 item.capture_ns = self._clock()
-            if isinstance(item, Passthrough):
-                self._count('passthrough')
-                self._on_passthrough(item)
-            else:
-                self._handle(item)
+            try:
+                if isinstance(item, Passthrough):
+                    self._count('passthrough')
+                    self._on_passthrough(item)
+                else:
+                    self._handle(item)
+            except Exception as error:  # a failing consumer must not end the capture thread
+                self._count('publish_errors')
+                self._set(last_error=f'handing on a frame failed: {error!r}')
+                self._on_event('publish_error', self.last_error)
 
     def _handle(self, frame: Frame) -> None:
         if self._to_drop > 0:
