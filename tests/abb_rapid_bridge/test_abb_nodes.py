@@ -204,3 +204,15 @@ def test_controller_restart_fails_taps_clearly_then_reconnects(graph, ros):
                  timeout=20)
     response = probe.call_move(0.0, 0.0, 0.025)
     assert response.success, response.message
+
+
+@pytest.mark.parametrize('exe, params, reason', [
+    ('bridge_node', {'workspace': '[0.1, -0.1, -0.1, 0.1, 0.0, 0.1]'}, 'xmin<xmax'),
+    ('bridge_node', {'tap_speed': 0.2}, 'exceeds the limit 50.0 mm/s'),
+    ('sim_controller', {'fault.nack_codes': "'2,42'"}, "'42' is not a command code"),
+])
+def test_invalid_parameters_stop_the_node_with_a_reason(tmp_path, exe, params, reason):
+    process = Process('abb_rapid_bridge', exe, dict(params, port=free_port()), DOMAIN_ID, tmp_path)
+    process.proc.wait(timeout=30)
+    assert process.stop() == 2
+    assert reason in process.log()
