@@ -33,8 +33,9 @@ class DetectorConfig:
     #: Blob area limits in px (markers at the rim are small; glare patches are big).
     min_area: int = 6
     max_area: int = 1500
-    #: Minimum compactness: blob area / area of the ellipse with the blob's second moments
-    #: (a filled disc or ellipse is 1; glare arcs and ragged patches are far less).
+    #: Minimum compactness: blob area / area of the ellipse with the blob's intensity-weighted
+    #: second moments (a uniform disc is 1, a marker brighter at its centre more; glare arcs
+    #: and ragged patches far less).
     min_fill: float = 0.6
     #: Maximum elongation: long / short axis of that ellipse.
     max_aspect: float = 2.5
@@ -153,29 +154,30 @@ class MarkerDetector:
         xs = points[:, 0].astype(np.float64)
         ys = points[:, 1].astype(np.float64)
         flat = points[:, 1] * binary.shape[1] + points[:, 0]
-        label = labels.ravel()[flat]
+        label = labels.ravel()[flat].astype(np.intp)  # bincount's index type: cast once, not per call
         weight = height.ravel()[flat].astype(np.float64)
 
         def per_blob(values=None):
             return np.bincount(label, values, minlength=count)[1:]
 
         area = per_blob()
-        mx, my = per_blob(xs) / area, per_blob(ys) / area
-        # Second moments about the blob mean, plus the 1/12 px^2 of a pixel's own extent.
-        sxx = per_blob(xs * xs) / area - mx * mx + 1.0 / 12.0
-        syy = per_blob(ys * ys) / area - my * my + 1.0 / 12.0
-        sxy = per_blob(xs * ys) / area - mx * my
+        total = np.maximum(per_blob(weight), 1e-12)
+        wx, wy = weight * xs, weight * ys
+        cx, cy = per_blob(wx) / total, per_blob(wy) / total
+        # Intensity-weighted second moments about the centroid, plus the 1/12 px^2 of a pixel's extent.
+        sxx = per_blob(wx * xs) / total - cx * cx + 1.0 / 12.0
+        syy = per_blob(wy * ys) / total - cy * cy + 1.0 / 12.0
+        sxy = per_blob(wx * ys) / total - cx * cy
         half_trace, det = (sxx + syy) / 2.0, np.maximum(sxx * syy - sxy * sxy, 1e-12)
         root = np.sqrt(np.maximum(half_trace ** 2 - det, 0.0))
         major, minor = half_trace + root, np.maximum(half_trace - root, 1e-12)
         elongation = np.sqrt(major / minor)
-        # Filled ellipse: area = 4 pi sqrt(det); arcs and ragged glare have less area than their spread.
+        # A uniformly filled ellipse has area = 4 pi sqrt(det); a marker, brighter at its centre,
+        # scores above 1, while arcs and ragged glare have far less area than their spread.
         compactness = area / (4.0 * np.pi * np.sqrt(det))
         keep = ((area >= cfg.min_area) & (area <= cfg.max_area) & (compactness >= cfg.min_fill)
                 & (elongation <= cfg.max_aspect))
         if not keep.any():
             return np.empty((0, 2)), np.empty(0)
-        total = per_blob(weight)
-        cx = per_blob(weight * xs)[keep] / total[keep]
-        cy = per_blob(weight * ys)[keep] / total[keep]
+        cx, cy = cx[keep], cy[keep]
         return np.column_stack([cx + x0, cy + y0]), area[keep].astype(np.float64)

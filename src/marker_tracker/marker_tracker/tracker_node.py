@@ -11,9 +11,11 @@ The logic lives in the ROS-free modules detection, ordering, tracking and taps.
 """
 from __future__ import annotations
 
+import array
 import time
 from collections import deque
 
+import cv2
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import Pose, PoseStamped
@@ -46,6 +48,13 @@ _DETECTOR_DOC = {
 }
 _TRACKER_PARAMS = ('n_markers', 'reference_frames', 'max_jump', 'start_angle_deg')
 _TAP_PARAMS = ('tap_frames', 'tap_timeout_s', 'min_tracked_fraction')
+
+
+def _float32_array(values: np.ndarray) -> array.array:
+    """float32[] message field from numpy without a per-element Python loop."""
+    out = array.array('f')
+    out.frombytes(np.ascontiguousarray(values, dtype=np.float32).tobytes())
+    return out
 
 
 def _stamp_ns(stamp) -> int:
@@ -95,6 +104,13 @@ class TrackerNode(Node):
                                       read_only=True)
         if self._status_period <= 0:
             raise ValueError(f'status_period_s must be > 0, got {self._status_period}')
+        threads = declare(self, 'opencv_threads', 1,
+                          'OpenCV worker threads for this process (0 = OpenCV default). One core does '
+                          '300+ frames/s; more threads only add hand-off latency on a busy machine',
+                          read_only=True)
+        if threads < 0:
+            raise ValueError(f'opencv_threads must be >= 0, got {threads}')
+        cv2.setNumThreads(threads if threads > 0 else -1)
         self._detector, self._tracker, self._taps = self._build(self._values)
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
@@ -212,8 +228,8 @@ class TrackerNode(Node):
         if result.state != 'tracking':
             return
         frame = MarkerFrame(header=msg.header, n_markers=self._tracker.n_markers, n_tracked=result.n_tracked,
-                            positions=result.positions.astype(np.float32).ravel().tolist(),
-                            displacement=result.displacement.astype(np.float32).tolist(),
+                            positions=_float32_array(result.positions),
+                            displacement=_float32_array(result.displacement),
                             tracked=result.tracked.tolist())
         self._pub_frame.publish(frame)
         stamp = _stamp_ns(msg.header.stamp) or self.get_clock().now().nanoseconds
@@ -231,7 +247,7 @@ class TrackerNode(Node):
     def _publish_tap(self, observation, header) -> None:
         msg = TapObservation(header=header, tap_id=observation.tap_id, n_markers=self._tracker.n_markers,
                              n_tracked=observation.n_tracked, frames_averaged=observation.frames_averaged,
-                             displacement=observation.displacement.tolist(),
+                             displacement=_float32_array(observation.displacement),
                              sensor_pose=self._pose if self._pose is not None else Pose())
         self._pub_tap.publish(msg)
         self._taps_emitted += 1

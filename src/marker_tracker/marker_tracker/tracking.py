@@ -26,6 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 from scipy.spatial import cKDTree
+from scipy.spatial.distance import cdist
 
 from .ordering import canonical_order, nearest_neighbour_distances
 
@@ -37,8 +38,7 @@ def assign(predicted: np.ndarray, detections: np.ndarray, gate: float) -> tuple[
     """One-to-one gated matching: (marker indices, detection indices), every pair within ``gate``."""
     if len(predicted) == 0 or len(detections) == 0:
         return np.empty(0, np.int64), np.empty(0, np.int64)
-    diff = predicted[:, None, :] - detections[None, :, :]
-    cost = np.sqrt(np.einsum('ijk,ijk->ij', diff, diff))
+    cost = cdist(predicted, detections)
     cost[cost > gate] = _FORBIDDEN
     rows, cols = linear_sum_assignment(cost)
     ok = cost[rows, cols] < _FORBIDDEN
