@@ -5,12 +5,12 @@ import numpy as np
 import pytest
 from diagnostic_msgs.msg import DiagnosticStatus
 from rclpy.parameter import Parameter
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Image
 
 from driver_helpers import frame_index
 from tactile_common.image_conversion import image_to_numpy
-from tactile_common.qos import SENSOR_QOS, STATUS_QOS
-from rclpy.qos import QoSProfile, ReliabilityPolicy, HistoryPolicy
+from tactile_common.qos import STATUS_QOS
 from tactip_driver.camera_node import CameraNode
 from test_driver_capture import FlakyCamera
 
