@@ -12,8 +12,12 @@ case ":${AMENT_PREFIX_PATH:-}:" in
   *":$VIRTUAL_ENV:"*) ;;
   *) export AMENT_PREFIX_PATH="${AMENT_PREFIX_PATH:+$AMENT_PREFIX_PATH:}$VIRTUAL_ENV" ;;
 esac
+# colcon's setup scripts read unset variables: allow that even from `set -u` scripts.
+case $- in *u*) _tactile_nounset=1; set +u ;; *) _tactile_nounset=0 ;; esac
 # shellcheck disable=SC1091
 source "$_tactile_root/install/setup.bash"
+[ "$_tactile_nounset" = 1 ] && set -u
+unset _tactile_nounset
 # Keep DDS discovery on this machine unless the user chose otherwise (a lab
 # with the robot on another host sets SUBNET).
 export ROS_AUTOMATIC_DISCOVERY_RANGE="${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}"

@@ -30,9 +30,10 @@ def wait_for_graph(graph: GraphClient, nodes: list[str], topics: list[str], time
     return missing()
 
 
-def measure_rates(graph: GraphClient, topics: list[str], seconds: float) -> dict[str, float | None]:
+def measure_rates(graph: GraphClient, topics: list[str], seconds: float,
+                  discovery_timeout: float = 3.0) -> dict[str, float | None]:
     """Messages per second on each topic over ``seconds`` (None: topic not in the graph)."""
-    graph.spin_for(0.5)
+    graph.spin_until(lambda: all(graph.topic_types(t) for t in topics), discovery_timeout)
     counts: dict[str, int] = {}
     for topic in topics:
         types = graph.topic_types(topic)
@@ -43,7 +44,9 @@ def measure_rates(graph: GraphClient, topics: list[str], seconds: float) -> dict
         def count(_msg, topic=topic):
             counts[topic] += 1
         graph.node.create_subscription(import_type(types[0]), topic, count, _matching_qos(graph, topic))
-    graph.spin_for(0.3)
+    # Matching a new subscription takes a moment; start counting once each
+    # topic delivered (or the wait is over, for topics nobody publishes on).
+    graph.spin_until(lambda: all(counts.values()), discovery_timeout)
     for topic in counts:
         counts[topic] = 0
     start = time.monotonic()
