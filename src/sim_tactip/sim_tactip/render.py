@@ -1,7 +1,7 @@
 """Camera images of the markers: bright pins on dark gel in a circular aperture.
 
 The static part (uneven LED-ring lighting, vignetting, the aperture) is
-computed once; a frame draws the pins anti-aliased at sub-pixel positions,
+computed once; a frame draws the pins at sub-pixel positions (4 fractional bits),
 blurs them (optics), adds the lighting and sensor noise taken from a seeded
 bank of noise frames at a random offset (fresh noise per frame at a fraction
 of the cost of drawing it).
@@ -37,29 +37,32 @@ class Renderer:
         self.background = np.clip(6.0 + (light - 6.0) * edge, 0, 255).astype(np.uint8)
         #: Pin brightness also follows the lighting (dimmer at the centre).
         self.pin_gain = np.clip(0.75 + 0.25 * r, 0, 1.0)
-        self._noise = self._rng.normal(0.0, noise_sigma, (NOISE_BANK, IMAGE_HEIGHT,
-                                                          IMAGE_WIDTH + NOISE_PAD))
-        self._noise = np.round(self._noise).astype(np.int16)
+        noise = np.round(self._rng.normal(0.0, noise_sigma, (NOISE_BANK, IMAGE_HEIGHT,
+                                                             IMAGE_WIDTH + NOISE_PAD)))
+        # Split into saturating uint8 add/subtract layers: much cheaper than a signed add.
+        self._noise_up = np.clip(noise, 0, 255).astype(np.uint8)
+        self._noise_down = np.clip(-noise, 0, 255).astype(np.uint8)
         self._canvas = np.zeros((IMAGE_HEIGHT, IMAGE_WIDTH), np.uint8)
+        self._radius_fixed = np.round(self.marker_radius_px * (1 << SUBPIXEL_BITS)).astype(int)
 
     def render(self, positions: np.ndarray) -> np.ndarray:
         """A (480, 640) uint8 frame with pins centred at ``positions`` ((N, 2) u, v px)."""
         positions = np.asarray(positions, dtype=np.float64)
         canvas = self._canvas
         canvas[:] = 0
-        scale = 1 << SUBPIXEL_BITS
-        for (u, v), radius in zip(positions, self.marker_radius_px):
-            if not (np.isfinite(u) and np.isfinite(v)):
-                continue
-            iu, iv = int(round(u)), int(round(v))
-            if not (0 <= iu < IMAGE_WIDTH and 0 <= iv < IMAGE_HEIGHT):
-                continue
-            level = int(self.pin_level * self.pin_gain[iv, iu])
-            cv2.circle(canvas, (int(round(u * scale)), int(round(v * scale))),
-                       int(round(radius * scale)), level, -1, cv2.LINE_AA, SUBPIXEL_BITS)
-        blurred = cv2.GaussianBlur(canvas, (0, 0), self.blur_sigma_px)
-        frame = cv2.add(blurred, self.background)
+        centres = np.round(positions * (1 << SUBPIXEL_BITS))
+        pixel = np.round(positions)
+        visible = (np.isfinite(positions).all(axis=1)
+                   & (pixel[:, 0] >= 0) & (pixel[:, 0] < IMAGE_WIDTH)
+                   & (pixel[:, 1] >= 0) & (pixel[:, 1] < IMAGE_HEIGHT))
+        index = np.flatnonzero(visible)
+        rows, cols = pixel[index, 1].astype(int), pixel[index, 0].astype(int)
+        levels = (self.pin_level * self.pin_gain[rows, cols]).astype(int)
+        for i, level in zip(index.tolist(), levels.tolist()):
+            cv2.circle(canvas, (int(centres[i, 0]), int(centres[i, 1])),
+                       int(self._radius_fixed[i]), level, -1, cv2.LINE_8, SUBPIXEL_BITS)
+        frame = cv2.add(cv2.GaussianBlur(canvas, (5, 5), self.blur_sigma_px), self.background)
         bank = int(self._rng.integers(NOISE_BANK))
         offset = int(self._rng.integers(NOISE_PAD))
-        noise = self._noise[bank, :, offset:offset + IMAGE_WIDTH]
-        return cv2.add(frame, noise, dtype=cv2.CV_8U)
+        frame = cv2.add(frame, self._noise_up[bank, :, offset:offset + IMAGE_WIDTH])
+        return cv2.subtract(frame, self._noise_down[bank, :, offset:offset + IMAGE_WIDTH])
