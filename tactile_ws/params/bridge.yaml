@@ -23,7 +23,8 @@ bridge:
     surface_z: 0.010              # stimulus crest height (tactile_ws/params/sim_scene.yaml)
     clearance: 0.005              # above the crest between taps
     max_depth: 0.005              # deepest indentation a goal may ask (paper: 0.004)
-    dwell: 0.25                   # s at depth: 5 frames at 30 Hz plus margin
+    settle: 0.1                   # s at depth before AT_DEPTH (gel, camera pipeline)
+    dwell: 0.25                   # s after AT_DEPTH: 5 frames at 30 Hz plus margin
     tap_speed: 0.010
     travel_speed: 0.020
     set_frames_on_connect: false  # true: send tool and work_object at every connect

@@ -63,7 +63,7 @@ class Probe:
         from rclpy.action import ActionClient
         from sensor_msgs.msg import Image
         from tactile_msgs.action import Tap
-        from tactile_msgs.msg import TapEvent
+        from tactile_msgs.msg import MarkerFrame, TapEvent
         from tactile_msgs.srv import MoveTo
 
         from tactile_common.qos import EVENT_QOS, SENSOR_QOS, STATUS_QOS
@@ -72,10 +72,12 @@ class Probe:
         self.node = ros.node('abb_probe')
         self.lock = threading.Lock()
         self.events, self.sim_poses, self.robot_poses, self.images, self.status = [], [], [], [], {}
+        self.markers = []
         self.node.create_subscription(TapEvent, '/robot/tap_event', self._on(self.events), EVENT_QOS)
         self.node.create_subscription(PoseStamped, '/sim/sensor_pose', self._on(self.sim_poses), EVENT_QOS)
         self.node.create_subscription(PoseStamped, '/robot/pose', self._on(self.robot_poses), EVENT_QOS)
         self.node.create_subscription(Image, '/tactip/image_raw', self._on(self.images), SENSOR_QOS)
+        self.node.create_subscription(MarkerFrame, '/tactip/sim/markers', self._on(self.markers), SENSOR_QOS)
         self.node.create_subscription(DiagnosticStatus, '/bridge/status', self._on_status, STATUS_QOS)
         self.tap = ActionClient(self.node, Tap, '/robot/tap')
         self.move = self.node.create_client(MoveTo, '/robot/move_to')
@@ -124,10 +126,14 @@ class Probe:
             return self.sim_poses[-1][1].pose.position.z
 
 
+def abs_mean(values):
+    return sum(abs(v) for v in values) / max(1, len(values))
+
+
 def test_tap_end_to_end(graph, ros):
     probe = Probe(ros)
     if HAVE_CAMERA:
-        ros.wait_for(lambda: probe.images, timeout=60)
+        ros.wait_for(lambda: probe.images and probe.markers, timeout=60)
     result = probe.send_tap(x=0.002, theta=0.5).result
     assert result.success, result.message
     assert result.tap_id >= 1
@@ -138,7 +144,11 @@ def test_tap_end_to_end(graph, ros):
     with probe.lock:
         zs = [m.pose.position.z for _, m in probe.sim_poses]
         at_depth_t, done_t = phases[1][0], phases[2][0]
-        frames_in_dwell = sum(1 for t, _ in probe.images if at_depth_t <= t <= done_t)
+        dwell_end_t = at_depth_t + int(DWELL * 1e9)
+        frames_in_dwell = sum(1 for t, _ in probe.images if at_depth_t <= t <= dwell_end_t)
+        started_t = phases[0][0]
+        before = [abs_mean(m.displacement) for t, m in probe.markers if t < started_t]
+        during = [abs_mean(m.displacement) for t, m in probe.markers if at_depth_t <= t <= dwell_end_t]
     assert min(zs) == pytest.approx(0.010 - 0.004, abs=2e-5)  # pressed exactly 4 mm below the crest
     assert min(zs) >= 0.006 - 2e-5                             # and never deeper
     ros.wait_for(lambda: probe.robot_poses, timeout=5)
@@ -147,7 +157,10 @@ def test_tap_end_to_end(graph, ros):
     assert robot_pose.pose.position.z == pytest.approx(0.015, abs=1e-5)  # retracted to clearance
     assert robot_pose.pose.position.x == pytest.approx(0.002, abs=1e-5)
     if HAVE_CAMERA:
-        assert frames_in_dwell >= 5, f'{frames_in_dwell} camera frames between AT_DEPTH and DONE'
+        # the camera follows the controller's pose: frames keep coming during the dwell and show the press
+        assert frames_in_dwell >= 5, f'{frames_in_dwell} camera frames during the {DWELL} s dwell'
+        assert before and during
+        assert max(during) > 3 * max(before), (before, during)
 
 
 def test_second_goal_while_busy_is_rejected(graph, ros):

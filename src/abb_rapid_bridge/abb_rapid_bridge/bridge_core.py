@@ -46,12 +46,13 @@ class TapSettings:
     surface_z: float = 0.010      # stimulus crest height in the work frame
     clearance: float = 0.005      # height above the crest for moves between taps
     max_depth: float = 0.005      # deepest indentation a goal may ask for
-    dwell: float = 0.25           # seconds at depth while frames are taken
+    settle: float = 0.1           # seconds at depth before AT_DEPTH (gel and camera pipeline settle)
+    dwell: float = 0.25           # seconds after AT_DEPTH while frames are taken
     tap_speed: float = 0.010      # m/s for approach, press and retract
     travel_speed: float = 0.020   # m/s for moves at clearance height
 
     def __post_init__(self):
-        for name in ('clearance', 'max_depth', 'dwell', 'tap_speed', 'travel_speed'):
+        for name in ('clearance', 'max_depth', 'settle', 'dwell', 'tap_speed', 'travel_speed'):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0):
                 raise ValueError(f'{name} must be >= 0, got {value}')
@@ -279,7 +280,7 @@ class RobotBridge:
                 with self._io:
                     self._move_locked(frame, speed, f'tap {name} pose')
                 reached.append(name)
-            if cancel.is_set():
+            if cancel.wait(settings.settle):
                 return self._retract_cancelled(plan, reached, on_phase)
             on_phase(AT_DEPTH, '')
             cancel.wait(settings.dwell)

@@ -61,7 +61,9 @@ class BridgeNode(Node):
             surface_z=declare(self, 'surface_z', 0.010, 'stimulus crest height in the work frame (m)'),
             clearance=declare(self, 'clearance', 0.005, 'height above the crest for moves between taps (m)'),
             max_depth=declare(self, 'max_depth', 0.005, 'deepest indentation below the crest a tap may ask (m)'),
-            dwell=declare(self, 'dwell', 0.25, 'time at depth while frames are taken (s; 5 frames at 30 Hz)'),
+            settle=declare(self, 'settle', 0.1, 'time at depth before AT_DEPTH is published (s): the gel and '
+                           'the camera pipeline settle'),
+            dwell=declare(self, 'dwell', 0.25, 'time after AT_DEPTH while frames are taken (s; 5 frames at 30 Hz)'),
             tap_speed=declare(self, 'tap_speed', 0.010, 'speed of approach, press and retract (m/s)'),
             travel_speed=declare(self, 'travel_speed', 0.020, 'speed between taps at clearance height (m/s)'))
         set_frames = declare(self, 'set_frames_on_connect', False,

@@ -67,10 +67,12 @@ class SimControllerNode(Node):
         start = Frame(initial[:3], transforms.from_yaw(initial[3]))
         arm = KinematicArm(start, workspace, frame_from_list(sensor_tool, 'sensor_tool'),
                            linear_speed=linear_speed, angular_speed=angular_speed)
-        self.server = SimController(arm, port=port, faults=Faults(**faults), info_text=info_text).start()
+        self._pose_pub = self.create_publisher(PoseStamped, topics.SIM_SENSOR_POSE, EVENT_QOS)
+        # the final pose of every move goes out at once, not at the next idle tick
+        self.server = SimController(arm, port=port, faults=Faults(**faults), info_text=info_text,
+                                    on_motion_end=self._publish_now).start()
         self.get_logger().info(f'simulated controller listening on 127.0.0.1:{self.server.port}')
 
-        self._pose_pub = self.create_publisher(PoseStamped, topics.SIM_SENSOR_POSE, EVENT_QOS)
         self._status_pub = self.create_publisher(DiagnosticStatus, '~/status', STATUS_QOS)
         self._idle_period_ns = int(1e9 / idle_rate)
         self._last_publish_ns = 0
@@ -79,8 +81,11 @@ class SimControllerNode(Node):
 
     def _publish_pose(self):
         now = self.get_clock().now()
-        if not self.server.arm.moving() and now.nanoseconds - self._last_publish_ns < self._idle_period_ns:
-            return
+        if self.server.arm.moving() or now.nanoseconds - self._last_publish_ns >= self._idle_period_ns:
+            self._publish_now()
+
+    def _publish_now(self):
+        now = self.get_clock().now()
         self._last_publish_ns = now.nanoseconds
         self._pose_pub.publish(pose_stamped(self.server.arm.sensor_pose(), now.to_msg(), self.frame_id))
 

@@ -256,12 +256,13 @@ class SimController:
 
     def __init__(self, arm: KinematicArm, port: int = 5000, host: str = '127.0.0.1',
                  faults: Faults | None = None, info_text: str = 'ABB IRB 120 simulated controller, abb_rapid_bridge',
-                 seed: int = 0, poll_s: float = 0.1):
+                 seed: int = 0, poll_s: float = 0.1, on_motion_end=None):
         if host not in ('127.0.0.1', 'localhost'):
             raise ValueError(f'the simulated controller listens on loopback only (127.0.0.1), not {host!r}')
         self.arm = arm
         self.faults = faults or Faults()
         self.info_text = info_text
+        self._on_motion_end = on_motion_end  # called (server thread) when a move reaches its end
         self.stats = ServerStats()
         self._random = random.Random(seed)
         self._poll_s = poll_s
@@ -381,7 +382,7 @@ class SimController:
                 self._stop.wait(duration / 2.0)
                 self._drop_now(conn, finish_motion_s=duration / 2.0)
             self._stop.wait(duration)
-            self.arm.finish()
+            self._finish_motion()
         elif drop:
             self._drop_now(conn)
         if code == Command.INFO:
@@ -416,9 +417,15 @@ class SimController:
         self.stats.faults_injected += 1
         conn.shutdown(socket.SHUT_RDWR)
         conn.close()
-        self._stop.wait(finish_motion_s)
-        self.arm.finish()
+        if finish_motion_s > 0:
+            self._stop.wait(finish_motion_s)
+            self._finish_motion()
         raise _Dropped()
+
+    def _finish_motion(self) -> None:
+        self.arm.finish()
+        if self._on_motion_end is not None:
+            self._on_motion_end()
 
     def _reply(self, conn, code: Command, reply: bytes) -> None:
         if self.faults.reply_delay_s > 0:
