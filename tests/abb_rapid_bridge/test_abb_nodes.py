@@ -72,7 +72,7 @@ class Probe:
         self.node = ros.node('abb_probe')
         self.lock = threading.Lock()
         self.events, self.sim_poses, self.robot_poses, self.images, self.status = [], [], [], [], {}
-        self.markers = []
+        self.markers, self.status_history = [], []
         self.node.create_subscription(TapEvent, '/robot/tap_event', self._on(self.events), EVENT_QOS)
         self.node.create_subscription(PoseStamped, '/sim/sensor_pose', self._on(self.sim_poses), EVENT_QOS)
         self.node.create_subscription(PoseStamped, '/robot/pose', self._on(self.robot_poses), EVENT_QOS)
@@ -93,6 +93,7 @@ class Probe:
 
     def _on_status(self, msg):
         self.status = {kv.key: kv.value for kv in msg.values}
+        self.status_history.append(self.status)
 
     def send_tap(self, x=0.0, theta=0.0, depth=0.004, approach=0.001, wait=True):
         future = self.tap.send_goal_async(self.Tap.Goal(x=x, y=0.0, theta=theta, depth=depth,
@@ -151,6 +152,8 @@ def test_tap_end_to_end(graph, ros):
         during = [abs_mean(m.displacement) for t, m in probe.markers if at_depth_t <= t <= dwell_end_t]
     assert min(zs) == pytest.approx(0.010 - 0.004, abs=2e-5)  # pressed exactly 4 mm below the crest
     assert min(zs) >= 0.006 - 2e-5                             # and never deeper
+    # the status timer kept running while the tap held the connection (multi-threaded executor)
+    assert any(st.get('busy_with') == f'tap {result.tap_id}' for st in probe.status_history)
     ros.wait_for(lambda: probe.robot_poses, timeout=5)
     robot_pose = probe.robot_poses[-1][1]
     assert robot_pose.header.frame_id == 'work'
