@@ -207,6 +207,21 @@ def test_move_to_outside_workspace_is_refused_with_reason(graph, ros):
     ros.wait_for(lambda: abs(probe.last_sim_z() - 0.02) < 1e-6, timeout=5)
 
 
+def test_tap_cli(graph, tmp_path):
+    import subprocess
+    env = dict(os.environ, ROS_DOMAIN_ID=str(DOMAIN_ID))
+    cli = [str(executable('abb_rapid_bridge', 'tap'))]
+    done = subprocess.run(cli + ['--stimulus', '5', '--position-mm', '2', '--orientation-deg', '30'],
+                          env=env, capture_output=True, text=True, timeout=60)
+    assert done.returncode == 0, done.stdout + done.stderr
+    assert 'x=2.0 mm' in done.stdout and 'phase AT_DEPTH' in done.stdout and 'succeeded' in done.stdout
+    refused = subprocess.run(cli + ['--stimulus', '9', '--position-mm', '60'],  # x = 260 mm: outside
+                             env=env, capture_output=True, text=True, timeout=60)
+    assert refused.returncode == 1 and 'x = 260.0 mm is outside the workspace' in refused.stdout
+    bad = subprocess.run(cli + ['--stimulus', '10'], env=env, capture_output=True, text=True, timeout=60)
+    assert bad.returncode == 2 and '--stimulus must be 1..9' in bad.stderr
+
+
 def test_controller_restart_fails_taps_clearly_then_reconnects(graph, ros):
     probe = Probe(ros)
     graph.sim.stop()

@@ -83,3 +83,13 @@ def test_socket_errors_return_to_listening():
 
 def test_safe_default_speed_matches_the_sim():
     assert 'currentSpeed := [20, 30, 200, 15]' in SERVER  # v20, 30 deg/s
+
+
+@pytest.mark.parametrize('text', [SERVER, ZONES], ids=['server', 'zones'])
+def test_string_literals_fit_rapid_strings(text):
+    """RAPID strings (and TPWrite lines) hold at most 80 characters."""
+    for line in code_lines(text):
+        for literal in re.findall(r'"([^"]*)"', line):
+            assert len(literal) <= 80, literal
+        if 'TPWrite' in line:
+            assert sum(len(x) for x in re.findall(r'"([^"]*)"', line)) <= 64, line  # leaves room for numbers

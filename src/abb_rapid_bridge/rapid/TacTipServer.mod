@@ -98,7 +98,7 @@ MODULE TacTipServer
         %"TacTipDefineWorldZones"%;
     ERROR
         IF ERRNO = ERR_REFUNKPRC OR ERRNO = ERR_CALLPROC THEN
-            TPWrite "TacTipServer: no world zones (TacTipWorldZones.mod not loaded); software limits only";
+            TPWrite "TacTipServer: no world zones, software limits only";
             TRYNEXT;
         ENDIF
     ENDPROC
@@ -240,11 +240,26 @@ MODULE TacTipServer
         ENDIF
     ENDFUNC
 
+    FUNC num Axis(jointtarget j, num i)
+        TEST i
+        CASE 1:
+            RETURN j.robax.rax_1;
+        CASE 2:
+            RETURN j.robax.rax_2;
+        CASE 3:
+            RETURN j.robax.rax_3;
+        CASE 4:
+            RETURN j.robax.rax_4;
+        CASE 5:
+            RETURN j.robax.rax_5;
+        DEFAULT:
+            RETURN j.robax.rax_6;
+        ENDTEST
+    ENDFUNC
+
     FUNC bool JointsOk(jointtarget j)
-        VAR num a{6};
-        a := [j.robax.rax_1, j.robax.rax_2, j.robax.rax_3, j.robax.rax_4, j.robax.rax_5, j.robax.rax_6];
         FOR i FROM 1 TO 6 DO
-            IF a{i} < JOINT_MIN{i} OR a{i} > JOINT_MAX{i} THEN
+            IF Axis(j, i) < JOINT_MIN{i} OR Axis(j, i) > JOINT_MAX{i} THEN
                 refusal := "joint " + NumToStr(i, 0) + " out of range";
                 RETURN FALSE;
             ENDIF
