@@ -281,3 +281,39 @@ def test_limits_validation():
         Limits(box=(0, 1, 0, 1, 0, 1), max_tilt=0.1, yaw_min=1, yaw_max=-1, max_speed=1, max_angular_speed=1)
     with pytest.raises(LimitViolation, match='not unit length'):
         LIMITS.check_pose([0, 0, 0.02], [2, 0, 0, 0])
+
+
+@pytest.mark.parametrize('faults, expected', [
+    (Faults(nack_codes=parse_codes('2')), 'controller refused the move to tap travel pose'),
+    (Faults(garbage_codes=parse_codes('2')), 'garbage ack'),
+    (Faults(short_reply_codes=parse_codes('2')), 'connection closed after 1 of 2 bytes'),
+    (Faults(reply_delay_s=1.5), 'no complete reply within the timeout'),
+    (Faults(drop_on_command=10), 'connection lost during the move'),
+    (Faults(garbage_codes=parse_codes('9')), 'GET_POSE: garbage ack'),
+    (Faults(refuse_connections=100), 'connect failed'),
+], ids=['nack', 'garbage', 'short', 'delay', 'drop', 'garbage-pose', 'refused'])
+def test_every_fault_ends_in_a_clear_error_bounded_and_inside_the_limits(faults, expected):
+    import time
+    server = start_sim(faults)
+    try:
+        bridge = make_bridge(server, reply_timeout=0.5)
+        start = time.monotonic()
+        try:
+            bridge.connect()
+            outcome = bridge.tap(bc.TapGoal(0.02, 0.0, 0.2, 0.004, 0.001), FAST, lambda p, m: None,
+                                 threading.Event())
+            message = outcome.message
+            assert not outcome.success
+        except rc.RapidError:
+            message = bridge.last_error
+        assert expected in message
+        assert time.monotonic() - start < 8.0  # bounded by the timeouts
+        low, high = server.arm.visited_min, server.arm.visited_max
+        box = LIMITS.box
+        assert box[0] <= low[0] and high[0] <= box[1] and box[2] <= low[1] and high[1] <= box[3]
+        assert box[4] <= low[2] and high[2] <= box[5]
+        if not bridge.connected:
+            assert bridge.pose is None  # nothing moves until a reconnect has re-read the pose
+        bridge.close()
+    finally:
+        server.stop()
