@@ -95,6 +95,7 @@ class RobotBridge:
         self.info = ''
         self.last_error = ''
         self.connects = 0
+        self.connect_attempts = 0
         self.connection_losses = 0
         self.moves = 0
         self._backoff = reconnect_initial_s
@@ -137,6 +138,7 @@ class RobotBridge:
         """When disconnected and the backoff has passed, try once; True on success."""
         if self.connected or self._clock() < self._next_attempt:
             return False
+        self.connect_attempts += 1
         try:
             self.connect()
             return True

@@ -222,9 +222,12 @@ class BridgeNode(Node):
             if self._was_connected:
                 self.get_logger().warning(f'controller connection lost: {self.core.last_error}')
             self._was_connected = False
+            attempts = self.core.connect_attempts
             if self.core.maybe_reconnect():
                 self.get_logger().info(f'connected: {self.core.info}')
             else:
+                if self.core.connect_attempts > attempts and self.health.reject('connect_failed'):
+                    self.get_logger().warning(f'{self.core.last_error}; retrying with backoff')
                 return
         self._was_connected = True
         if self._busy_lock.locked():
