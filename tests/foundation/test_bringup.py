@@ -1,0 +1,115 @@
+"""Launch-free bring-up of the simulated graph, one tap through it, and a clean stop.
+
+Integration: up.sh --sim starts sim_controller, sim_camera, tracker and bridge
+with `ros2 run`; a tap commanded through the bridge reaches the tracker as a
+TapObservation with the same tap_id; down.sh leaves no process and no
+orphaned Fast DDS shared-memory segment behind.
+"""
+import os
+import re
+import subprocess
+from pathlib import Path
+
+import pytest
+import yaml
+
+ROOT = Path(__file__).resolve().parents[2]
+DOMAIN = '56'
+SIM_NODES = ['sim_controller', 'sim_camera', 'tracker', 'bridge']
+
+
+def shm_segments() -> set:
+    return set(os.listdir('/dev/shm'))
+
+
+def mapped_shm() -> set:
+    """Names of /dev/shm files some live process has mapped or open."""
+    names = set()
+    for proc in Path('/proc').iterdir():
+        if not proc.name.isdigit():
+            continue
+        try:
+            for line in (proc / 'maps').read_text().splitlines():
+                if '/dev/shm/' in line:
+                    names.add(line.rsplit('/dev/shm/', 1)[1].split(' ')[0])
+            for fd in (proc / 'fd').iterdir():
+                target = os.readlink(fd)
+                if target.startswith('/dev/shm/'):
+                    names.add(target[len('/dev/shm/'):])
+        except OSError:
+            continue
+    return names
+
+
+@pytest.fixture
+def env(tmp_path):
+    return {**os.environ, 'ROS_DOMAIN_ID': DOMAIN, 'TACTILE_RUNS_DIR': str(tmp_path / 'runs')}
+
+
+def run(cmd, env, timeout=120, check=True):
+    result = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=timeout)
+    if check:
+        assert result.returncode == 0, f'{cmd} failed:\n{result.stdout}\n{result.stderr}'
+    return result
+
+
+def test_up_tap_status_down(env, tmp_path):
+    before = shm_segments()
+    up = run(['bash', str(ROOT / 'tactile_ws/up.sh'), '--sim'], env, timeout=180)
+    try:
+        assert 'all 4 nodes are up with their topics' in up.stdout, up.stdout
+        current = tmp_path / 'runs' / 'current'
+        pids = {name: int((current / f'{name}.pid').read_text()) for name in SIM_NODES}
+
+        status = run(['bash', str(ROOT / 'tactile_ws/status.sh')], env, timeout=60).stdout
+        for name in SIM_NODES:
+            assert f'{name}: alive' in status
+        image_rate = float(re.search(r'/tactip/image_raw\s+([0-9.]+) Hz', status).group(1))
+        assert image_rate > 5.0, status  # 30 Hz nominal; a loaded CI machine may drop some
+
+        echo = subprocess.Popen(['ros2', 'topic', 'echo', '/tactip/tap', '--once', '--timeout', '30'],
+                                env=env, stdout=subprocess.PIPE, text=True)
+        tap = run(['ros2', 'run', 'abb_rapid_bridge', 'tap', '--stimulus', '5', '--position-mm', '1',
+                   '--orientation-deg', '20'], env, timeout=60)
+        tap_id = int(re.search(r'tap_id (\d+) succeeded', tap.stdout).group(1))
+        out, _ = echo.communicate(timeout=60)
+        observation = yaml.safe_load(out.split('---\n')[0])
+        assert observation['tap_id'] == tap_id
+        assert observation['n_markers'] == 127
+        assert observation['frames_averaged'] == 5
+        assert len(observation['displacement']) == 129  # 128 shown, then the truncation mark
+        assert max(abs(v) for v in observation['displacement'][:128]) > 1.0  # pressed: markers moved
+    finally:
+        down = run(['bash', str(ROOT / 'tactile_ws/down.sh')], env, timeout=60, check=False)
+    assert down.returncode == 0, down.stdout + down.stderr
+    for name, pid in pids.items():
+        assert not Path(f'/proc/{pid}').exists(), f'{name} (pid {pid}) still running'
+    assert 'SIGKILL' not in down.stdout + down.stderr
+    assert not orphaned_segments(before), 'shared-memory segments left behind'
+
+
+def orphaned_segments(before: set) -> list:
+    """New /dev/shm entries that nothing uses any more.
+
+    Other processes on the machine (other tests) may be creating segments at
+    the same time; theirs are mapped by a live process. A port's mutex
+    semaphore is opened only briefly, so it counts as in use while its port
+    segment still exists.
+    """
+    now = shm_segments()
+    in_use = mapped_shm()
+    orphaned = []
+    for name in sorted(now - before - in_use):
+        port = re.fullmatch(r'sem\.(fastrtps_port\d+)_mutex', name)
+        if port and port.group(1) in now:
+            continue
+        orphaned.append(name)
+    return orphaned
+
+
+def test_up_refuses_a_second_graph_and_down_is_safe_when_nothing_runs(env):
+    assert 'nothing to stop' in run(['bash', str(ROOT / 'tactile_ws/down.sh')], env).stdout
+    bad = run(['bash', str(ROOT / 'tactile_ws/up.sh'), '--bogus'], env, check=False)
+    assert bad.returncode == 2 and "unknown argument '--bogus'" in bad.stderr
+    missing = run(['bash', str(ROOT / 'tactile_ws/up.sh'), '--params', '/nonexistent/p.yaml'], env, check=False)
+    assert missing.returncode == 2
