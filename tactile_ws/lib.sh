@@ -4,7 +4,7 @@ RUNS_DIR="${TACTILE_RUNS_DIR:-$TACTILE_ROOT/runs}"
 CURRENT_RUN="$RUNS_DIR/current"
 GRAPH_CONF="$TACTILE_ROOT/tactile_ws/graph.conf"
 
-# Print "name mode package executable wait_topics" for each registered node.
+# Print "name mode package executable wait_topics params" for each registered node.
 graph_nodes() {
   grep -v '^\s*#' "$GRAPH_CONF" | grep -v '^\s*$'
 }

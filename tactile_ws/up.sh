@@ -47,14 +47,17 @@ echo "up.sh: mode $MODE, parameters $PARAMS, run directory $RUN"
 set -m
 started_names=()
 wait_topics=()
-while read -r name mode package executable topics; do
+while read -r name mode package executable topics node_params; do
   [ "$mode" = both ] || [ "$mode" = "$MODE" ] || continue
   if ! prefix="$(python3 -c "from ament_index_python.packages import get_package_prefix as p; print(p('$package'))" 2>/dev/null)" \
       || [ ! -x "$prefix/lib/$package/$executable" ]; then
     echo "  $name: SKIPPED ($package $executable is not built in this workspace)"
     continue
   fi
-  ros2 run "$package" "$executable" --ros-args -r "__node:=$name" --params-file "$PARAMS" \
+  param_args=()
+  [ "$node_params" = - ] || param_args+=(--params-file "$TACTILE_ROOT/tactile_ws/params/$node_params")
+  param_args+=(--params-file "$PARAMS")
+  ros2 run "$package" "$executable" --ros-args -r "__node:=$name" "${param_args[@]}" \
     >"$RUN/$name.log" 2>&1 </dev/null &
   echo $! >"$RUN/$name.pid"
   echo "  $name: started ($package $executable, pid $!, log $RUN/$name.log)"

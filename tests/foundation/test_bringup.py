@@ -79,6 +79,8 @@ def test_up_tap_status_down(env, tmp_path):
         assert observation['frames_averaged'] == 5
         assert len(observation['displacement']) == 129  # 128 shown, then the truncation mark
         assert max(abs(v) for v in observation['displacement'][:128]) > 1.0  # pressed: markers moved
+        pose = observation['sensor_pose']['position']  # the bridge's pose at depth: 1 mm across, 4 mm deep
+        assert abs(pose['x'] - 0.001) < 1e-4 and abs(pose['y']) < 1e-4 and abs(pose['z'] - 0.006) < 1e-4
     finally:
         down = run(['bash', str(ROOT / 'tactile_ws/down.sh')], env, timeout=60, check=False)
     assert down.returncode == 0, down.stdout + down.stderr

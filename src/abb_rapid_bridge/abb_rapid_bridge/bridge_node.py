@@ -13,15 +13,13 @@ their own groups of a MultiThreadedExecutor, so a tap never stalls them.
 from __future__ import annotations
 
 import math
-import sys
 import threading
 
-import rclpy
 from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.executors import MultiThreadedExecutor
 from rclpy.node import Node
 from tactile_msgs.action import Tap
 from tactile_msgs.msg import TapEvent
@@ -29,7 +27,7 @@ from tactile_msgs.srv import MoveTo
 
 from tactile_common import topics
 from tactile_common.health import HealthCounters
-from tactile_common.node_support import declare, status_message
+from tactile_common.node_support import declare, spin_node, status_message
 from tactile_common.qos import EVENT_QOS, STATUS_QOS
 
 from . import bridge_core as bc
@@ -162,6 +160,8 @@ class BridgeNode(Node):
         watcher.start()
 
         def on_phase(phase, message):
+            # The pose first: the tracker labels the tap's observation with the latest /robot/pose.
+            self._publish_current_pose()
             self._publish_event(tap_id, phase, message)
             goal_handle.publish_feedback(Tap.Feedback(phase=phase))
 
@@ -255,26 +255,8 @@ class BridgeNode(Node):
 
 
 def main(args=None) -> int:
-    """Like tactile_common.node_support.spin_node, but on a MultiThreadedExecutor."""
-    rclpy.init(args=args)
-    node = None
-    executor = MultiThreadedExecutor(num_threads=4)
-    try:
-        try:
-            node = BridgeNode()
-        except ValueError as error:
-            print(f'error: {error}', file=sys.stderr, flush=True)
-            return 2
-        executor.add_node(node)
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        executor.shutdown()
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    # Multi-threaded: the tap action blocks on motions while pose, reconnect and status timers run.
+    return spin_node(BridgeNode, args, executor_factory=lambda: MultiThreadedExecutor(num_threads=4))
 
 
 if __name__ == '__main__':

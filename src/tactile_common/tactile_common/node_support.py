@@ -6,14 +6,17 @@ import sys
 import rclpy
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import ParameterDescriptor
-from rclpy.executors import ExternalShutdownException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 
 LEVELS = {'ok': DiagnosticStatus.OK, 'warn': DiagnosticStatus.WARN,
           'error': DiagnosticStatus.ERROR, 'stale': DiagnosticStatus.STALE}
 
 
-def spin_node(node_factory, args=None) -> int:
+def spin_node(node_factory, args=None, executor_factory=None) -> int:
     """Run one node until Ctrl-C or SIGTERM, then tear down cleanly.
+
+    ``executor_factory`` makes the executor (default: rclpy's single-threaded
+    one), for nodes whose callbacks must run in parallel.
 
     Clean teardown matters: a process killed without it leaks Fast DDS
     shared-memory segments in /dev/shm. A node whose parameters are invalid
@@ -22,13 +25,15 @@ def spin_node(node_factory, args=None) -> int:
     """
     rclpy.init(args=args)
     node = None
+    executor = executor_factory() if executor_factory else SingleThreadedExecutor()
     try:
         try:
             node = node_factory()
         except ValueError as error:
             print(f'error: {error}', file=sys.stderr, flush=True)
             return 2
-        rclpy.spin(node)
+        executor.add_node(node)
+        executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except Exception:
@@ -37,6 +42,7 @@ def spin_node(node_factory, args=None) -> int:
         if rclpy.ok():
             raise
     finally:
+        executor.shutdown()
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
