@@ -106,3 +106,19 @@ def test_a_single_reference_frame_fixes_the_reference_at_once(lattice):
     result = tracker.update(lattice)
     assert result.state == 'tracking' and tracker.reference_ready
     np.testing.assert_allclose(result.displacement, 0.0)
+
+
+@pytest.mark.parametrize('shape,amplitude,width', [('dome', 0.8, 50.0), ('dome', 1.0, 50.0), ('ring', 0.8, 30.0)])
+def test_a_press_beyond_the_gate_in_one_frame_never_swaps_identities(lattice, shape, amplitude, width):
+    """Markers move up to a full spacing in one frame (the gate is half a spacing): the later
+    passes follow the press from its edge inwards and the consistency check refuses the
+    neighbour-stealing matches that plain gated assignment makes here."""
+    tracker = tracker_with_reference(lattice)
+    offset = lattice - lattice[0]
+    distance = np.hypot(*offset.T)
+    centre = 0.0 if shape == 'dome' else 40.0
+    push = amplitude * tracker.spacing * np.exp(-(distance - centre) ** 2 / (2 * width ** 2))
+    pressed = lattice + push[:, None] * offset / np.maximum(distance, 1.0)[:, None]
+    result = tracker.update(pressed)
+    assert result.n_tracked == 127
+    np.testing.assert_allclose(result.positions, pressed)

@@ -9,12 +9,21 @@ must not touch anything then). From then on every frame is matched one-to-one:
 - Prediction: a tracked marker is expected where it was last seen; a lost one
   where its reference neighbours' mean displacement puts it, so a marker that
   disappears during a press is re-acquired where the press moved it.
+- Further passes (up to 3): markers still unmatched are offered the unused
+  detections, predicted from the displacement their neighbours were just
+  matched with, so a press that moves markers further than the gate within one
+  frame is followed from its edge inwards.
 - Assignment: minimum-total-distance one-to-one matching
   (``scipy.optimize.linear_sum_assignment``) between predictions and
   detections, gated by ``max_jump`` (a fraction of the reference marker
   spacing): a pair farther apart is never matched, so a marker can be lost but
   never stolen by a far detection. Among gated matchings the one with the most
   pairs wins, then the smallest total distance.
+- Consistency: a tracked marker whose pass-1 motion differs from its
+  neighbours' median motion by more than ``CONSISTENCY`` spacings is unmatched
+  before the later passes: the skin moves smoothly, and a pin matched to its
+  neighbour's detection moves about a spacing unlike its neighbours. Lost for a
+  frame beats swapped.
 - Unmatched markers keep their last position and are flagged untracked.
 
 Displacement = position - reference, flattened x0, y0, x1, y1, ... in pixels.
@@ -29,6 +38,10 @@ from scipy.spatial import cKDTree
 from scipy.spatial.distance import cdist
 
 from .ordering import canonical_order, nearest_neighbour_distances
+
+#: A tracked marker whose frame-to-frame motion differs from its neighbours' median motion by
+#: more than this many marker spacings is unmatched as a likely swap.
+CONSISTENCY = 0.35
 
 #: Cost of a gated-out pair; large enough that any extra valid pair outweighs all distances.
 _FORBIDDEN = 1e9
@@ -119,19 +132,80 @@ class MarkerTracker:
         _, neighbours = cKDTree(reference).query(reference, k=k)
         self._neighbours = neighbours[:, 1:]
 
-    def _predict(self) -> np.ndarray:
+    def _neighbour_prediction(self, positions: np.ndarray, known: np.ndarray, which: np.ndarray):
+        """Predicted positions of markers ``which`` from the mean displacement of their ``known``
+        reference neighbours: (indices that have such neighbours, their predicted positions)."""
+        displacement = positions - self.reference
+        nb = self._neighbours[which]
+        weight = known[nb].astype(np.float64)
+        total = weight.sum(axis=1)
+        has = total > 0
+        mean = (displacement[nb] * weight[..., None]).sum(axis=1)[has] / total[has, None]
+        return which[has], self.reference[which[has]] + mean
+
+    def _match(self, detections: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Gated one-to-one matching of markers to detections, in passes.
+
+        Pass 1 predicts tracked markers at their last position and lost ones from
+        their neighbours' last displacement, then drops inconsistent moves
+        (``_consistent``). Later passes (up to 3) offer the still unmatched
+        markers the unused detections, predicted from the displacement their
+        neighbours were just matched with, so a press that moves markers further
+        than the gate in one frame is followed from its edge inwards.
+        """
         predicted = self.positions.copy()
-        lost = ~self.tracked
-        if lost.any() and self.tracked.any():
-            displacement = self.positions - self.reference
-            nb = self._neighbours[lost]
-            weight = self.tracked[nb].astype(np.float64)
-            total = weight.sum(axis=1)
-            has = total > 0
-            mean = (displacement[nb] * weight[..., None]).sum(axis=1) / np.maximum(total, 1)[:, None]
-            lost_idx = np.flatnonzero(lost)[has]
-            predicted[lost_idx] = self.reference[lost_idx] + mean[has]
-        return predicted
+        lost = np.flatnonzero(~self.tracked)
+        if len(lost) and self.tracked.any():
+            idx, guess = self._neighbour_prediction(self.positions, self.tracked, lost)
+            predicted[idx] = guess
+        rows, cols = self._consistent(*assign(predicted, detections, self.gate), detections)
+        matched = np.zeros(self.n_markers, bool)
+        matched[rows] = True
+        current = self.positions.copy()
+        current[rows] = detections[cols]
+        used = np.zeros(len(detections), bool)
+        used[cols] = True
+        for _ in range(3):
+            missing = np.flatnonzero(~matched)
+            if not len(missing) or used.all():
+                break
+            idx, guess = self._neighbour_prediction(current, matched, missing)
+            free = np.flatnonzero(~used)
+            r, c = assign(guess, detections[free], self.gate)
+            if not len(r):
+                break
+            markers, found = idx[r], free[c]
+            matched[markers], used[found] = True, True
+            current[markers] = detections[found]
+            rows, cols = np.concatenate([rows, markers]), np.concatenate([cols, found])
+        return rows, cols
+
+    def _consistent(self, rows: np.ndarray, cols: np.ndarray, detections: np.ndarray):
+        """Drop pass-1 matches of tracked markers that moved unlike their neighbours.
+
+        The skin moves smoothly: neighbouring pins move nearly alike within a
+        frame. A marker matched to a neighbour's detection moves about a pin
+        spacing unlike its neighbours; such a match is undone (the later passes
+        may re-match the marker from its neighbours' displacement) rather than
+        risking a swapped identity. Only markers tracked in the previous frame
+        are judged: their motion is comparable with their neighbours'.
+        """
+        judged = self.tracked[rows]
+        if judged.sum() < 2:
+            return rows, cols
+        motion = np.full((self.n_markers, 2), np.nan)
+        motion[rows[judged]] = detections[cols[judged]] - self.positions[rows[judged]]
+        mine = motion[rows[judged]]
+        around = motion[self._neighbours[rows[judged]]]        # (m, k, 2), NaN = not a judged neighbour
+        count = (~np.isnan(around[..., 0])).sum(axis=1)
+        ordered = np.sort(around, axis=1)                      # NaN sorts last
+        low = np.maximum((count - 1) // 2, 0)[:, None, None]
+        high = np.maximum(count // 2, 0)[:, None, None]
+        median = 0.5 * (np.take_along_axis(ordered, low, 1) + np.take_along_axis(ordered, high, 1))[:, 0]
+        deviation = np.hypot(*(mine - median).T)
+        keep = np.ones(len(rows), bool)
+        keep[np.flatnonzero(judged)] = (count == 0) | (deviation <= CONSISTENCY * self.spacing)
+        return rows[keep], cols[keep]
 
     def update(self, detections: np.ndarray) -> TrackResult:
         """Match one frame's detections ((M, 2) px) and return the markers' state."""
@@ -144,7 +218,7 @@ class MarkerTracker:
                                            f'{self.n_markers} markers')
             self._start_reference(detections)
             return self._result(len(detections))
-        rows, cols = assign(self._predict(), detections, self.gate)
+        rows, cols = self._match(detections)
         self.tracked = np.zeros(self.n_markers, bool)
         self.tracked[rows] = True
         self.positions[rows] = detections[cols]
