@@ -91,7 +91,7 @@ class Harness:
 
 
 def test_frames_and_a_tap_event_give_one_averaged_observation(ros):
-    h = Harness(ros)
+    h = Harness(ros, tap_window_s=0.0)  # frames here come as fast as the test loop, not at 30 Hz
     h.build_reference()
     pose = h.PoseStamped(header=h._header())
     pose.pose.position.x, pose.pose.position.z, pose.pose.orientation.w = 0.05, 0.011, 1.0

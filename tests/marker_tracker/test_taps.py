@@ -62,6 +62,16 @@ def test_a_late_frame_after_the_deadline_reports_timeout_not_an_average():
     assert isinstance(outcome, TapFailure) and outcome.reason == 'timeout'
 
 
+def test_frames_past_the_dwell_window_end_the_tap_without_an_average():
+    taps = TapAggregator(n_frames=5, timeout_s=10.0, window_s=0.25)
+    taps.on_event(8, AT_DEPTH, stamp=100.0, now=0.0)
+    for k in range(3):  # 30 fps: three frames inside the dwell
+        assert taps.on_frame(frame(1), TRACKED, stamp=100.0 + 0.033 * (k + 1), now=0.1) is None
+    outcome = taps.on_frame(frame(1), TRACKED, stamp=100.3, now=0.2)  # the robot is retracting
+    assert isinstance(outcome, TapFailure) and outcome.reason == 'window' and outcome.frames_collected == 3
+    assert taps.pending_tap is None
+
+
 @pytest.mark.parametrize('phase', [DONE, FAILED])
 def test_tap_ending_early_reports_and_clears(phase):
     taps = TapAggregator(n_frames=5, timeout_s=1.0)
@@ -85,7 +95,7 @@ def test_cancel():
     assert taps.cancel().tap_id == 5
 
 
-@pytest.mark.parametrize('kwargs', [dict(n_frames=0), dict(timeout_s=0.0)])
+@pytest.mark.parametrize('kwargs', [dict(n_frames=0), dict(timeout_s=0.0), dict(window_s=-1.0)])
 def test_invalid_settings(kwargs):
     with pytest.raises(ValueError):
         TapAggregator(**kwargs)

@@ -3,12 +3,15 @@
 The paper's protocol: when the robot reports AT_DEPTH for a tap, the next
 ``n_frames`` frames (5) are averaged into one 2n-vector. Frames captured before
 the AT_DEPTH stamp (still in flight when the event arrived) do not count, nor do
-frames where fewer than ``min_tracked`` markers were matched. If the frames do
-not arrive within ``timeout_s`` of the event, or the tap ends (DONE, FAILED, or a
-new AT_DEPTH) first, nothing is emitted and the failure is reported instead:
-a short average is never passed off as a full one.
+frames where fewer than ``min_tracked`` markers were matched. The robot dwells at
+depth for a while and then retracts without an event in between, so frames
+captured more than ``window_s`` after the AT_DEPTH stamp (the dwell; 0 = no
+limit) end the tap too. If the frames do not arrive within ``timeout_s`` of the
+event, or the tap ends (DONE, FAILED, a new AT_DEPTH, a frame past the window)
+first, nothing is emitted and the failure is reported instead: a short average,
+or one that includes the retract, is never passed off as a full one.
 
-Times are plain float seconds (the node passes ROS times); ROS-free.
+Stamps (capture times) and ``now`` (a monotonic clock) are float seconds; ROS-free.
 """
 from __future__ import annotations
 
@@ -36,7 +39,7 @@ class TapFailure:
     """A tap that produced no observation, and why."""
 
     tap_id: int
-    reason: str   # 'timeout', 'ended' or 'superseded'
+    reason: str   # 'timeout', 'ended', 'superseded' or 'window'
     frames_collected: int
     message: str
 
@@ -44,13 +47,17 @@ class TapFailure:
 class TapAggregator:
     """Collects the frames after AT_DEPTH; at most one tap pending at a time."""
 
-    def __init__(self, n_frames: int = 5, timeout_s: float = 2.0, min_tracked: int = 1):
+    def __init__(self, n_frames: int = 5, timeout_s: float = 2.0, min_tracked: int = 1,
+                 window_s: float = 0.0):
         if n_frames < 1:
             raise ValueError(f'tap n_frames must be >= 1, got {n_frames}')
         if timeout_s <= 0:
             raise ValueError(f'tap timeout_s must be > 0, got {timeout_s}')
+        if window_s < 0:
+            raise ValueError(f'tap window_s must be >= 0 (0 = no limit), got {window_s}')
         self.n_frames = n_frames
         self.timeout_s = timeout_s
+        self.window_s = window_s
         self.min_tracked = min_tracked
         self._pending = None
 
@@ -82,6 +89,9 @@ class TapAggregator:
             return None
         if now > pending['deadline']:
             return self.check_timeout(now)
+        if self.window_s and stamp > pending['stamp'] + self.window_s:
+            return self._fail('window', f'tap {pending["tap_id"]}: only {pending["frames"]} of {self.n_frames} '
+                                        f'frames captured within {self.window_s:g} s of AT_DEPTH')
         if stamp < pending['stamp'] or int(np.sum(tracked)) < self.min_tracked:
             return None
         displacement = np.asarray(displacement, dtype=np.float64)

@@ -47,7 +47,7 @@ _DETECTOR_DOC = {
     'invert': 'true for dark markers on a bright background',
 }
 _TRACKER_PARAMS = ('n_markers', 'reference_frames', 'max_jump', 'start_angle_deg')
-_TAP_PARAMS = ('tap_frames', 'tap_timeout_s', 'min_tracked_fraction')
+_TAP_PARAMS = ('tap_frames', 'tap_timeout_s', 'tap_window_s', 'min_tracked_fraction')
 
 
 def _float32_array(values: np.ndarray) -> array.array:
@@ -57,8 +57,8 @@ def _float32_array(values: np.ndarray) -> array.array:
     return out
 
 
-def _stamp_ns(stamp) -> int:
-    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+def _stamp_s(stamp) -> float:
+    return int(stamp.sec) + int(stamp.nanosec) * 1e-9
 
 
 class TrackerNode(Node):
@@ -83,6 +83,10 @@ class TrackerNode(Node):
             'tap_timeout_s': declare(self, 'tap_timeout_s', 2.0,
                                      'seconds after AT_DEPTH within which tap_frames must arrive; '
                                      'else no observation and a timeout is reported'),
+            'tap_window_s': declare(self, 'tap_window_s', 0.25,
+                                    'only frames captured within this many seconds after the AT_DEPTH stamp '
+                                    'count (the robot\'s dwell at depth; 0 = no limit); keep it <= the '
+                                    'bridge\'s dwell'),
             'min_tracked_fraction': declare(self, 'min_tracked_fraction', 0.8,
                                             'frames with fewer tracked markers than this fraction are '
                                             'not averaged into taps'),
@@ -159,7 +163,8 @@ class TrackerNode(Node):
         tracker = MarkerTracker(values['n_markers'], values['reference_frames'], values['max_jump'],
                                 values['start_angle_deg'])
         taps = TapAggregator(values['tap_frames'], values['tap_timeout_s'],
-                             min_tracked=int(np.ceil(values['min_tracked_fraction'] * values['n_markers'])))
+                             min_tracked=int(np.ceil(values['min_tracked_fraction'] * values['n_markers'])),
+                             window_s=values['tap_window_s'])
         return MarkerDetector(config), tracker, taps
 
     def _on_set_parameters(self, params) -> SetParametersResult:
@@ -232,7 +237,7 @@ class TrackerNode(Node):
                             displacement=_float32_array(result.displacement),
                             tracked=result.tracked.tolist())
         self._pub_frame.publish(frame)
-        stamp = _stamp_ns(msg.header.stamp) or self.get_clock().now().nanoseconds
+        stamp = _stamp_s(msg.header.stamp) or self.get_clock().now().nanoseconds * 1e-9
         outcome = self._taps.on_frame(result.displacement, result.tracked, stamp, time.monotonic())
         if isinstance(outcome, TapFailure):
             self._report_failure(outcome)
@@ -264,7 +269,7 @@ class TrackerNode(Node):
             self.get_logger().warning(f'tap {msg.tap_id} at depth but the reference is not fixed yet: '
                                       'no observation')
             return
-        stamp = _stamp_ns(msg.header.stamp) or self.get_clock().now().nanoseconds
+        stamp = _stamp_s(msg.header.stamp) or self.get_clock().now().nanoseconds * 1e-9
         self._report_failure(self._taps.on_event(msg.tap_id, msg.phase, stamp, time.monotonic()))
 
     def _on_pose(self, msg: PoseStamped) -> None:
