@@ -15,8 +15,9 @@ Figures:
   others, hidden markers falsely reported as tracked, re-acquisition on the
   first frame back;
 - speed on one core (this process pinned to one CPU, OpenCV single-threaded):
-  detection + tracking frames/s, and the same for cv2.SimpleBlobDetector +
-  the same tracker on the same frames, as a ratio;
+  detection + tracking frames/s (default detector, and at full resolution),
+  and the same for cv2.SimpleBlobDetector + the same tracker on the same
+  frames, as a ratio;
 - node: tracker_node as its own process, frames published at 30 Hz, median
   frame-stamp-to-MarkerFrame-received latency (needs the built workspace; the
   probe runs under tactile_ws/env.sh in a child process, ROS_DOMAIN_ID 29).
@@ -42,7 +43,7 @@ import numpy as np  # noqa: E402
 from scipy.optimize import linear_sum_assignment  # noqa: E402
 from tqdm import tqdm  # noqa: E402
 
-from marker_tracker.detection import MarkerDetector  # noqa: E402
+from marker_tracker.detection import DetectorConfig, MarkerDetector  # noqa: E402
 from marker_tracker.synthetic import dome_positions, render  # noqa: E402
 from marker_tracker.tracking import MarkerTracker  # noqa: E402
 
@@ -357,6 +358,12 @@ def main(argv=None):
     timed = run['images'][:nb]
     ours['fps'] = throughput(timed, detector.detect, n)
     baseline['fps'] = throughput(timed, blob_detect, n)
+    full_detector = MarkerDetector(DetectorConfig(downscale=1))
+    replay = zip(run['images'][:nb], run['truths'][:nb], run['visible'][:nb])
+    full_run = run_tracker(replay, nb, full_detector.detect, n, 'full resolution')
+    full = score(full_run['positions'], full_run['tracked'], full_run['truths'], full_run['visible'],
+                 identity_map(full_run['reference'], source.reference), start=5)
+    full['fps'] = throughput(timed, full_detector.detect, n)
 
     occ = run_tracker(frames(source, args.occlusion_frames, args.seed + 1, occlusion=True), args.occlusion_frames,
                       detector.detect, n, 'occlusion')
@@ -379,7 +386,9 @@ def main(argv=None):
     print(f'speed, one core, detection + tracking, 640x480:')
     print(f'  (throughput: the first {nb} frames in a tight loop, best of 3; per-frame median within the '
           f'{args.frames}-frame run: {ours["ms_median"]:.2f} ms)')
-    print(f'  ours {ours["fps"]:.0f} frames/s (goal >= 300)')
+    print(f'  ours {ours["fps"]:.0f} frames/s (goal >= 300; default downscale {detector.config.downscale})')
+    print(f'  ours at full resolution (downscale 1): {full["fps"]:.0f} frames/s, mean error '
+          f'{full["mean_error_px"]:.3f} px, swaps {full["identity_swaps"]}')
     print(f'  SimpleBlobDetector + same tracker: {baseline["fps"]:.0f} frames/s '
           f'({baseline["ms_median"]:.2f} ms median), mean error {baseline["mean_error_px"]:.3f} px, '
           f'swaps {baseline["identity_swaps"]}')
@@ -392,7 +401,7 @@ def main(argv=None):
               f'({latency["frames_received"]}/{latency["frames_sent"]} frames; goal < 5 ms median); '
               f'of which conversion + detection + tracking in the node: {latency["node_detect_track_ms_median"]:.2f} ms')
     summary = {'renderer': source.name, 'frames': args.frames, 'accuracy': ours, 'occlusion': occlusion,
-               'baseline_simple_blob': baseline, 'speed_ratio': ours['fps'] / baseline['fps'],
+               'full_resolution': full, 'baseline_simple_blob': baseline, 'speed_ratio': ours['fps'] / baseline['fps'],
                'node_latency': latency}
     print(json.dumps(summary))
     return 0

@@ -17,28 +17,32 @@ def match_errors(found, truth):
     return errors, len(found) - ok.sum()
 
 
-def test_sub_pixel_centres_on_a_noisy_blurred_frame(lattice, draw):
+@pytest.mark.parametrize('downscale', [1, 2])
+def test_sub_pixel_centres_on_a_noisy_blurred_frame(lattice, draw, downscale):
     rng = np.random.default_rng(3)
     truth = lattice + rng.uniform(-0.5, 0.5, lattice.shape)  # arbitrary sub-pixel phases
-    found = MarkerDetector().detect(draw(truth, blur_sigma=1.0, noise_sigma=3.0))
+    found = MarkerDetector(DetectorConfig(downscale=downscale)).detect(draw(truth, blur_sigma=1.0, noise_sigma=3.0))
     errors, spurious = match_errors(found, truth)
     assert np.isfinite(errors).all() and spurious == 0
     assert errors.mean() < 0.15
     assert errors.max() < 0.5
 
 
+@pytest.mark.parametrize('downscale', [1, 2])
 @pytest.mark.parametrize('n_markers', [37, 331])
-def test_detects_any_marker_count(n_markers, draw):
+def test_detects_any_marker_count(n_markers, draw, downscale):
     spacing = 30.0 if n_markers < 100 else 19.0
     truth = dome_positions(n_markers, (320.0, 240.0), spacing=spacing, dome_radius=260.0)
-    found = MarkerDetector().detect(draw(truth, radius=3.0 if n_markers > 100 else 4.0))
+    found = MarkerDetector(DetectorConfig(downscale=downscale)).detect(
+        draw(truth, radius=3.0 if n_markers > 100 else 4.0))
     errors, spurious = match_errors(found, truth)
     assert len(found) == n_markers and spurious == 0 and np.isfinite(errors).all()
 
 
-def test_realistic_frame_lighting_glare_and_dim_rim_markers():
+@pytest.mark.parametrize('downscale', [1, 2])
+def test_realistic_frame_lighting_glare_and_dim_rim_markers(downscale):
     image, truth = realistic_frame(rng=np.random.default_rng(7))
-    found = MarkerDetector().detect(image)
+    found = MarkerDetector(DetectorConfig(downscale=downscale)).detect(image)
     errors, spurious = match_errors(found, truth)
     assert np.isfinite(errors).all(), f'missed {np.isinf(errors).sum()} markers'
     assert spurious == 0
@@ -58,14 +62,15 @@ def test_dark_frame_gives_no_detections():
     assert MarkerDetector().detect(np.full((480, 640), 200, np.uint8)).shape == (0, 2)
 
 
-def test_crop_and_mask_offsets_and_exclusion(lattice, draw):
+@pytest.mark.parametrize('downscale', [1, 2])
+def test_crop_and_mask_offsets_and_exclusion(lattice, draw, downscale):
     image = draw(lattice)
     crop = (160, 80, 320, 320)
-    cropped = MarkerDetector(DetectorConfig(crop=crop)).detect(image)
+    cropped = MarkerDetector(DetectorConfig(crop=crop, downscale=downscale)).detect(image)
     inside = ((lattice[:, 0] > 165) & (lattice[:, 0] < 475) & (lattice[:, 1] > 85) & (lattice[:, 1] < 395))
     errors, _ = match_errors(cropped, lattice[inside])
     assert np.isfinite(errors).all() and errors.mean() < 0.15  # frame coordinates, not ROI ones
-    masked = MarkerDetector(DetectorConfig(mask_radius=0.5)).detect(image)  # radius 120 px around the centre
+    masked = MarkerDetector(DetectorConfig(mask_radius=0.5, downscale=downscale)).detect(image)  # radius 120 px
     radius = np.hypot(*(masked - (319.5, 239.5)).T)
     assert len(masked) > 20 and radius.max() < 120
     assert len(masked) < len(lattice)
@@ -91,7 +96,7 @@ def test_crop_outside_frame_is_a_detection_error():
 
 @pytest.mark.parametrize('change', [dict(block_size=30), dict(threshold=0), dict(min_area=10, max_area=5),
                                     dict(min_fill=1.5), dict(max_aspect=0.5), dict(crop=(0, 0, 0, 10)),
-                                    dict(mask_radius=-1), dict(nonsense=1)])
+                                    dict(mask_radius=-1), dict(downscale=3), dict(nonsense=1)])
 def test_invalid_config_is_refused(change):
     with pytest.raises(ValueError):
         DetectorConfig().updated(**change)

@@ -1,7 +1,7 @@
 """Marker detection in one TacTip frame: bright blobs on dark gel, sub-pixel centres.
 
 Pipeline (all OpenCV, one pass over the image):
-gray -> optional crop -> Gaussian pre-blur -> subtract the local mean (box filter,
+gray -> optional crop -> optional 2x2 averaging (``downscale``) -> Gaussian pre-blur -> subtract the local mean (box filter,
 which flattens uneven LED lighting) -> threshold at ``threshold`` gray levels above
 it -> optional circular mask -> connected components -> shape filter (area,
 compactness, elongation: rejects rim glare arcs and noise specks) ->
@@ -48,6 +48,11 @@ class DetectorConfig:
     mask_center: tuple[float, float] | None = None
     #: True for dark markers on a bright background.
     invert: bool = False
+    #: 2 = detect on 2x2-averaged pixels (about 3x faster than 1 = full resolution; the
+    #: intensity-weighted centroid survives the averaging: 0.05 px instead of 0.035 px on the
+    #: realistic frame). Use 1 for markers under ~5 px across. Sizes above (blur, block,
+    #: areas, crop, mask) are always in full-resolution px.
+    downscale: int = 2
 
     def validated(self) -> 'DetectorConfig':
         """Return self, or raise ValueError saying which parameter is invalid and why."""
@@ -70,6 +75,8 @@ class DetectorConfig:
             raise ValueError(f'mask_radius must be in [0, 2] (fraction of half the ROI), got {self.mask_radius}')
         if self.mask_center is not None and len(self.mask_center) != 2:
             raise ValueError(f'mask_center must be (x, y), got {self.mask_center}')
+        if self.downscale not in (1, 2):
+            raise ValueError(f'downscale must be 1 or 2, got {self.downscale}')
         return self
 
     def updated(self, **changes) -> 'DetectorConfig':
@@ -103,15 +110,18 @@ class MarkerDetector:
                 f'crop {crop} does not fit in a {gray.shape[1]}x{gray.shape[0]} frame')
         return gray[y:y + h, x:x + w], x, y
 
-    def _circular_mask(self, shape) -> np.ndarray | None:
+    def _circular_mask(self, shape, roi_shape) -> np.ndarray | None:
+        """The mask for the (possibly downscaled) working image ``shape`` of an ROI ``roi_shape``."""
         cfg = self.config
         if cfg.mask_radius <= 0.0:
             return None
-        key = (shape, cfg.mask_radius, cfg.mask_center)
+        key = (shape, roi_shape, cfg.mask_radius, cfg.mask_center)
         if key != self._mask_key:
-            h, w = shape
+            h, w = roi_shape
             cx, cy = cfg.mask_center if cfg.mask_center is not None else ((w - 1) / 2.0, (h - 1) / 2.0)
-            radius = cfg.mask_radius * min(w, h) / 2.0
+            scale = cfg.downscale
+            cx, cy = (cx + 0.5) / scale - 0.5, (cy + 0.5) / scale - 0.5
+            radius = cfg.mask_radius * min(w, h) / 2.0 / scale
             mask = np.zeros(shape, np.uint8)
             cv2.circle(mask, (int(round(cx * 16)), int(round(cy * 16))), int(round(radius * 16)), 255, -1,
                        lineType=cv2.LINE_8, shift=4)
@@ -132,17 +142,23 @@ class MarkerDetector:
             raise DetectionError(f'image too small: {gray.shape[1]}x{gray.shape[0]}')
         cfg = self.config
         roi, x0, y0 = self._roi(gray)
+        roi_shape = roi.shape
+        scale = cfg.downscale
+        if scale > 1:
+            roi = cv2.resize(roi, (roi.shape[1] // scale, roi.shape[0] // scale), interpolation=cv2.INTER_AREA)
         if cfg.invert:
             roi = cv2.bitwise_not(roi)
-        if cfg.blur_sigma > 0:
-            ksize = 2 * int(np.ceil(2.0 * cfg.blur_sigma)) + 1  # +-2 sigma is plenty for 8-bit data
-            smooth = cv2.GaussianBlur(roi, (ksize, ksize), cfg.blur_sigma)
+        sigma = cfg.blur_sigma / scale
+        if sigma > 0:
+            ksize = 2 * int(np.ceil(2.0 * sigma)) + 1  # +-2 sigma is plenty for 8-bit data
+            smooth = cv2.GaussianBlur(roi, (ksize, ksize), sigma)
         else:
             smooth = roi
-        background = cv2.blur(smooth, (cfg.block_size, cfg.block_size), borderType=cv2.BORDER_REPLICATE)
+        block = max(3, (cfg.block_size // scale) | 1)
+        background = cv2.blur(smooth, (block, block), borderType=cv2.BORDER_REPLICATE)
         height = cv2.subtract(smooth, background)  # saturates at 0: only bright-above-background remains
         _, binary = cv2.threshold(height, cfg.threshold, 255, cv2.THRESH_BINARY)
-        mask = self._circular_mask(roi.shape)
+        mask = self._circular_mask(roi.shape, roi_shape)
         if mask is not None:
             binary = cv2.bitwise_and(binary, mask)
         # connectedComponentsWithStats is several times slower than labelling alone here;
@@ -160,7 +176,7 @@ class MarkerDetector:
         def per_blob(values=None):
             return np.bincount(label, values, minlength=count)[1:]
 
-        area = per_blob()
+        area = per_blob() * scale * scale
         total = np.maximum(per_blob(weight), 1e-12)
         wx, wy = weight * xs, weight * ys
         cx, cy = per_blob(wx) / total, per_blob(wy) / total
@@ -179,5 +195,6 @@ class MarkerDetector:
                 & (elongation <= cfg.max_aspect))
         if not keep.any():
             return np.empty((0, 2)), np.empty(0)
-        cx, cy = cx[keep], cy[keep]
+        # A working pixel i covers full-resolution pixels scale*i ... scale*i + scale - 1.
+        cx, cy = (cx[keep] + 0.5) * scale - 0.5, (cy[keep] + 0.5) * scale - 0.5
         return np.column_stack([cx + x0, cy + y0]), area[keep].astype(np.float64)

@@ -45,6 +45,8 @@ _DETECTOR_DOC = {
     'max_aspect': 'maximum blob elongation (long/short axis)',
     'mask_radius': 'circular mask radius as a fraction of half the shorter ROI side (0 = no mask)',
     'invert': 'true for dark markers on a bright background',
+    'downscale': 'detect on 2x2-averaged pixels (2, ~3x faster) or at full resolution (1, for markers '
+                 'under ~5 px across)',
 }
 _TRACKER_PARAMS = ('n_markers', 'reference_frames', 'max_jump', 'start_angle_deg')
 _TAP_PARAMS = ('tap_frames', 'tap_timeout_s', 'tap_window_s', 'min_tracked_fraction')
