@@ -11,9 +11,9 @@ bridge:
     motion_timeout_margin: 1.5
     reconnect_backoff: [0.5, 5.0] # first and longest delay between reconnect attempts
     # Allowed TCP box in the work frame [xmin, xmax, ymin, ymax, zmin, zmax]:
-    # the nine stimuli (x = -0.2 .. 0.2) +/- 50 mm, ridge length +/- 100 mm,
+    # the nine stimuli (x = -0.28 .. 0.28) +/- 50 mm, ridge length +/- 100 mm,
     # from 5 mm above the plate (5 mm below the crest) to 100 mm.
-    workspace: [-0.25, 0.25, -0.10, 0.10, 0.005, 0.10]
+    workspace: [-0.33, 0.33, -0.10, 0.10, 0.005, 0.10]
     max_tilt: 0.0349              # 2 deg from vertical
     yaw_limits: [-1.75, 1.75]     # about +/-100 deg (taps use +/-90)
     max_speed: 0.050              # m/s, any move
@@ -37,7 +37,7 @@ sim_controller:
   ros__parameters:
     port: 5000                    # always on 127.0.0.1
     initial_pose: [0.0, 0.0, 0.030, 0.0]   # x, y, z, theta: 20 mm above stimulus 5 (as sim_camera)
-    workspace: [-0.30, 0.30, -0.20, 0.20, 0.003, 0.30]
+    workspace: [-0.38, 0.38, -0.20, 0.20, 0.003, 0.30]
     sensor_tool: [0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0]
     linear_speed: 0.020
     angular_speed: 0.5236         # 30 deg/s, as the RAPID module's default v20

@@ -5,8 +5,8 @@
 scene:
   plate_top_z: 0.0            # plate top surface
   surface_z: 0.010            # crest height of every stimulus (bridge parameter surface_z)
-  stimulus_spacing: 0.050     # stimulus k crest at x = (k - 5) * spacing
-  stimulus_half_width: 0.025  # each stimulus block spans crest_x +/- this in x
+  stimulus_spacing: 0.070     # stimulus k crest at x = (k - 5) * spacing
+  stimulus_half_width: 0.030  # each stimulus block spans crest_x +/- this in x (10 mm gaps)
   ridge_length: 0.200         # along y, centred on y = 0: the tip never reaches the ends
   flank_angle: 1.0472         # flank slope (60 deg) where a ridge's arc meets straight sides
   # Radius of curvature of stimuli 1..9 (m). 1 is a sharp edge (0.05 mm print

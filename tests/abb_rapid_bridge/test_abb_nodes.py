@@ -215,9 +215,9 @@ def test_tap_cli(graph, tmp_path):
                           env=env, capture_output=True, text=True, timeout=60)
     assert done.returncode == 0, done.stdout + done.stderr
     assert 'x=2.0 mm' in done.stdout and 'phase AT_DEPTH' in done.stdout and 'succeeded' in done.stdout
-    refused = subprocess.run(cli + ['--stimulus', '9', '--position-mm', '60'],  # x = 260 mm: outside
+    refused = subprocess.run(cli + ['--stimulus', '9', '--position-mm', '60'],  # x = 340 mm: outside
                              env=env, capture_output=True, text=True, timeout=60)
-    assert refused.returncode == 1 and 'x = 260.0 mm is outside the workspace' in refused.stdout
+    assert refused.returncode == 1 and 'x = 340.0 mm is outside the workspace' in refused.stdout
     bad = subprocess.run(cli + ['--stimulus', '10'], env=env, capture_output=True, text=True, timeout=60)
     assert bad.returncode == 2 and '--stimulus must be 1..9' in bad.stderr
 

@@ -18,7 +18,7 @@ def test_shared_scene_file_matches_the_contract():
     config = SceneConfig.load()
     assert config.surface_z == pytest.approx(0.010)
     assert [config.crest_x(k) for k in range(1, 10)] == pytest.approx(
-        [(k - 5) * 0.050 for k in range(1, 10)])
+        [(k - 5) * 0.070 for k in range(1, 10)])
     assert config.initial_pose['z'] == pytest.approx(config.surface_z + 0.020)
 
 

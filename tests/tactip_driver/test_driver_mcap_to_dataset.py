@@ -9,7 +9,7 @@ from rclpy.serialization import serialize_message
 from tactile_common.dataset import load_dataset
 from tactile_msgs.msg import TapObservation
 from tactip_driver.mcap_io import McapRecorder
-from tactip_driver.mcap_to_dataset import ConversionError, convert, fold_orientation_deg, main
+from tactip_driver.mcap_to_dataset import ConversionError, convert, fold_tap_labels, main
 
 N_MARKERS = 127
 
@@ -67,14 +67,14 @@ def test_labels_from_the_sensor_pose_and_the_scene_plate(tmp_path):
     # Tap 1 carries its pose; tap 2 has none and takes the last /robot/pose before it; tap 3 has no pose at all.
     write_recording(run, [(1, pose(0.0035, 0.01, 0.006, math.radians(30)), 2.0),
                           (2, None, 0.2), (3, None, 2.0)],
-                    robot_poses=[(1500, pose(0.05 - 0.006, -0.02, 0.006, math.radians(120)))])
+                    robot_poses=[(1500, pose(scene.crest_x(6) - 0.006, -0.02, 0.006, math.radians(120)))])
     out = tmp_path / 'run.h5'
     report = convert(str(run), str(out), progress=False)
     assert report.written == 3
     data = load_dataset(str(out))
     assert data.stimulus.tolist() == [5, 6, 6]
-    np.testing.assert_allclose(data.position_mm, [3.5, -6.0, -6.0], atol=1e-4)
-    # 120 deg folds to -60: a ridge turned by 180 deg looks the same.
+    # 120 deg folds to -60 with the position negated: a half turn sees the same ridge from the other side.
+    np.testing.assert_allclose(data.position_mm, [3.5, 6.0, 6.0], atol=1e-4)
     np.testing.assert_allclose(data.orientation_deg, [30.0, -60.0, -60.0], atol=1e-4)
     np.testing.assert_allclose(data.lroc, [scene.lroc(5), scene.lroc(6), scene.lroc(6)], rtol=1e-6)
     assert data.contact.tolist() == [True, False, True]
@@ -112,12 +112,16 @@ def test_errors_are_clear_and_exit_with_2(tmp_path, capsys):
 
 def test_cli_writes_and_reports(tmp_path, capsys):
     run = tmp_path / 'run.mcap'
-    write_recording(run, [(4, pose(-0.05, 0.0, 0.006, 0.0), 2.0)])
+    write_recording(run, [(4, pose(-0.070, 0.0, 0.006, 0.0), 2.0)])
     assert main([str(run), '--out', str(tmp_path / 'out.h5')]) == 0
     assert '1 taps of 1 written' in capsys.readouterr().out
     assert load_dataset(str(tmp_path / 'out.h5')).stimulus.tolist() == [4]
 
 
-@pytest.mark.parametrize('yaw_deg,folded', [(0, 0), (90, -90), (-90, -90), (135, -45), (-135, 45), (179, -1)])
-def test_orientation_folds_into_plus_minus_90(yaw_deg, folded):
-    assert fold_orientation_deg(math.radians(yaw_deg)) == pytest.approx(folded)
+@pytest.mark.parametrize('yaw_deg,position,folded', [(0, 2, 0), (90, 2, -90), (-90, 2, -90), (135, 2, -45),
+                                                     (-135, -2, 45), (179, 2, -1), (360, 2, 0), (-270, 2, 90 - 180)])
+def test_orientation_folds_into_plus_minus_90_negating_position_per_half_turn(yaw_deg, position, folded):
+    """Each half turn folded away negates the position: (p, theta) = (-p, theta +/- 180 deg)."""
+    half_turns = round((yaw_deg - folded) / 180)
+    expected_position = -position if half_turns % 2 else position
+    assert fold_tap_labels(position, math.radians(yaw_deg)) == pytest.approx((expected_position, folded))

@@ -47,7 +47,7 @@ class BridgeNode(Node):
         margin = declare(self, 'motion_timeout_margin', 1.5, 'factor on the expected duration of a move (>= 1)')
         backoff = declare(self, 'reconnect_backoff', [0.5, 5.0],
                           'reconnect delay [first, longest] (s), doubling after each failed attempt')
-        box = declare(self, 'workspace', [-0.25, 0.25, -0.10, 0.10, 0.005, 0.10],
+        box = declare(self, 'workspace', [-0.33, 0.33, -0.10, 0.10, 0.005, 0.10],
                       'allowed TCP box in the work frame [xmin, xmax, ymin, ymax, zmin, zmax] (m)')
         max_tilt = declare(self, 'max_tilt', math.radians(2.0), 'largest tool tilt from vertical (rad)')
         yaw_limits = declare(self, 'yaw_limits', [-1.75, 1.75], 'allowed tool yaw [min, max] (rad)')

@@ -29,7 +29,7 @@ class SimControllerNode(Node):
         initial = declare(self, 'initial_pose', [0.0, 0.0, 0.030, 0.0],
                           'initial sensor pose [x, y, z (m), theta (rad)] in the work frame '
                           '(default 20 mm above stimulus 5, as sim_camera)')
-        workspace = declare(self, 'workspace', [-0.30, 0.30, -0.20, 0.20, 0.003, 0.30],
+        workspace = declare(self, 'workspace', [-0.38, 0.38, -0.20, 0.20, 0.003, 0.30],
                             'controller-side limits for the sensor [xmin, xmax, ymin, ymax, zmin, zmax] (m): '
                             'moves leaving it are NACKed, as the RAPID module does')
         sensor_tool = declare(self, 'sensor_tool', [0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0],

@@ -38,7 +38,8 @@ def main(argv=None) -> int:
     parser.add_argument('--y-mm', type=float, default=0.0, help='position along the ridge (mm)')
     parser.add_argument('--depth-mm', type=float, default=4.0, help='indentation below the crest (mm, paper: 4)')
     parser.add_argument('--approach-mm', type=float, default=1.0, help='start height above the crest (mm, paper: 1)')
-    parser.add_argument('--spacing-mm', type=float, default=50.0, help='stimulus spacing on the plate (mm)')
+    parser.add_argument('--spacing-mm', type=float, default=70.0,
+                        help='stimulus spacing on the plate (mm; tactile_ws/params/sim_scene.yaml)')
     parser.add_argument('--action', default=topics.ROBOT_TAP_ACTION, help='Tap action name')
     parser.add_argument('--timeout', type=float, default=60.0, help='seconds to wait for server and result')
     args, ros_args = parser.parse_known_args(argv)

@@ -46,8 +46,8 @@ class SceneConfig:
 
     plate_top_z: float = 0.0
     surface_z: float = 0.010
-    stimulus_spacing: float = 0.050
-    stimulus_half_width: float = 0.025
+    stimulus_spacing: float = 0.070
+    stimulus_half_width: float = 0.030
     ridge_length: float = 0.200
     flank_angle: float = math.radians(60.0)
     radii: tuple = (0.00005, 0.00125, 0.0025, 0.005, 0.010, 0.020, 0.040, 0.080, 0.0)

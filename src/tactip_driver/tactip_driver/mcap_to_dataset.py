@@ -145,9 +145,16 @@ def read_labels(path: str) -> dict[int, dict]:
     return labels
 
 
-def fold_orientation_deg(yaw_rad: float) -> float:
-    """Yaw as a ridge orientation in [-90, 90) deg."""
-    return (math.degrees(yaw_rad) + 90.0) % 180.0 - 90.0
+def fold_tap_labels(position_mm: float, yaw_rad: float) -> tuple[float, float]:
+    """(position mm, orientation deg in [-90, 90)) naming the same tap as (position, yaw).
+
+    A half turn of the sensor shows it the same ridge from the other side, so
+    (p, theta) and (-p, theta +/- 180 deg) are the same observation
+    (docs/sim_tactip.md): each half turn folded away negates the position.
+    """
+    degrees = math.degrees(yaw_rad)
+    half_turns = math.floor((degrees + 90.0) / 180.0)
+    return (-position_mm if half_turns % 2 else position_mm), degrees - 180.0 * half_turns
 
 
 def label_row(observation: Observation, given: dict, scene, contact_threshold_px: float) -> dict | None:
@@ -166,8 +173,9 @@ def label_row(observation: Observation, given: dict, scene, contact_threshold_px
         nearest = round(x / scene.stimulus_spacing) + 5
         row['stimulus'] = int(min(9, max(1, nearest)))
     stimulus = scene.check_stimulus(row['stimulus'])
-    row.setdefault('position_mm', (x - scene.crest_x(stimulus)) * 1e3)
-    row.setdefault('orientation_deg', fold_orientation_deg(yaw))
+    position_mm, orientation_deg = fold_tap_labels((x - scene.crest_x(stimulus)) * 1e3, yaw)
+    row.setdefault('position_mm', position_mm)
+    row.setdefault('orientation_deg', orientation_deg)
     row.setdefault('lroc', scene.lroc(stimulus))
     return row
 
