@@ -112,6 +112,21 @@ def test_frames_and_a_tap_event_give_one_averaged_observation(ros):
     assert tap.sensor_pose.position.x == pytest.approx(0.05) and tap.sensor_pose.position.z == pytest.approx(0.011)
 
 
+def test_debug_image_is_published_while_someone_listens(ros):
+    from sensor_msgs.msg import Image
+    from tactile_common.qos import SENSOR_QOS
+    h = Harness(ros, debug_every_n=1)
+    images = []
+    h.peer.create_subscription(Image, '/tactip/debug_image', images.append, SENSOR_QOS)
+    h.build_reference()
+
+    def got_one():
+        h.image_pub.publish(image_msg(REFERENCE + PRESS, h.now()))
+        return images
+    ros.wait_for(got_one, timeout=10.0, period=0.05)
+    assert images[0].encoding == 'bgr8' and (images[0].width, images[0].height) == (640, 480)
+
+
 def test_tap_timeout_emits_nothing_and_is_reported(ros):
     h = Harness(ros, tap_timeout_s=0.3)
     h.build_reference()
