@@ -379,7 +379,7 @@ def main(argv=None):
     print(f'\naccuracy over {args.frames} frames of random taps (noise, blur, +-20 % brightness drift):')
     print(f'  mean centroid error {ours["mean_error_px"]:.3f} px (p99 {ours["p99_error_px"]:.3f} px; goal < 0.3)')
     print(f'  identity swaps {ours["identity_swaps"]} (goal 0); markers tracked {100 * ours["tracked_fraction"]:.2f} %')
-    print(f'  canonical order equals sim_tactip\'s marker order: {ours["order_matches_sim"]}')
+    print(f'  canonical order equals the marker order of {source.name}: {ours["order_matches_sim"]}')
     print(f'occlusion ({args.occlusion_frames} frames, up to {occlusion["max_hidden_at_once"]} markers hidden 2-5 frames):')
     print(f'  swaps among the others {occlusion["identity_swaps"]}, hidden markers reported tracked '
           f'{occlusion["false_tracks"]}, re-acquired on the first frame back {first}/{back}')
