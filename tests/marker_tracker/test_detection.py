@@ -4,7 +4,7 @@ import pytest
 from scipy.optimize import linear_sum_assignment
 
 from marker_tracker.detection import DetectionError, DetectorConfig, MarkerDetector
-from marker_tracker.synthetic import dome_positions, realistic_frame, render
+from marker_tracker.synthetic import dome_positions, realistic_frame
 
 
 def match_errors(found, truth):

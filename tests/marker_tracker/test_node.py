@@ -1,5 +1,4 @@
 """tracker_node in a private rclpy context: frames + a tap event in, TapObservation out."""
-import os
 
 import numpy as np
 import pytest

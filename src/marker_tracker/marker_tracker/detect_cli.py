@@ -15,7 +15,6 @@ import sys
 from dataclasses import fields
 
 import cv2
-import numpy as np
 
 from .annotate import annotate
 from .detection import DetectorConfig, DetectionError, MarkerDetector
