@@ -9,10 +9,6 @@ must not touch anything then). From then on every frame is matched one-to-one:
 - Prediction: a tracked marker is expected where it was last seen; a lost one
   where its reference neighbours' mean displacement puts it, so a marker that
   disappears during a press is re-acquired where the press moved it.
-- Further passes (up to 3): markers still unmatched are offered the unused
-  detections, predicted from the displacement their neighbours were just
-  matched with, so a press that moves markers further than the gate within one
-  frame is followed from its edge inwards.
 - Assignment: minimum-total-distance one-to-one matching
   (``scipy.optimize.linear_sum_assignment``) between predictions and
   detections, gated by ``max_jump`` (a fraction of the reference marker
@@ -24,6 +20,10 @@ must not touch anything then). From then on every frame is matched one-to-one:
   before the later passes: the skin moves smoothly, and a pin matched to its
   neighbour's detection moves about a spacing unlike its neighbours. Lost for a
   frame beats swapped.
+- Further passes (up to 3): markers still unmatched are offered the unused
+  detections, predicted from the displacement their neighbours were just
+  matched with, so a press that moves markers further than the gate within one
+  frame is followed from its edge inwards.
 - Unmatched markers keep their last position and are flagged untracked.
 
 Displacement = position - reference, flattened x0, y0, x1, y1, ... in pixels.
