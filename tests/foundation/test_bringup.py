@@ -8,6 +8,7 @@ orphaned Fast DDS shared-memory segment behind.
 import os
 import re
 import subprocess
+import time
 from pathlib import Path
 
 import pytest
@@ -87,7 +88,17 @@ def test_up_tap_status_down(env, tmp_path):
     for name, pid in pids.items():
         assert not Path(f'/proc/{pid}').exists(), f'{name} (pid {pid}) still running'
     assert 'SIGKILL' not in down.stdout + down.stderr
-    assert not orphaned_segments(before), 'shared-memory segments left behind'
+    assert not lasting_orphans(before), 'shared-memory segments left behind'
+
+
+def lasting_orphans(before: set, settle_s: float = 3.0) -> list:
+    """Orphaned segments that stay orphaned for ``settle_s`` (a process still exiting elsewhere is not a leak)."""
+    deadline = time.monotonic() + settle_s
+    orphaned = orphaned_segments(before)
+    while orphaned and time.monotonic() < deadline:
+        time.sleep(0.2)
+        orphaned = [name for name in orphaned_segments(before) if name in orphaned]
+    return orphaned
 
 
 def orphaned_segments(before: set) -> list:
