@@ -4,20 +4,24 @@
 # runs/<time>/ (runs/current points at the latest). Waits until each node and
 # its topics exist, then reports.
 #
-# usage: tactile_ws/up.sh [--sim|--real] [--params FILE] [--timeout SECONDS]
+# usage: tactile_ws/up.sh [--sim|--real] [--params FILE] [--record] [--timeout SECONDS]
+#   --record  also record the graph's main topics to runs/<time>/graph.mcap
+#             (tactip_driver record; down.sh closes the file cleanly)
 set -euo pipefail
 source "$(dirname "${BASH_SOURCE[0]}")/lib.sh"
 
 MODE=sim
 PARAMS="$TACTILE_ROOT/tactile_ws/params/graph.yaml"
 TIMEOUT=60
+RECORD=0
 while [ $# -gt 0 ]; do
   case "$1" in
     --sim) MODE=sim ;;
     --real) MODE=real ;;
     --params) PARAMS="$(cd "$(dirname "$2")" && pwd)/$(basename "$2")"; shift ;;
     --timeout) TIMEOUT="$2"; shift ;;
-    -h|--help) sed -n '2,8p' "$0"; exit 0 ;;
+    --record) RECORD=1 ;;
+    -h|--help) sed -n '2,10p' "$0"; exit 0 ;;
     *) echo "up.sh: unknown argument '$1' (see --help)" >&2; exit 2 ;;
   esac
   shift
@@ -64,6 +68,12 @@ while read -r name mode package executable topics node_params; do
   started_names+=("$name")
   wait_topics+=("$topics")
 done < <(graph_nodes)
+if [ $RECORD -eq 1 ]; then
+  ros2 run tactip_driver record -o "$RUN/graph.mcap" >"$RUN/recorder.log" 2>&1 </dev/null &
+  echo $! >"$RUN/recorder.pid"
+  echo "  recorder: started (tactip_driver record -o $RUN/graph.mcap, pid $!)"
+  started_names+=(recorder)
+fi
 set +m
 
 if [ ${#started_names[@]} -eq 0 ]; then

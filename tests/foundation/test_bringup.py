@@ -56,11 +56,11 @@ def run(cmd, env, timeout=120, check=True):
 
 def test_up_tap_status_down(env, tmp_path):
     before = shm_segments()
-    up = run(['bash', str(ROOT / 'tactile_ws/up.sh'), '--sim'], env, timeout=180)
+    up = run(['bash', str(ROOT / 'tactile_ws/up.sh'), '--sim', '--record'], env, timeout=180)
     try:
-        assert 'all 4 nodes are up with their topics' in up.stdout, up.stdout
+        assert 'all 5 nodes are up with their topics' in up.stdout, up.stdout
         current = tmp_path / 'runs' / 'current'
-        pids = {name: int((current / f'{name}.pid').read_text()) for name in SIM_NODES}
+        pids = {name: int((current / f'{name}.pid').read_text()) for name in SIM_NODES + ['recorder']}
 
         status = run(['bash', str(ROOT / 'tactile_ws/status.sh')], env, timeout=60).stdout
         for name in SIM_NODES:
@@ -87,6 +87,7 @@ def test_up_tap_status_down(env, tmp_path):
     assert down.returncode == 0, down.stdout + down.stderr
     for name, pid in pids.items():
         assert not Path(f'/proc/{pid}').exists(), f'{name} (pid {pid}) still running'
+    assert_recorded(current / 'graph.mcap', tap_id)
     assert 'SIGKILL' not in down.stdout + down.stderr
     assert not lasting_orphans(before), 'shared-memory segments left behind'
 
@@ -118,6 +119,21 @@ def orphaned_segments(before: set) -> list:
             continue
         orphaned.append(name)
     return orphaned
+
+
+def assert_recorded(path: Path, tap_id: int):
+    """up.sh --record wrote a complete MCAP holding the graph's images, tap events and the observation."""
+    from rclpy.serialization import deserialize_message
+    from tactile_msgs.msg import TapObservation
+    from tactip_driver.mcap_io import McapRecording
+
+    recording = McapRecording(str(path))
+    assert recording.complete
+    messages = list(recording.messages())
+    topics = {m.topic for m in messages}
+    assert {'/tactip/image_raw', '/robot/tap_event', '/tactip/tap', '/robot/pose'} <= topics, topics
+    taps = [deserialize_message(m.data, TapObservation) for m in messages if m.topic == '/tactip/tap']
+    assert [tap.tap_id for tap in taps] == [tap_id]
 
 
 def test_up_refuses_a_second_graph_and_down_is_safe_when_nothing_runs(env):

@@ -7,4 +7,4 @@ uint16 n_markers              # markers in the reference set (127 -> 254 displac
 uint16 n_tracked              # markers tracked in every averaged frame
 uint16 frames_averaged        # frames that went into the average
 float32[] displacement        # x0,y0,x1,y1,... mean displacement in pixels, length 2*n_markers
-geometry_msgs/Pose sensor_pose  # sensor pose in the work frame at the tap (metres, quaternion); zero if unknown
+geometry_msgs/Pose sensor_pose  # sensor pose in the work frame at the tap (metres, quaternion); all-zero position and identity orientation when unknown
