@@ -2,11 +2,14 @@
 
 Integration: up.sh --sim starts sim_controller, sim_camera, tracker and bridge
 with `ros2 run`; a tap commanded through the bridge reaches the tracker as a
-TapObservation with the same tap_id; down.sh leaves no process and no
-orphaned Fast DDS shared-memory segment behind.
+TapObservation with the same tap_id; --record writes the session to MCAP,
+and replaying it through camera_node into a fresh tracker gives the same
+observation; down.sh leaves no process and no orphaned Fast DDS
+shared-memory segment behind.
 """
 import os
 import re
+import signal
 import subprocess
 import time
 from pathlib import Path
@@ -75,6 +78,7 @@ def test_up_tap_status_down(env, tmp_path):
         tap_id = int(re.search(r'tap_id (\d+) succeeded', tap.stdout).group(1))
         out, _ = echo.communicate(timeout=60)
         observation = yaml.safe_load(out.split('---\n')[0])
+        live_displacement = full_tap_displacement(current / 'graph.mcap.partial', tap_id)
         assert observation['tap_id'] == tap_id
         assert observation['n_markers'] == 127
         assert observation['frames_averaged'] == 5
@@ -88,6 +92,7 @@ def test_up_tap_status_down(env, tmp_path):
     for name, pid in pids.items():
         assert not Path(f'/proc/{pid}').exists(), f'{name} (pid {pid}) still running'
     assert_recorded(current / 'graph.mcap', tap_id)
+    assert_replay_reproduces_the_tap(current / 'graph.mcap', tap_id, live_displacement, env)
     assert 'SIGKILL' not in down.stdout + down.stderr
     assert not lasting_orphans(before), 'shared-memory segments left behind'
 
@@ -134,6 +139,58 @@ def assert_recorded(path: Path, tap_id: int):
     assert {'/tactip/image_raw', '/robot/tap_event', '/tactip/tap', '/robot/pose'} <= topics, topics
     taps = [deserialize_message(m.data, TapObservation) for m in messages if m.topic == '/tactip/tap']
     assert [tap.tap_id for tap in taps] == [tap_id]
+
+
+def full_tap_displacement(path: Path, tap_id: int):
+    """The whole 254-vector of a tap, read from the recording (echo truncates it)."""
+    import numpy as np
+    from rclpy.serialization import deserialize_message
+    from tactile_msgs.msg import TapObservation
+    from tactip_driver.mcap_io import McapRecording
+
+    def read():
+        for message in McapRecording(str(path)).messages(['/tactip/tap']):
+            tap = deserialize_message(message.data, TapObservation)
+            if tap.tap_id == tap_id:
+                return np.array(tap.displacement)
+        return None
+    deadline = time.monotonic() + 10  # the recorder flushes once a second
+    while (displacement := read()) is None and time.monotonic() < deadline:
+        time.sleep(0.5)
+    assert displacement is not None, f'tap {tap_id} not in the recording'
+    return displacement
+
+
+def assert_replay_reproduces_the_tap(path: Path, tap_id: int, live, env):
+    """Record -> replay: camera_node replays the recording into a fresh tracker; the same tap comes out."""
+    import numpy as np
+
+    replay_env = {**env, 'ROS_DOMAIN_ID': str(int(DOMAIN) + 1)}
+    echo = subprocess.Popen(['ros2', 'topic', 'echo', '/tactip/tap', '--once', '--full-length', '--timeout', '60'],
+                            env=replay_env, stdout=subprocess.PIPE, text=True)
+    nodes = [subprocess.Popen(['ros2', 'run', 'marker_tracker', 'tracker_node'], env=replay_env,
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)]
+    time.sleep(2.0)  # the tracker subscribes before the first replayed frame, so it sees the no-contact start
+    nodes.append(subprocess.Popen(['ros2', 'run', 'tactip_driver', 'camera_node', '--ros-args',
+                                   '-p', f'source:={path}', '-p', 'replay_rate:=2.0',
+                                   '-p', "replay_topics:=['/robot/tap_event', '/robot/pose']"],
+                                  env=replay_env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+    try:
+        out, _ = echo.communicate(timeout=120)
+    finally:
+        for node in nodes:
+            node.send_signal(signal.SIGINT)
+        for node in nodes:
+            assert node.wait(timeout=20) == 0
+    replayed = yaml.safe_load(out.split('---\n')[0])
+    assert replayed['tap_id'] == tap_id and replayed['frames_averaged'] == 5
+    difference = np.array(replayed['displacement']) - live
+    # The same five frames go into both averages, so their noise cancels. The
+    # no-contact references differ: the live tracker fixed its own from frames
+    # before the recording began, each the mean of 5 noisy frames (0.8 px per
+    # frame), so the two differ by about 0.8 / sqrt(5) * sqrt(2) = 0.5 px RMS.
+    assert np.sqrt(np.mean(difference ** 2)) < 0.8, difference
+    assert np.corrcoef(replayed['displacement'], live)[0, 1] > 0.99
 
 
 def test_up_refuses_a_second_graph_and_down_is_safe_when_nothing_runs(env):
