@@ -108,7 +108,7 @@ class Capture:
         self.last_error = ''
         self.counts = {'frames': 0, 'dropped': 0, 'discarded_at_start': 0, 'bad_frames': 0,
                        'read_failures': 0, 'reconnects': 0, 'loops': 0, 'passthrough': 0, 'late': 0,
-                       'publish_errors': 0}
+                       'publish_errors': 0, 'source_errors': 0}
 
     def start(self) -> None:
         self._thread = threading.Thread(target=self._run, name='tactip-capture', daemon=True)
@@ -165,6 +165,11 @@ class Capture:
             except (ReadError, cv2.error, OSError) as error:
                 self._recover(str(error))
                 continue
+            except Exception as error:  # the rest of the source cannot be read (e.g. a corrupt recording)
+                self._count('source_errors')
+                self._set(state='error', last_error=f'{self.source.description}: cannot read on: {error!r}')
+                self._on_event('error', self.last_error)
+                return
             if item is None:
                 if not self._end_of_file():
                     return

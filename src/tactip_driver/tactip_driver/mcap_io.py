@@ -238,7 +238,8 @@ class McapRecording:
         if self.complete:
             handle = open(self.path, 'rb')
             try:
-                source = SeekingReader(handle).iter_messages(topics=topics, log_time_order=True)
+                source = SeekingReader(handle, validate_crcs=True).iter_messages(topics=topics,
+                                                                          log_time_order=True)
                 for schema, channel, message in source:
                     yield self._record(schema, channel, message)
             finally:
