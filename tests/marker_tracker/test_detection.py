@@ -57,6 +57,17 @@ def test_glare_arc_is_rejected_by_shape(lattice, draw):
     assert len(found) == len(lattice)
 
 
+@pytest.mark.parametrize('downscale', [1, 2])
+def test_compactness_alone_rejects_a_thick_glare_arc_at_any_downscale(lattice, draw, downscale):
+    """With the elongation test switched off, min_fill must still reject a glare arc, whatever the downscale."""
+    import cv2
+    image = draw(lattice)
+    cv2.ellipse(image, (320, 240), (60, 60), 0, 0, 120, 255, 9)  # a thick 120 deg arc, not very elongated
+    found = MarkerDetector(DetectorConfig(downscale=downscale, max_aspect=100.0, max_area=100_000)).detect(image)
+    _, spurious = match_errors(found, lattice)
+    assert spurious == 0
+
+
 def test_dark_frame_gives_no_detections():
     assert MarkerDetector().detect(np.zeros((480, 640), np.uint8)).shape == (0, 2)
     assert MarkerDetector().detect(np.full((480, 640), 200, np.uint8)).shape == (0, 2)

@@ -176,7 +176,8 @@ class MarkerDetector:
         def per_blob(values=None):
             return np.bincount(label, values, minlength=count)[1:]
 
-        area = per_blob() * scale * scale
+        working_area = per_blob()
+        area = working_area * scale * scale  # in full-resolution pixels, as min_area/max_area are
         total = np.maximum(per_blob(weight), 1e-12)
         wx, wy = weight * xs, weight * ys
         cx, cy = per_blob(wx) / total, per_blob(wy) / total
@@ -190,7 +191,8 @@ class MarkerDetector:
         elongation = np.sqrt(major / minor)
         # A uniformly filled ellipse has area = 4 pi sqrt(det); a marker, brighter at its centre,
         # scores above 1, while arcs and ragged glare have far less area than their spread.
-        compactness = area / (4.0 * np.pi * np.sqrt(det))
+        # Area and moments both in working pixels, so the ratio does not depend on downscale.
+        compactness = working_area / (4.0 * np.pi * np.sqrt(det))
         keep = ((area >= cfg.min_area) & (area <= cfg.max_area) & (compactness >= cfg.min_fill)
                 & (elongation <= cfg.max_aspect))
         if not keep.any():
