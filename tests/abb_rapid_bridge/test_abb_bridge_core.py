@@ -223,6 +223,22 @@ def test_drop_mid_tap_fails_without_replay_then_reconnects():
         server.stop()
 
 
+def test_a_connect_that_failed_after_set_speed_sends_the_speed_again():
+    # commands: 1 info, 2 zone, 3 speed, 4 get pose -> dropped: the connect fails after the speed went out
+    server = start_sim(Faults(drop_on_command=4))
+    try:
+        bridge = make_bridge(server)
+        with pytest.raises(rc.RapidError):
+            bridge.connect()
+        received = server.stats.bytes_received
+        bridge.connect()  # the controller may have restarted meanwhile: its speed is not known
+        # info (2 B), zone (16 B), speed (10 B), get pose (2 B)
+        assert server.stats.bytes_received - received == 2 + 16 + 10 + 2
+        bridge.close()
+    finally:
+        server.stop()
+
+
 def test_nack_on_move_keeps_the_connection():
     server = start_sim(Faults(nack_codes=parse_codes('2')))
     try:

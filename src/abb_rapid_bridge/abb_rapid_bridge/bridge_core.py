@@ -115,6 +115,8 @@ class RobotBridge:
     def connect(self) -> None:
         """Connect, identify, set fine zone and default speed (and frames if configured), read the pose."""
         with self._io:
+            # A new connection may reach a restarted controller: never trust the speed sent before.
+            self._wire_speed = None
             try:
                 self.client.connect()
                 self.info = self.client.info()
@@ -151,6 +153,7 @@ class RobotBridge:
         with self._io:
             self.client.close()
             self._pose = None
+            self._wire_speed = None
 
     def _lost(self, error: Exception) -> None:
         self.client.close(send_close=False)
