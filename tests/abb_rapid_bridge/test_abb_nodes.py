@@ -3,19 +3,17 @@
 With sim_tactip's sim_camera installed, it runs too and the test checks that
 camera frames arrive during the dwell (between AT_DEPTH and DONE).
 """
-import importlib.util
 import math
 import os
 import threading
 
 import pytest
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from abb_graph import Process, executable, free_port
 
 DOMAIN_ID = 31
 DWELL = 0.6
-HAVE_CAMERA = (executable('sim_tactip', 'sim_camera').exists()
-               and importlib.util.find_spec('sim_tactip.camera_node') is not None)
 
 
 @pytest.fixture(autouse=True)
@@ -33,7 +31,7 @@ class Graph:
             'port': self.port, 'dwell': DWELL, 'tap_speed': 0.02, 'travel_speed': 0.05,
             'reconnect_backoff': '[0.2, 0.5]', 'reply_timeout': 1.0, 'connect_timeout': 1.0},
             DOMAIN_ID, tmp_path, node_name='bridge')
-        self.camera = Process('sim_tactip', 'sim_camera', {}, DOMAIN_ID, tmp_path) if HAVE_CAMERA else None
+        self.camera = Process('sim_tactip', 'sim_camera', {}, DOMAIN_ID, tmp_path)
 
     def start_sim(self):
         self.sim = Process('abb_rapid_bridge', 'sim_controller', {'port': self.port}, DOMAIN_ID, self.tmp,
@@ -74,7 +72,10 @@ class Probe:
         self.events, self.sim_poses, self.robot_poses, self.images, self.status = [], [], [], [], {}
         self.markers, self.status_history = [], []
         self.node.create_subscription(TapEvent, '/robot/tap_event', self._on(self.events), EVENT_QOS)
-        self.node.create_subscription(PoseStamped, '/sim/sensor_pose', self._on(self.sim_poses), EVENT_QOS)
+        # Keep every sim pose: the test's one executor also decodes 30 Hz images, and the lowest
+        # (at-depth) pose must not be overwritten in a keep-last queue while it waits.
+        self.node.create_subscription(PoseStamped, '/sim/sensor_pose', self._on(self.sim_poses),
+                                      QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE))
         self.node.create_subscription(PoseStamped, '/robot/pose', self._on(self.robot_poses), EVENT_QOS)
         self.node.create_subscription(Image, '/tactip/image_raw', self._on(self.images), SENSOR_QOS)
         self.node.create_subscription(MarkerFrame, '/tactip/sim/markers', self._on(self.markers), SENSOR_QOS)
@@ -133,8 +134,7 @@ def abs_mean(values):
 
 def test_tap_end_to_end(graph, ros):
     probe = Probe(ros)
-    if HAVE_CAMERA:
-        ros.wait_for(lambda: probe.images and probe.markers, timeout=60)
+    ros.wait_for(lambda: probe.images and probe.markers, timeout=60)
     result = probe.send_tap(x=0.002, theta=0.5).result
     assert result.success, result.message
     assert result.tap_id >= 1
@@ -159,11 +159,10 @@ def test_tap_end_to_end(graph, ros):
     assert robot_pose.header.frame_id == 'work'
     assert robot_pose.pose.position.z == pytest.approx(0.015, abs=1e-5)  # retracted to clearance
     assert robot_pose.pose.position.x == pytest.approx(0.002, abs=1e-5)
-    if HAVE_CAMERA:
-        # the camera follows the controller's pose: frames keep coming during the dwell and show the press
-        assert frames_in_dwell >= 5, f'{frames_in_dwell} camera frames during the {DWELL} s dwell'
-        assert before and during
-        assert max(during) > 3 * max(before), (before, during)
+    # the camera follows the controller's pose: frames keep coming during the dwell and show the press
+    assert frames_in_dwell >= 5, f'{frames_in_dwell} camera frames during the {DWELL} s dwell'
+    assert before and during
+    assert max(during) > 3 * max(before), (before, during)
 
 
 def test_second_goal_while_busy_is_rejected(graph, ros):

@@ -94,6 +94,8 @@ def to_mono8(pixels: np.ndarray, encoding: str) -> np.ndarray:
     if pixels.ndim == 2:
         return (pixels >> 8).astype(np.uint8) if pixels.dtype == np.uint16 else pixels
     # ITU-R BT.601 luma weights, in the channel order of the encoding.
-    weights = np.array([0.114, 0.587, 0.299]) if encoding.startswith('bgr') else np.array([0.299, 0.587, 0.114])
+    # 8UC3 carries no channel order; OpenCV, which writes it, means BGR.
+    bgr = encoding.startswith('bgr') or encoding == '8UC3'
+    weights = np.array([0.114, 0.587, 0.299]) if bgr else np.array([0.299, 0.587, 0.114])
     gray = pixels[..., :3].astype(np.float32) @ weights.astype(np.float32)
     return np.clip(gray + 0.5, 0, 255).astype(np.uint8)
