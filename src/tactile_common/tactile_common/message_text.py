@@ -15,8 +15,11 @@ import yaml
 def message_to_dict(msg, truncate_length: int | None = None, no_arr: bool = False):
     """Nested plain-Python view of a message, in field order."""
     fields = {}
-    for name in msg.get_fields_and_field_types():
-        fields[name] = _value(getattr(msg, name), truncate_length, no_arr)
+    for name, field_type in msg.get_fields_and_field_types().items():
+        value = getattr(msg, name)
+        if field_type in ('octet', 'byte') and isinstance(value, bytes) and len(value) == 1:
+            value = value[0]  # a single byte field (e.g. DiagnosticStatus.level) prints as a number
+        fields[name] = _value(value, truncate_length, no_arr)
     return fields
 
 
