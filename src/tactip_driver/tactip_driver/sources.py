@@ -68,7 +68,18 @@ def _squeeze(pixels: np.ndarray) -> np.ndarray:
     return pixels[:, :, 0] if pixels.ndim == 3 and pixels.shape[2] == 1 else pixels
 
 
-class CameraSource:
+class _OpenCvSource:
+    """What the sources read through cv2.VideoCapture share: releasing it."""
+
+    _capture = None
+
+    def close(self) -> None:
+        if self._capture is not None:
+            self._capture.release()
+            self._capture = None
+
+
+class CameraSource(_OpenCvSource):
     """A USB camera by index or /dev/video path, through V4L2 (then any backend OpenCV has)."""
 
     live = True
@@ -139,13 +150,9 @@ class CameraSource:
         pixels = _squeeze(pixels)
         return Frame(pixels, _encoding_of(pixels), stamp)
 
-    def close(self) -> None:
-        if self._capture is not None:
-            self._capture.release()
-            self._capture = None
 
 
-class VideoFileSource:
+class VideoFileSource(_OpenCvSource):
     """A video file decoded by OpenCV (FFmpeg), paced at the file's own frame rate."""
 
     live = False
@@ -180,10 +187,6 @@ class VideoFileSource:
         pixels = _squeeze(pixels)
         return Frame(pixels, _encoding_of(pixels), self._clock(), media_ns=media)
 
-    def close(self) -> None:
-        if self._capture is not None:
-            self._capture.release()
-            self._capture = None
 
 
 class ImageFolderSource:
