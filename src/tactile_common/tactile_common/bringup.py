@@ -11,7 +11,7 @@ import argparse
 import sys
 import time
 
-from tactile_common.cli import GraphClient, _matching_qos, import_type
+from tactile_common.cli import GraphClient, matching_qos, import_type
 
 
 def _split(text: str) -> list[str]:
@@ -43,7 +43,7 @@ def measure_rates(graph: GraphClient, topics: list[str], seconds: float,
 
         def count(_msg, topic=topic):
             counts[topic] += 1
-        graph.node.create_subscription(import_type(types[0]), topic, count, _matching_qos(graph, topic))
+        graph.node.create_subscription(import_type(types[0]), topic, count, matching_qos(graph, topic))
     # Matching a new subscription takes a moment; start counting once each
     # topic delivered (or the wait is over, for topics nobody publishes on).
     graph.spin_until(lambda: all(counts.values()), discovery_timeout)

@@ -95,11 +95,13 @@ PRIMITIVES = {'bool', 'byte', 'char', 'float32', 'float64', 'int8', 'uint8', 'in
 
 
 def _nested_type(line: str, package: str) -> str | None:
-    code = line.split('#', 1)[0].strip()
-    if not code or code == '---' or '=' in code.split()[0]:
+    """The message type a field line refers to; None for primitives, constants, '---' and comments."""
+    code = line.split('#', 1)[0]
+    words = code.split()
+    if len(words) < 2 or '=' in code:
         return None
-    field_type = code.split()[0].split('[', 1)[0].split('<=', 1)[0]
-    if field_type in PRIMITIVES or len(code.split()) < 2 or '=' in code:
+    field_type = words[0].split('[', 1)[0].split('<=', 1)[0]
+    if field_type in PRIMITIVES:
         return None
     if field_type == 'Header':
         return 'std_msgs/msg/Header'
@@ -182,7 +184,7 @@ def _with_graph(function):
     return wrapper
 
 
-def _matching_qos(graph: GraphClient, topic: str):
+def matching_qos(graph: GraphClient, topic: str):
     """Reliable unless some publisher is best-effort (then best-effort, like ros2cli)."""
     from rclpy.qos import QoSProfile, ReliabilityPolicy
 
@@ -209,8 +211,7 @@ def cmd_run(args) -> int:
         raise CliError(f"No executable '{args.executable}' in package '{args.package}'"
                        + (f"; it has: {', '.join(available)}" if available else ''))
     sys.stdout.flush()
-    os.execv(path, [path, *args.argv])
-    return 0  # not reached
+    os.execv(path, [path, *args.argv])  # replaces this process, as ros2run does
 
 
 @_with_graph
@@ -263,7 +264,7 @@ def cmd_topic_echo(graph, args) -> int:
         sys.stdout.flush()
         received[0] += 1
 
-    graph.node.create_subscription(msg_class, args.topic, on_message, _matching_qos(graph, args.topic))
+    graph.node.create_subscription(msg_class, args.topic, on_message, matching_qos(graph, args.topic))
     while graph.context.ok():
         graph.executor.spin_once(timeout_sec=0.1)
         if args.once and received[0]:
@@ -281,7 +282,7 @@ def cmd_topic_hz(graph, args) -> int:
         del arrivals[:-(args.window + 1)]
 
     graph.node.create_subscription(import_type(type_name), args.topic, on_message,
-                                   _matching_qos(graph, args.topic))
+                                   matching_qos(graph, args.topic))
     next_report = time.monotonic() + 1.0
     while graph.context.ok():
         graph.executor.spin_once(timeout_sec=0.05)
