@@ -85,6 +85,9 @@ class Probe:
         self.Tap, self.MoveTo, self.TapEvent = Tap, MoveTo, TapEvent
         ros.wait_for(lambda: self.tap.server_is_ready() and self.move.service_is_ready(), timeout=30)
         ros.wait_for(lambda: self.status.get('connected') == 'True', timeout=30)
+        # Discovery is per participant: a late match with sim_controller once left a tap with no
+        # sim poses at all. Its idle-rate pose proves the match before any test moves the arm.
+        ros.wait_for(lambda: self.sim_poses, timeout=30)
 
     def _on(self, store):
         def callback(msg):
@@ -191,7 +194,6 @@ def test_cancel_during_dwell_retracts(graph, ros):
 
 def test_move_to_outside_workspace_is_refused_with_reason(graph, ros):
     probe = Probe(ros)
-    ros.wait_for(lambda: probe.sim_poses, timeout=5)
     z_before = probe.last_sim_z()
     response = probe.call_move(0.0, 0.0, 0.2)
     assert not response.success
