@@ -30,12 +30,12 @@ ros2 topic list -t
 echo; echo "== status (tactile_ws/status.sh)"
 "$ROOT/tactile_ws/status.sh"
 echo; echo "== one tap on stimulus 5 at +2 mm, 30 deg (ros2 run abb_rapid_bridge tap)"
-ros2 topic echo /tactip/tap --once --truncate-length 12 --timeout 30 > "$(readlink -f "$ROOT/runs/current")/tap.yaml" &
+ros2 topic echo /tactip/tap --once --truncate-length 16 --timeout 30 > "$(readlink -f "$ROOT/runs/current")/tap.yaml" &
 ECHO_PID=$!
 sleep 1.5
 ros2 run abb_rapid_bridge tap --stimulus 5 --position-mm 2 --orientation-deg 30
 if wait "$ECHO_PID"; then
-  echo "the tracker's observation of that tap (/tactip/tap, first 12 of 254 values):"
+  echo "the tracker's observation of that tap (/tactip/tap, first 16 of 254 values):"
   cat "$(readlink -f "$ROOT/runs/current")/tap.yaml"
 fi
 if [ $KEEP -eq 1 ]; then
