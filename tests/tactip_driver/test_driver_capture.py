@@ -182,6 +182,59 @@ def test_gaps_in_capture_times_count_as_dropped_frames():
     assert capture.status()['frames'] == 6 and capture.status()['dropped'] == 5
 
 
+class StallingCamera(FlakyCamera):
+    """A live source whose read blocks, as a stalled V4L2 camera's does, until ``resume`` is set."""
+
+    def __init__(self, stall_after=5):
+        super().__init__(fail_after=10**9, failed_opens=0)
+        self.stall_after = stall_after
+        self.stalled = threading.Event()
+        self.resume = threading.Event()
+
+    def read(self):
+        if self.count == self.stall_after and not self.resume.is_set():
+            self.stalled.set()
+            self.resume.wait(30)
+        return super().read()
+
+
+def wait_until(predicate, timeout=10):
+    deadline = time.monotonic() + timeout
+    while not predicate() and time.monotonic() < deadline:
+        time.sleep(0.01)
+    return predicate()
+
+
+def test_a_camera_stalled_inside_its_read_is_reported_before_the_read_times_out():
+    camera = StallingCamera()
+    sink = Collector()
+    capture = Capture(camera, CaptureSettings(stall_after_s=0.2), sink.on_frame, on_event=sink.on_event)
+    capture.start()
+    try:
+        assert camera.stalled.wait(10)
+        assert capture.status()['state'] == 'running'  # silent for less than stall_after_s so far
+        assert wait_until(lambda: capture.status()['state'] == 'stalled', timeout=5)
+        assert capture.status()['last_error'].startswith('no frame from the camera for ')
+        camera.resume.set()
+        assert wait_until(lambda: capture.status()['state'] == 'running' and len(sink.images) > 5)
+    finally:
+        camera.resume.set()
+        capture.stop()
+    assert capture.status()['read_failures'] == 0  # a stall that ends is not a failure
+
+
+def test_a_file_that_pauses_is_not_a_stalled_camera(image_folder):
+    sink = Collector()
+    capture = Capture(open_source(str(image_folder), fps=2.0), CaptureSettings(stall_after_s=0.05),
+                      sink.on_frame, on_event=sink.on_event)
+    capture.start()
+    try:
+        assert wait_until(lambda: len(sink.images) >= 2)
+        assert capture.status()['state'] == 'running'  # 0.5 s between frames, stall_after_s 0.05
+    finally:
+        capture.stop()
+
+
 @pytest.mark.parametrize('spec,needle', [
     ('/no/such/video.avi', 'no file or folder of that name'),
     ('/dev/video97', 'the device does not exist'),

@@ -75,6 +75,8 @@ class CameraNode(Node):
             'retry_initial_s': declare(self, 'retry_initial_s', 0.5, 'first wait before reopening a failed camera, s'),
             'retry_max_s': declare(self, 'retry_max_s', 5.0, 'longest wait between reopening attempts, s '
                                    '(the wait doubles each time)'),
+            'stall_after_s': declare(self, 'stall_after_s', 1.0, 'a camera with no frame for this long is '
+                                     'reported stalled (status ERROR) while its read is still blocked, s'),
             'status_period_s': declare(self, 'status_period_s', 1.0, 'period of ~/status, s'),
         }
         if p['replay_stamps'] not in REPLAY_STAMPS:
@@ -87,7 +89,8 @@ class CameraNode(Node):
             raise ValueError(f'exposure must be > 0 (or NaN to leave it), got {p["exposure"]}')
         settings = CaptureSettings(encoding=p['encoding'], width=p['width'], height=p['height'],
                                    drop_frames=p['drop_frames'], at_end=p['at_end'], rate=p['replay_rate'],
-                                   retry_initial_s=p['retry_initial_s'], retry_max_s=p['retry_max_s'])
+                                   retry_initial_s=p['retry_initial_s'], retry_max_s=p['retry_max_s'],
+                                   stall_after_s=p['stall_after_s'])
         settings.validate()
         self._frame_id = p['frame_id']
         self._encoding = p['encoding']
@@ -163,7 +166,7 @@ class CameraNode(Node):
     def _publish_status(self) -> None:
         values = self.capture.status()
         state = values['state']
-        level = {'running': 'ok', 'finished': 'ok', 'reconnecting': 'error'}.get(state, 'warn')
+        level = {'running': 'ok', 'finished': 'ok', 'reconnecting': 'error', 'stalled': 'error'}.get(state, 'warn')
         if level == 'ok' and values['bad_frames']:
             level = 'warn'
         message = state if not values['last_error'] else f'{state}; last error: {values["last_error"]}'

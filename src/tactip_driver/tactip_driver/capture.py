@@ -59,6 +59,7 @@ class CaptureSettings:
     retry_max_s: float = 5.0       # the wait doubles up to this
     fps_window_s: float = 2.0      # frames/s is measured over this window
     max_lag_s: float = 1.0         # a file this far behind its schedule is re-anchored rather than rushed
+    stall_after_s: float = 1.0     # a live camera with no frame for this long is reported 'stalled'
 
     def validate(self) -> None:
         if self.encoding not in OUTPUT_ENCODINGS:
@@ -75,6 +76,8 @@ class CaptureSettings:
         if not 0 < self.retry_initial_s <= self.retry_max_s:
             raise ValueError(f'need 0 < retry_initial_s <= retry_max_s, got {self.retry_initial_s}, '
                              f'{self.retry_max_s}')
+        if not self.stall_after_s > 0:
+            raise ValueError(f'stall_after_s must be > 0, got {self.stall_after_s}')
 
 
 class Capture:
@@ -104,6 +107,7 @@ class Capture:
         self._anchor = None
         self._to_drop = settings.drop_frames if source.live else 0
         self._last_capture_ns = None
+        self._last_read = None  # monotonic time of the last frame read from the source
         self.state = 'running'
         self.last_error = ''
         self.counts = {'frames': 0, 'dropped': 0, 'discarded_at_start': 0, 'bad_frames': 0,
@@ -111,6 +115,7 @@ class Capture:
                        'publish_errors': 0, 'source_errors': 0}
 
     def start(self) -> None:
+        self._last_read = self._monotonic()
         self._thread = threading.Thread(target=self._run, name='tactip-capture', daemon=True)
         self._thread.start()
 
@@ -137,9 +142,20 @@ class Capture:
         return (len(times) - 1) / max(times[-1] - times[0], 1e-9)
 
     def status(self) -> dict:
+        """Counts, state and last error; a live camera silent for ``stall_after_s`` reads as 'stalled'.
+
+        A stalled V4L2 read blocks until OpenCV's own timeout (about 10 s), so
+        the stall is seen here, from outside the blocked thread, long before
+        the read fails and reconnecting starts.
+        """
         with self._lock:
             values = dict(self.counts)
             values.update(state=self.state, last_error=self.last_error)
+            last_read = self._last_read
+        if self.source.live and values['state'] == 'running' and last_read is not None:
+            silent = self._monotonic() - last_read
+            if silent > self.settings.stall_after_s:
+                values.update(state='stalled', last_error=f'no frame from the camera for {silent:.1f} s')
         values['fps'] = round(self.fps(), 2)
         values['source'] = self.source.description
         return values
@@ -170,6 +186,8 @@ class Capture:
                 self._set(state='error', last_error=f'{self.source.description}: cannot read on: {error!r}')
                 self._on_event('error', self.last_error)
                 return
+            with self._lock:
+                self._last_read = self._monotonic()
             if item is None:
                 if not self._end_of_file():
                     return
@@ -269,7 +287,7 @@ class Capture:
                 delay = min(delay * 2, self.settings.retry_max_s)
                 continue
             self._count('reconnects')
-            self._set(state='running')
+            self._set(state='running', _last_read=self._monotonic())
             self._anchor = None
             self._last_capture_ns = None
             self._to_drop = self.settings.drop_frames if self.source.live else 0
