@@ -10,7 +10,15 @@ import time
 
 import pytest
 
+import isolation
+
 os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+
+
+def pytest_configure(config):
+    """Claim a domain-ID slot for this run (see isolation) before any test module picks its IDs."""
+    if isolation.SLOT_VARIABLE not in os.environ:
+        os.environ[isolation.SLOT_VARIABLE] = str(isolation.claim_slot())
 
 
 class RosHarness:

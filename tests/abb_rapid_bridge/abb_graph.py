@@ -3,7 +3,6 @@ from __future__ import annotations
 
 import os
 import signal
-import socket
 import subprocess
 from pathlib import Path
 
@@ -12,12 +11,6 @@ ROOT = Path(__file__).resolve().parents[2]
 
 def executable(package: str, name: str) -> Path:
     return ROOT / 'install' / package / 'lib' / package / name
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(('127.0.0.1', 0))
-        return s.getsockname()[1]
 
 
 class Process:

@@ -10,9 +10,10 @@ import threading
 import pytest
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from abb_graph import Process, executable, free_port
+from abb_graph import Process, executable
+from isolation import domain, free_port
 
-DOMAIN_ID = 31
+DOMAIN_ID = domain(31)
 DWELL = 0.6
 
 

@@ -17,8 +17,10 @@ from pathlib import Path
 import pytest
 import yaml
 
+from isolation import domain, free_port
+
 ROOT = Path(__file__).resolve().parents[2]
-DOMAIN = '56'
+DOMAIN = str(domain(56))
 SIM_NODES = ['sim_controller', 'sim_camera', 'tracker', 'bridge']
 
 
@@ -57,9 +59,21 @@ def run(cmd, env, timeout=120, check=True):
     return result
 
 
+def graph_params_on_a_free_port(tmp_path: Path) -> Path:
+    """The graph's parameter file with controller and bridge on a free port, not the lab's 5000."""
+    params = yaml.safe_load((ROOT / 'tactile_ws/params/graph.yaml').read_text())
+    port = free_port()
+    for node in ('sim_controller', 'bridge'):
+        params[node] = {'ros__parameters': {'port': port}}
+    path = tmp_path / 'graph.yaml'
+    path.write_text(yaml.safe_dump(params))
+    return path
+
+
 def test_up_tap_status_down(env, tmp_path):
     before = shm_segments()
-    up = run(['bash', str(ROOT / 'tactile_ws/up.sh'), '--sim', '--record'], env, timeout=180)
+    up = run(['bash', str(ROOT / 'tactile_ws/up.sh'), '--sim', '--record',
+              '--params', str(graph_params_on_a_free_port(tmp_path))], env, timeout=180)
     try:
         assert 'all 5 nodes are up with their topics' in up.stdout, up.stdout
         current = tmp_path / 'runs' / 'current'
@@ -165,7 +179,7 @@ def assert_replay_reproduces_the_tap(path: Path, tap_id: int, live, env):
     """Record -> replay: camera_node replays the recording into a fresh tracker; the same tap comes out."""
     import numpy as np
 
-    replay_env = {**env, 'ROS_DOMAIN_ID': str(int(DOMAIN) + 1)}
+    replay_env = {**env, 'ROS_DOMAIN_ID': str(domain(57))}
     echo = subprocess.Popen(['ros2', 'topic', 'echo', '/tactip/tap', '--once', '--full-length', '--timeout', '60'],
                             env=replay_env, stdout=subprocess.PIPE, text=True)
     nodes = [subprocess.Popen(['ros2', 'run', 'marker_tracker', 'tracker_node'], env=replay_env,

@@ -9,6 +9,7 @@ from pathlib import Path
 import pytest
 
 from .message_fill import fill
+from isolation import domain
 
 TYPES = [
     'tactile_msgs/msg/TapEvent', 'tactile_msgs/msg/MarkerFrame', 'tactile_msgs/msg/TapObservation',
@@ -17,7 +18,7 @@ TYPES = [
     'tactile_msgs/srv/MoveTo_Request', 'tactile_msgs/srv/MoveTo_Response',
     'tactile_msgs/action/Tap_Goal', 'tactile_msgs/action/Tap_Result', 'tactile_msgs/action/Tap_Feedback',
 ]
-DOMAIN = '52'
+DOMAIN = str(domain(52))
 
 
 def test_every_message_type_is_covered():

@@ -11,7 +11,9 @@ from pathlib import Path
 import pytest
 import yaml
 
-DOMAIN = '53'
+from isolation import domain
+
+DOMAIN = str(domain(53))
 ENV = {**os.environ, 'ROS_DOMAIN_ID': DOMAIN}
 
 

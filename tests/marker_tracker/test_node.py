@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from marker_tracker.synthetic import dome_positions, render
+from isolation import domain
 
 N = 127
 REFERENCE = dome_positions(N, (320.0, 240.0), spacing=30.0, dome_radius=200.0)
@@ -11,8 +12,8 @@ PRESS = np.column_stack([np.linspace(-3.0, 3.0, N), np.full(N, 1.5)])  # a known
 
 
 @pytest.fixture(autouse=True)
-def domain(monkeypatch):
-    monkeypatch.setenv('ROS_DOMAIN_ID', '21')
+def _domain(monkeypatch):
+    monkeypatch.setenv('ROS_DOMAIN_ID', str(domain(21)))
 
 
 def image_msg(positions, stamp, seed=0, **kwargs):

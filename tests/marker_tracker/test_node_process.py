@@ -6,6 +6,8 @@ import sys
 
 import pytest
 
+from isolation import domain
+
 ROOT = os.path.abspath(os.path.join(os.path.dirname(__file__), '..', '..'))
 EXE = os.path.join(ROOT, 'install', 'marker_tracker', 'lib', 'marker_tracker', 'tracker_node')
 
@@ -13,7 +15,7 @@ EXE = os.path.join(ROOT, 'install', 'marker_tracker', 'lib', 'marker_tracker', '
 @pytest.fixture(autouse=True)
 def env(monkeypatch):
     """Domain 22 for the node process and for the ``ros`` fixture (autouse: set before it)."""
-    monkeypatch.setenv('ROS_DOMAIN_ID', '22')
+    monkeypatch.setenv('ROS_DOMAIN_ID', str(domain(22)))
     return {**os.environ, 'PYTHONUNBUFFERED': '1'}
 
 

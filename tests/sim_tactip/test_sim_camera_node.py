@@ -8,13 +8,15 @@ import numpy as np
 import pytest
 from rclpy.parameter import Parameter
 
+from isolation import domain
+
 REPO = os.path.abspath(os.path.join(os.path.dirname(__file__), '..', '..'))
 EXE = os.path.join(REPO, 'install', 'sim_tactip', 'lib', 'sim_tactip', 'sim_camera')
 
 
 @pytest.fixture(autouse=True)
-def domain(monkeypatch):
-    monkeypatch.setenv('ROS_DOMAIN_ID', '11')
+def _domain(monkeypatch):
+    monkeypatch.setenv('ROS_DOMAIN_ID', str(domain(11)))
 
 
 def pose_msg(x, y, z, yaw, frame='work'):
@@ -94,7 +96,7 @@ def test_executable_runs_and_stops_cleanly_on_sigint(ros):
     from sensor_msgs.msg import Image
     from tactile_common.qos import SENSOR_QOS
 
-    env = dict(os.environ, ROS_DOMAIN_ID='11', PYTHONUNBUFFERED='1')
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain(11)), PYTHONUNBUFFERED='1')
     process = subprocess.Popen([EXE, '--ros-args', '-p', 'rate_hz:=10.0'], env=env,
                                stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:

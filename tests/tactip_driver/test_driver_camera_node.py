@@ -12,14 +12,15 @@ from driver_helpers import frame_index
 from tactile_common.image_conversion import image_to_numpy
 from tactile_common.qos import STATUS_QOS
 from tactip_driver.camera_node import CameraNode
+from isolation import domain
 from test_driver_capture import FlakyCamera
 
 DEEP_SENSOR_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=200, reliability=ReliabilityPolicy.BEST_EFFORT)
 
 
 @pytest.fixture(autouse=True)
-def domain(monkeypatch):
-    monkeypatch.setenv('ROS_DOMAIN_ID', '43')
+def _domain(monkeypatch):
+    monkeypatch.setenv('ROS_DOMAIN_ID', str(domain(43)))
 
 
 def make_node(ros, params, source_object=None):

@@ -18,8 +18,9 @@ from tactile_common.qos import EVENT_QOS, STATUS_QOS
 from tactile_msgs.msg import TapEvent
 from tactip_driver.camera_node import CameraNode, ros_time
 from tactip_driver.mcap_io import McapRecording, decode
+from isolation import domain
 
-DOMAIN = '44'
+DOMAIN = str(domain(44))
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 RECORD = os.path.join(ROOT, 'install', 'tactip_driver', 'lib', 'tactip_driver', 'record')
 RELIABLE_IMAGES = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE)
@@ -28,7 +29,7 @@ BEST_EFFORT_DEEP = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=200,
 
 
 @pytest.fixture(autouse=True)
-def domain(monkeypatch):
+def _domain(monkeypatch):
     monkeypatch.setenv('ROS_DOMAIN_ID', DOMAIN)
 
 
