@@ -22,7 +22,10 @@ _held = []
 def claim_slot() -> int:
     """Hold the first free slot for the life of this process and return its number."""
     for slot in range(SLOTS):
-        handle = open(os.path.join(tempfile.gettempdir(), f'tactile-test-domains-{slot}.lock'), 'w')
+        try:
+            handle = open(os.path.join(tempfile.gettempdir(), f'tactile-test-domains-{slot}.lock'), 'a')
+        except OSError:  # e.g. another user's lock file
+            continue
         try:
             fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
