@@ -17,6 +17,7 @@ from rclpy.node import Node
 from tactile_msgs.action import Tap
 
 from tactile_common import topics
+from tactile_common.node_support import stop_signal_thread
 
 PHASES = {0: 'STARTED', 1: 'AT_DEPTH', 2: 'DONE', 3: 'FAILED'}
 
@@ -79,6 +80,7 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:
         return 1
     finally:
+        stop_signal_thread()
         node.destroy_node()
         rclpy.try_shutdown()
 

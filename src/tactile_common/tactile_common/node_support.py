@@ -7,6 +7,7 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.signals import uninstall_signal_handlers
 
 LEVELS = {'ok': DiagnosticStatus.OK, 'warn': DiagnosticStatus.WARN,
           'error': DiagnosticStatus.ERROR, 'stale': DiagnosticStatus.STALE}
@@ -42,11 +43,26 @@ def spin_node(node_factory, args=None, executor_factory=None) -> int:
         if rclpy.ok():
             raise
     finally:
+        stop_signal_thread()
         executor.shutdown()
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
     return 0
+
+
+def stop_signal_thread() -> None:
+    """Stop rclpy's signal-handling thread; call it before destroying an executor after Ctrl-C.
+
+    On SIGINT or SIGTERM that thread triggers every executor's wake-up guard
+    condition, without a lock. An executor destroyed while the thread is
+    still triggering its guard condition crashes the process (SIGSEGV in
+    rcl_trigger_guard_condition; a few Ctrl-C in a hundred for the
+    recorder here). Uninstalling rclpy's handlers joins the thread, so the
+    teardown that follows is safe. A second Ctrl-C meanwhile is a plain
+    KeyboardInterrupt.
+    """
+    uninstall_signal_handlers()
 
 
 def declare(node, name: str, default, description: str, read_only: bool = False):
