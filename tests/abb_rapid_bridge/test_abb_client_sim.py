@@ -10,6 +10,7 @@ from abb_rapid_bridge import client as rc
 from abb_rapid_bridge import protocol, transforms
 from abb_rapid_bridge.sim_core import Faults, KinematicArm, SimController, parse_codes
 from abb_rapid_bridge.transforms import Frame
+from isolation import free_port
 
 WORKSPACE = (-0.3, 0.3, -0.2, 0.2, 0.003, 0.3)
 START = Frame([0.0, 0.0, 0.030], transforms.IDENTITY)
@@ -194,11 +195,7 @@ def test_refused_connections_then_accepted():
 
 
 def test_connect_to_nothing_fails_clearly():
-    probe = socket.socket()
-    probe.bind(('127.0.0.1', 0))
-    port = probe.getsockname()[1]
-    probe.close()
-    client = rc.RapidClient('127.0.0.1', port, connect_timeout=0.5)
+    client = rc.RapidClient('127.0.0.1', free_port(), connect_timeout=0.5)
     with pytest.raises(rc.ConnectFailed, match='failed'):
         client.connect()
 
