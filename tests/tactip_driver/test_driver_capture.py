@@ -274,6 +274,7 @@ def test_to_output_conversions():
 @pytest.mark.parametrize('settings,needle', [
     (dict(encoding='rgb8'), 'encoding'), (dict(at_end='rewind'), 'at_end'), (dict(width=640), 'width'),
     (dict(drop_frames=-1), 'drop_frames'), (dict(rate=0.0), 'rate'), (dict(retry_initial_s=0.0), 'retry'),
+    (dict(stall_after_s=0.0), 'stall_after_s'),
 ])
 def test_invalid_settings_are_refused(settings, needle):
     with pytest.raises(ValueError, match=needle):
