@@ -10,6 +10,7 @@ and motion time to both.
 Usage: .venv/bin/python benchmarks/abb_rapid_latency.py [--n 500]
 Last line: one JSON object of the figures.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -22,13 +23,13 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / 'src' / 'abb_rapid_bridge'))
 
-from tqdm import tqdm  # noqa: E402
-
-from abb_rapid_bridge import protocol, transforms  # noqa: E402
 from abb_rapid_bridge.client import RapidClient  # noqa: E402
 from abb_rapid_bridge.protocol import Command  # noqa: E402
 from abb_rapid_bridge.sim_core import KinematicArm, SimController  # noqa: E402
 from abb_rapid_bridge.transforms import Frame  # noqa: E402
+from tqdm import tqdm  # noqa: E402
+
+from abb_rapid_bridge import protocol, transforms  # noqa: E402
 
 FIXED_SLEEP_S = 0.08  # the established client's delay per command
 
@@ -51,11 +52,17 @@ def fixed_sleep_get_pose(sock):
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument('--n', type=int, default=500, help='round trips per command (baseline: n/25)')
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument(
+        '--n', type=int, default=500, help='round trips per command (baseline: n/25)'
+    )
     args = parser.parse_args(argv)
 
-    arm = KinematicArm(Frame([0, 0, 0.03], transforms.IDENTITY), (-0.3, 0.3, -0.2, 0.2, 0.003, 0.3))
+    arm = KinematicArm(
+        Frame([0, 0, 0.03], transforms.IDENTITY), (-0.3, 0.3, -0.2, 0.2, 0.003, 0.3)
+    )
     figures = {}
     with SimController(arm, port=0) as server:
         client = RapidClient('127.0.0.1', server.port)
@@ -82,8 +89,10 @@ def main(argv=None) -> int:
             sock.sendall(protocol.encode_request(Command.CLOSE))
     figures['baseline_fixed_sleep_get_pose_median_ms'] = round(median, 3)
     figures['speedup_get_pose_vs_fixed_sleep'] = round(median / figures['get_pose_median_ms'], 1)
-    print(f'  baseline (send, sleep 80 ms, recv) get_pose median {median:7.3f} ms '
-          f'-> ours is {figures["speedup_get_pose_vs_fixed_sleep"]:.0f}x faster per command')
+    print(
+        f'  baseline (send, sleep 80 ms, recv) get_pose median {median:7.3f} ms '
+        f'-> ours is {figures["speedup_get_pose_vs_fixed_sleep"]:.0f}x faster per command'
+    )
     print(json.dumps(figures))
     return 0
 

@@ -7,6 +7,7 @@ compression (the recorder's path), plus MCAP replay decoding. Prints a table
 and, as the last line, one JSON object.
 Run: .venv/bin/python benchmarks/tactip_driver_throughput.py
 """
+
 import json
 import os
 import sys
@@ -21,7 +22,6 @@ os.environ.setdefault('AMENT_PREFIX_PATH', sys.prefix)
 
 import cv2  # noqa: E402
 import numpy as np  # noqa: E402
-
 from sim_tactip.sim import TacTipSim  # noqa: E402
 from tactip_driver.capture import to_output  # noqa: E402
 from tactip_driver.mcap_io import McapRecorder, McapRecording  # noqa: E402
@@ -74,7 +74,8 @@ def main():
             serialize_message = None
         if serialize_message is not None:
             results['image_msg_and_cdr_ms'] = per_frame_ms(
-                lambda f: serialize_message(numpy_to_image(f, 'mono8')), frames)
+                lambda f: serialize_message(numpy_to_image(f, 'mono8')), frames
+            )
             payloads = [serialize_message(numpy_to_image(f, 'mono8')) for f in frames]
         else:  # without ROS on the path: the CDR payload is header + raw pixels, the cost is the same copy
             payloads = [b'\x00' * 64 + f.tobytes() for f in frames]
@@ -88,14 +89,20 @@ def main():
                 if i % 30 == 29:
                     recorder.flush()  # the recorder's once-a-second flush at 30 frames/s
             recorder.close()
-            results[f'record_{compression}_ms'] = (time.perf_counter() - started) / len(payloads) * 1e3
-            results[f'record_{compression}_MB_per_s_of_video'] = os.path.getsize(path) / 1e6 / (N_FRAMES / CAMERA_FPS)
+            results[f'record_{compression}_ms'] = (
+                (time.perf_counter() - started) / len(payloads) * 1e3
+            )
+            results[f'record_{compression}_MB_per_s_of_video'] = (
+                os.path.getsize(path) / 1e6 / (N_FRAMES / CAMERA_FPS)
+            )
             if compression == 'zstd':
                 started = time.perf_counter()
                 count = sum(1 for _ in McapRecording(path).messages())
                 results['replay_read_zstd_ms'] = (time.perf_counter() - started) / count * 1e3
     budget = 1e3 / CAMERA_FPS
-    print(f'{N_FRAMES} simulated 640x480 TacTip frames; budget at {CAMERA_FPS:.0f} frames/s: {budget:.1f} ms/frame')
+    print(
+        f'{N_FRAMES} simulated 640x480 TacTip frames; budget at {CAMERA_FPS:.0f} frames/s: {budget:.1f} ms/frame'
+    )
     print(f'{"step":40s} {"ms/frame":>9s} {"x budget":>9s}')
     for key, value in results.items():
         if key.endswith('_ms'):

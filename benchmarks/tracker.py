@@ -24,6 +24,7 @@ Figures:
 
 Run: .venv/bin/python benchmarks/tracker.py [--frames 10000]. Last line: JSON.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -40,15 +41,14 @@ for _pkg in ('marker_tracker', 'sim_tactip'):
 
 import cv2  # noqa: E402
 import numpy as np  # noqa: E402
-from scipy.optimize import linear_sum_assignment  # noqa: E402
-from tqdm import tqdm  # noqa: E402
-
 from marker_tracker.detection import DetectorConfig, MarkerDetector  # noqa: E402
 from marker_tracker.synthetic import dome_positions, render  # noqa: E402
 from marker_tracker.tracking import MarkerTracker  # noqa: E402
+from scipy.optimize import linear_sum_assignment  # noqa: E402
+from tqdm import tqdm  # noqa: E402
 
-CREST_Z = 0.010          # m, crest height of every stimulus (shared scene contract)
-STIMULUS_PITCH = 0.050   # m, stimulus k's crest at x = (k - 5) * pitch
+CREST_Z = 0.010  # m, crest height of every stimulus (shared scene contract)
+STIMULUS_PITCH = 0.050  # m, stimulus k's crest at x = (k - 5) * pitch
 TAP_DEPTHS_MM = (0.8, 1.6, 2.4, 3.2, 4.0)
 DWELL_FRAMES = 5
 FREE_FRAMES = 2
@@ -63,6 +63,7 @@ class SimSource:
 
     def __init__(self, seed):
         from sim_tactip.sim import NoiseModel, TacTipSim
+
         self.sim = TacTipSim(seed=seed, noise=NoiseModel.none())
         self.reference = self.sim.reference_positions()
 
@@ -88,12 +89,19 @@ class SyntheticSource:
         centre = self.reference[0] + np.array([position_mm * 8.0, 0.0])
         offset = self.reference - centre
         distance = np.hypot(*offset.T)
-        push = depth_mm * 3.0 * np.exp(-distance ** 2 / (2 * (30.0 + 10 * stimulus) ** 2))
+        push = depth_mm * 3.0 * np.exp(-(distance**2) / (2 * (30.0 + 10 * stimulus) ** 2))
         return self.reference + push[:, None] * offset / np.maximum(distance, 1.0)[:, None]
 
     def render(self, positions):
-        return render(positions, radius=4.5, amplitude=170.0, background=35.0, blur_sigma=1.1,
-                      noise_sigma=3.0, rng=self.rng)
+        return render(
+            positions,
+            radius=4.5,
+            amplitude=170.0,
+            background=35.0,
+            blur_sigma=1.1,
+            noise_sigma=3.0,
+            rng=self.rng,
+        )
 
 
 def tap_sequence(source, n_frames, rng):
@@ -105,7 +113,7 @@ def tap_sequence(source, n_frames, rng):
         position = float(rng.uniform(-15.0, 15.0))
         orientation = float(rng.uniform(-90.0, 90.0))
         ramp = [source.positions(stimulus, position, orientation, d) for d in TAP_DEPTHS_MM]
-        frames = ([source.reference] * FREE_FRAMES + ramp + [ramp[-1]] * DWELL_FRAMES + ramp[::-1])
+        frames = [source.reference] * FREE_FRAMES + ramp + [ramp[-1]] * DWELL_FRAMES + ramp[::-1]
         for clean in frames:
             if produced >= n_frames:
                 return
@@ -155,11 +163,17 @@ def run_tracker(sequence, n_frames, detect, n_markers, desc, keep_images=0):
     the tracker's reference, and the first ``keep_images`` images.
     """
     tracker = MarkerTracker(n_markers, reference_frames=5)
-    out = {'positions': np.full((n_frames, n_markers, 2), np.nan), 'tracked': np.zeros((n_frames, n_markers), bool),
-           'truths': np.zeros((n_frames, n_markers, 2)), 'visible': np.ones((n_frames, n_markers), bool),
-           'seconds': np.zeros(n_frames), 'images': []}
-    for i, (image, truth, shown) in enumerate(tqdm(sequence, total=n_frames, desc=desc, leave=False,
-                                                    file=sys.stderr)):
+    out = {
+        'positions': np.full((n_frames, n_markers, 2), np.nan),
+        'tracked': np.zeros((n_frames, n_markers), bool),
+        'truths': np.zeros((n_frames, n_markers, 2)),
+        'visible': np.ones((n_frames, n_markers), bool),
+        'seconds': np.zeros(n_frames),
+        'images': [],
+    }
+    for i, (image, truth, shown) in enumerate(
+        tqdm(sequence, total=n_frames, desc=desc, leave=False, file=sys.stderr)
+    ):
         start = time.perf_counter()
         result = tracker.update(detect(image))
         out['seconds'][i] = time.perf_counter() - start
@@ -213,10 +227,14 @@ def score(positions, tracked, truths, visible, mapping, start):
         swap_frames += int(wrong.any())
         errors.append(np.hypot(*(positions[i][ok] - truth[ok]).T))
     errors = np.concatenate(errors) if errors else np.zeros(0)
-    return {'mean_error_px': float(errors.mean()) if errors.size else float('nan'),
-            'p99_error_px': float(np.percentile(errors, 99)) if errors.size else float('nan'),
-            'identity_swaps': swaps, 'frames_with_swaps': swap_frames, 'false_tracks': false_tracks,
-            'tracked_fraction': float(tracked[start:].mean())}
+    return {
+        'mean_error_px': float(errors.mean()) if errors.size else float('nan'),
+        'p99_error_px': float(np.percentile(errors, 99)) if errors.size else float('nan'),
+        'identity_swaps': swaps,
+        'frames_with_swaps': swap_frames,
+        'false_tracks': false_tracks,
+        'tracked_fraction': float(tracked[start:].mean()),
+    }
 
 
 def reacquisition(tracked, visible, mapping):
@@ -235,52 +253,69 @@ def node_latency(frames, n_frames, timeout_s):
         return {'skipped': 'workspace not built (run tactile_ws/setup.sh)'}
     path = os.path.join(ROOT, 'benchmarks', '.tracker_latency_frames.npy')
     np.save(path, np.array(frames))
-    command = (f'source {env_sh} && export ROS_DOMAIN_ID={LATENCY_DOMAIN} && '
-               f'exec python {os.path.abspath(__file__)} --latency-probe {path} --latency-frames {n_frames}')
+    command = (
+        f'source {env_sh} && export ROS_DOMAIN_ID={LATENCY_DOMAIN} && '
+        f'exec python {os.path.abspath(__file__)} --latency-probe {path} --latency-frames {n_frames}'
+    )
     try:
-        result = subprocess.run(['bash', '-c', command], capture_output=True, text=True, timeout=timeout_s)
+        result = subprocess.run(
+            ['bash', '-c', command], capture_output=True, text=True, timeout=timeout_s
+        )
     except subprocess.TimeoutExpired:
         return {'skipped': f'latency probe did not finish within {timeout_s} s'}
     finally:
         os.remove(path)
     lines = result.stdout.strip().splitlines()
     if result.returncode != 0 or not lines:
-        return {'skipped': f'latency probe failed (exit {result.returncode}): {result.stderr.strip()[-400:]}'}
+        return {
+            'skipped': f'latency probe failed (exit {result.returncode}): {result.stderr.strip()[-400:]}'
+        }
     return json.loads(lines[-1])
 
 
 def latency_probe(frames_path, n_frames):
     """Child process: start tracker_node, publish frames at 30 Hz, time MarkerFrame arrivals."""
     import rclpy
-    from rclpy.executors import SingleThreadedExecutor
     from diagnostic_msgs.msg import DiagnosticStatus
+    from rclpy.executors import SingleThreadedExecutor
     from sensor_msgs.msg import Image
-    from tactile_common import topics
     from tactile_common.image_conversion import numpy_to_image
     from tactile_common.qos import SENSOR_QOS, STATUS_QOS
+
+    from tactile_common import topics
     from tactile_msgs.msg import MarkerFrame
 
     frames = np.load(frames_path)
-    node_proc = subprocess.Popen([sys.executable, '-m', 'marker_tracker.tracker_node'],
-                                 stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    node_proc = subprocess.Popen(
+        [sys.executable, '-m', 'marker_tracker.tracker_node'],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+    )
     rclpy.init()
     node = rclpy.create_node('tracker_latency_probe')
     latencies = []
 
     def on_frame(msg):
         now = node.get_clock().now().nanoseconds
-        latencies.append((now - (msg.header.stamp.sec * 10 ** 9 + msg.header.stamp.nanosec)) / 1e6)
+        latencies.append((now - (msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec)) / 1e6)
 
     node.create_subscription(MarkerFrame, topics.DISPLACEMENT, on_frame, SENSOR_QOS)
     status = {}
-    node.create_subscription(DiagnosticStatus, '/marker_tracker/status',
-                             lambda msg: status.update({kv.key: kv.value for kv in msg.values}), STATUS_QOS)
+    node.create_subscription(
+        DiagnosticStatus,
+        '/marker_tracker/status',
+        lambda msg: status.update({kv.key: kv.value for kv in msg.values}),
+        STATUS_QOS,
+    )
     publisher = node.create_publisher(Image, topics.IMAGE_RAW, SENSOR_QOS)
     executor = SingleThreadedExecutor()
     executor.add_node(node)
     try:
         deadline = time.monotonic() + 30.0
-        while (publisher.get_subscription_count() == 0 or node.count_publishers(topics.DISPLACEMENT) == 0):
+        while (
+            publisher.get_subscription_count() == 0
+            or node.count_publishers(topics.DISPLACEMENT) == 0
+        ):
             if time.monotonic() > deadline or node_proc.poll() is not None:
                 raise RuntimeError('tracker_node did not come up')
             executor.spin_once(timeout_sec=0.05)
@@ -289,7 +324,9 @@ def latency_probe(frames_path, n_frames):
         for i in range(n_frames + warmup):
             if i == warmup:
                 latencies.clear()
-            msg = numpy_to_image(frames[i % len(frames)], 'mono8', node.get_clock().now().to_msg(), 'camera')
+            msg = numpy_to_image(
+                frames[i % len(frames)], 'mono8', node.get_clock().now().to_msg(), 'camera'
+            )
             publisher.publish(msg)
             next_time += 1.0 / 30.0
             while time.monotonic() < next_time:
@@ -308,19 +345,36 @@ def latency_probe(frames_path, n_frames):
             node_proc.terminate()
             node_proc.wait(timeout=10)
     lat = np.array(latencies)
-    print(json.dumps({'frames_sent': n_frames, 'frames_received': int(lat.size),
-                      'median_ms': float(np.median(lat)) if lat.size else float('nan'),
-                      'p90_ms': float(np.percentile(lat, 90)) if lat.size else float('nan'),
-                      'node_detect_track_ms_median': float(status.get('detect_track_ms_median', 'nan'))}))
+    print(
+        json.dumps(
+            {
+                'frames_sent': n_frames,
+                'frames_received': int(lat.size),
+                'median_ms': float(np.median(lat)) if lat.size else float('nan'),
+                'p90_ms': float(np.percentile(lat, 90)) if lat.size else float('nan'),
+                'node_detect_track_ms_median': float(status.get('detect_track_ms_median', 'nan')),
+            }
+        )
+    )
 
 
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
-    parser.add_argument('--frames', type=int, default=10000, help='frames in the accuracy sequence')
-    parser.add_argument('--baseline-frames', type=int, default=1000,
-                        help='first frames of that sequence also run through SimpleBlobDetector')
-    parser.add_argument('--occlusion-frames', type=int, default=1500, help='frames in the occlusion sequence')
-    parser.add_argument('--latency-frames', type=int, default=300, help='frames sent to the node (0 = skip)')
+    parser.add_argument(
+        '--frames', type=int, default=10000, help='frames in the accuracy sequence'
+    )
+    parser.add_argument(
+        '--baseline-frames',
+        type=int,
+        default=1000,
+        help='first frames of that sequence also run through SimpleBlobDetector',
+    )
+    parser.add_argument(
+        '--occlusion-frames', type=int, default=1500, help='frames in the occlusion sequence'
+    )
+    parser.add_argument(
+        '--latency-frames', type=int, default=300, help='frames sent to the node (0 = skip)'
+    )
     parser.add_argument('--renderer', choices=('sim', 'synthetic'), default='sim')
     parser.add_argument('--seed', type=int, default=0)
     parser.add_argument('--latency-probe', help=argparse.SUPPRESS)
@@ -337,8 +391,14 @@ def main(argv=None):
 
     detector = MarkerDetector()
     nb = min(args.baseline_frames, args.frames)
-    run = run_tracker(frames(source, args.frames, args.seed), args.frames, detector.detect, n,
-                      'rendering + tracking', keep_images=max(nb, 60))
+    run = run_tracker(
+        frames(source, args.frames, args.seed),
+        args.frames,
+        detector.detect,
+        n,
+        'rendering + tracking',
+        keep_images=max(nb, 60),
+    )
     seconds = run['seconds']
     mapping = identity_map(run['reference'], source.reference)
     ours = score(run['positions'], run['tracked'], run['truths'], run['visible'], mapping, start=5)
@@ -349,11 +409,15 @@ def main(argv=None):
 
     def blob_detect(image):
         return np.array([k.pt for k in blobs.detect(image)]).reshape(-1, 2)
+
     replay = zip(run['images'][:nb], run['truths'][:nb], run['visible'][:nb])
     base = run_tracker(replay, nb, blob_detect, n, 'SimpleBlobDetector')
     b_map = identity_map(base['reference'], source.reference)
-    baseline = (score(base['positions'], base['tracked'], base['truths'], base['visible'], b_map, start=5)
-                if b_map is not None else {'mean_error_px': float('nan'), 'identity_swaps': -1, 'tracked_fraction': 0.0})
+    baseline = (
+        score(base['positions'], base['tracked'], base['truths'], base['visible'], b_map, start=5)
+        if b_map is not None
+        else {'mean_error_px': float('nan'), 'identity_swaps': -1, 'tracked_fraction': 0.0}
+    )
     baseline['ms_median'] = float(np.median(base['seconds'][5:]) * 1e3)
     timed = run['images'][:nb]
     ours['fps'] = throughput(timed, detector.detect, n)
@@ -361,48 +425,98 @@ def main(argv=None):
     full_detector = MarkerDetector(DetectorConfig(downscale=1))
     replay = zip(run['images'][:nb], run['truths'][:nb], run['visible'][:nb])
     full_run = run_tracker(replay, nb, full_detector.detect, n, 'full resolution')
-    full = score(full_run['positions'], full_run['tracked'], full_run['truths'], full_run['visible'],
-                 identity_map(full_run['reference'], source.reference), start=5)
+    full = score(
+        full_run['positions'],
+        full_run['tracked'],
+        full_run['truths'],
+        full_run['visible'],
+        identity_map(full_run['reference'], source.reference),
+        start=5,
+    )
     full['fps'] = throughput(timed, full_detector.detect, n)
 
-    occ = run_tracker(frames(source, args.occlusion_frames, args.seed + 1, occlusion=True), args.occlusion_frames,
-                      detector.detect, n, 'occlusion')
+    occ = run_tracker(
+        frames(source, args.occlusion_frames, args.seed + 1, occlusion=True),
+        args.occlusion_frames,
+        detector.detect,
+        n,
+        'occlusion',
+    )
     o_map = identity_map(occ['reference'], source.reference)
-    occlusion = score(occ['positions'], occ['tracked'], occ['truths'], occ['visible'], o_map, start=5)
+    occlusion = score(
+        occ['positions'], occ['tracked'], occ['truths'], occ['visible'], o_map, start=5
+    )
     back, first = reacquisition(occ['tracked'], occ['visible'], o_map)
-    occlusion.update({'reappearances': back, 'reacquired_first_frame': first,
-                      'max_hidden_at_once': int((~occ['visible']).sum(axis=1).max())})
+    occlusion.update(
+        {
+            'reappearances': back,
+            'reacquired_first_frame': first,
+            'max_hidden_at_once': int((~occ['visible']).sum(axis=1).max()),
+        }
+    )
 
-    latency = (node_latency(run['images'][:60], args.latency_frames, timeout_s=120) if args.latency_frames
-               else {'skipped': '--latency-frames 0'})
+    latency = (
+        node_latency(run['images'][:60], args.latency_frames, timeout_s=120)
+        if args.latency_frames
+        else {'skipped': '--latency-frames 0'}
+    )
 
-    print(f'\naccuracy over {args.frames} frames of random taps (noise, blur, +-20 % brightness drift):')
-    print(f'  mean centroid error {ours["mean_error_px"]:.3f} px (p99 {ours["p99_error_px"]:.3f} px; goal < 0.3)')
-    print(f'  identity swaps {ours["identity_swaps"]} (goal 0); markers tracked {100 * ours["tracked_fraction"]:.2f} %')
-    print(f'  canonical order equals the marker order of {source.name}: {ours["order_matches_sim"]}')
-    print(f'occlusion ({args.occlusion_frames} frames, up to {occlusion["max_hidden_at_once"]} markers hidden 2-5 frames):')
-    print(f'  swaps among the others {occlusion["identity_swaps"]}, hidden markers reported tracked '
-          f'{occlusion["false_tracks"]}, re-acquired on the first frame back {first}/{back}')
-    print(f'speed, one core, detection + tracking, 640x480:')
-    print(f'  (throughput: the first {nb} frames in a tight loop, best of 3; per-frame median within the '
-          f'{args.frames}-frame run: {ours["ms_median"]:.2f} ms)')
-    print(f'  ours {ours["fps"]:.0f} frames/s (goal >= 300; default downscale {detector.config.downscale})')
-    print(f'  ours at full resolution (downscale 1): {full["fps"]:.0f} frames/s, mean error '
-          f'{full["mean_error_px"]:.3f} px, swaps {full["identity_swaps"]}')
-    print(f'  SimpleBlobDetector + same tracker: {baseline["fps"]:.0f} frames/s '
-          f'({baseline["ms_median"]:.2f} ms median), mean error {baseline["mean_error_px"]:.3f} px, '
-          f'swaps {baseline["identity_swaps"]}')
+    print(
+        f'\naccuracy over {args.frames} frames of random taps (noise, blur, +-20 % brightness drift):'
+    )
+    print(
+        f'  mean centroid error {ours["mean_error_px"]:.3f} px (p99 {ours["p99_error_px"]:.3f} px; goal < 0.3)'
+    )
+    print(
+        f'  identity swaps {ours["identity_swaps"]} (goal 0); markers tracked {100 * ours["tracked_fraction"]:.2f} %'
+    )
+    print(
+        f'  canonical order equals the marker order of {source.name}: {ours["order_matches_sim"]}'
+    )
+    print(
+        f'occlusion ({args.occlusion_frames} frames, up to {occlusion["max_hidden_at_once"]} markers hidden 2-5 frames):'
+    )
+    print(
+        f'  swaps among the others {occlusion["identity_swaps"]}, hidden markers reported tracked '
+        f'{occlusion["false_tracks"]}, re-acquired on the first frame back {first}/{back}'
+    )
+    print('speed, one core, detection + tracking, 640x480:')
+    print(
+        f'  (throughput: the first {nb} frames in a tight loop, best of 3; per-frame median within the '
+        f'{args.frames}-frame run: {ours["ms_median"]:.2f} ms)'
+    )
+    print(
+        f'  ours {ours["fps"]:.0f} frames/s (goal >= 300; default downscale {detector.config.downscale})'
+    )
+    print(
+        f'  ours at full resolution (downscale 1): {full["fps"]:.0f} frames/s, mean error '
+        f'{full["mean_error_px"]:.3f} px, swaps {full["identity_swaps"]}'
+    )
+    print(
+        f'  SimpleBlobDetector + same tracker: {baseline["fps"]:.0f} frames/s '
+        f'({baseline["ms_median"]:.2f} ms median), mean error {baseline["mean_error_px"]:.3f} px, '
+        f'swaps {baseline["identity_swaps"]}'
+    )
     print(f'  speed ratio ours / SimpleBlobDetector: {ours["fps"] / baseline["fps"]:.1f}x')
     if 'skipped' in latency:
         print(f'node latency: skipped ({latency["skipped"]})')
     else:
-        print(f'node end-to-end latency (image stamp -> MarkerFrame received, 30 Hz, separate process): '
-              f'median {latency["median_ms"]:.2f} ms, p90 {latency["p90_ms"]:.2f} ms '
-              f'({latency["frames_received"]}/{latency["frames_sent"]} frames; goal < 5 ms median); '
-              f'of which conversion + detection + tracking in the node: {latency["node_detect_track_ms_median"]:.2f} ms')
-    summary = {'renderer': source.name, 'frames': args.frames, 'accuracy': ours, 'occlusion': occlusion,
-               'full_resolution': full, 'baseline_simple_blob': baseline, 'speed_ratio': ours['fps'] / baseline['fps'],
-               'node_latency': latency}
+        print(
+            f'node end-to-end latency (image stamp -> MarkerFrame received, 30 Hz, separate process): '
+            f'median {latency["median_ms"]:.2f} ms, p90 {latency["p90_ms"]:.2f} ms '
+            f'({latency["frames_received"]}/{latency["frames_sent"]} frames; goal < 5 ms median); '
+            f'of which conversion + detection + tracking in the node: {latency["node_detect_track_ms_median"]:.2f} ms'
+        )
+    summary = {
+        'renderer': source.name,
+        'frames': args.frames,
+        'accuracy': ours,
+        'occlusion': occlusion,
+        'full_resolution': full,
+        'baseline_simple_blob': baseline,
+        'speed_ratio': ours['fps'] / baseline['fps'],
+        'node_latency': latency,
+    }
     print(json.dumps(summary))
     return 0
 

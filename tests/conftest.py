@@ -4,13 +4,13 @@ Tests never use the global context, so nodes of one test cannot see
 another's, and teardown order is the one that leaves no shared memory behind:
 executor.shutdown(), thread.join(), node.destroy_node(), context.shutdown().
 """
+
 import os
 import threading
 import time
 
-import pytest
-
 import isolation
+import pytest
 
 os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
 
@@ -37,6 +37,7 @@ class RosHarness:
 
     def _spin(self):
         from rclpy.executors import ExternalShutdownException
+
         try:
             self.executor.spin()
         except (ExternalShutdownException, Exception):
@@ -50,6 +51,7 @@ class RosHarness:
 
     def node(self, name, **kwargs):
         import rclpy.node
+
         return self.add(rclpy.node.Node(name, context=self.context, **kwargs))
 
     @staticmethod

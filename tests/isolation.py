@@ -8,6 +8,7 @@ free slot at start-up with an exclusive lock file (released when the run's
 process ends, however it ends) and passes it to subprocesses through
 ``TACTILE_TEST_DOMAIN_SLOT``. Fast DDS maps domain IDs to UDP ports up to 232.
 """
+
 import fcntl
 import os
 import socket
@@ -23,7 +24,9 @@ def claim_slot() -> int:
     """Hold the first free slot for the life of this process and return its number."""
     for slot in range(SLOTS):
         try:
-            handle = open(os.path.join(tempfile.gettempdir(), f'tactile-test-domains-{slot}.lock'), 'a')
+            handle = open(
+                os.path.join(tempfile.gettempdir(), f'tactile-test-domains-{slot}.lock'), 'a'
+            )
         except OSError:  # e.g. another user's lock file
             continue
         try:
@@ -33,8 +36,10 @@ def claim_slot() -> int:
             continue
         _held.append(handle)
         return slot
-    raise RuntimeError(f'all {SLOTS} ROS test-domain slots are held by other pytest runs on this machine; '
-                       f'wait for one to end or set {SLOT_VARIABLE} to a slot you know is free')
+    raise RuntimeError(
+        f'all {SLOTS} ROS test-domain slots are held by other pytest runs on this machine; '
+        f'wait for one to end or set {SLOT_VARIABLE} to a slot you know is free'
+    )
 
 
 def domain(base: int) -> int:

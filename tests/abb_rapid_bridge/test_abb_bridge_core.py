@@ -1,20 +1,27 @@
 """Bridge core against the simulated controller: limits before bytes, taps, faults, reconnects."""
+
 import math
 import socket
 import threading
 
 import numpy as np
 import pytest
+from abb_rapid_bridge.safety import Limits, LimitViolation
+from abb_rapid_bridge.sim_core import Faults, KinematicArm, SimController, parse_codes
+from abb_rapid_bridge.transforms import Frame
 
 from abb_rapid_bridge import bridge_core as bc
 from abb_rapid_bridge import client as rc
 from abb_rapid_bridge import transforms
-from abb_rapid_bridge.safety import LimitViolation, Limits
-from abb_rapid_bridge.sim_core import Faults, KinematicArm, SimController, parse_codes
-from abb_rapid_bridge.transforms import Frame
 
-LIMITS = Limits(box=(-0.25, 0.25, -0.10, 0.10, 0.005, 0.10), max_tilt=math.radians(2.0),
-                yaw_min=-1.75, yaw_max=1.75, max_speed=0.2, max_angular_speed=3.0)
+LIMITS = Limits(
+    box=(-0.25, 0.25, -0.10, 0.10, 0.005, 0.10),
+    max_tilt=math.radians(2.0),
+    yaw_min=-1.75,
+    yaw_max=1.75,
+    max_speed=0.2,
+    max_angular_speed=3.0,
+)
 SIM_BOX = (-0.3, 0.3, -0.2, 0.2, 0.003, 0.3)
 FAST = bc.TapSettings(dwell=0.05, tap_speed=0.1, travel_speed=0.2)
 
@@ -59,8 +66,12 @@ def start_sim(faults=None, start=(0.0, 0.0, 0.030)):
 
 
 def make_bridge(server, factory=None, reply_timeout=1.0, **kwargs):
-    client = rc.RapidClient('127.0.0.1', server.port, reply_timeout=reply_timeout,
-                            socket_factory=factory or rc._tcp_connect)
+    client = rc.RapidClient(
+        '127.0.0.1',
+        server.port,
+        reply_timeout=reply_timeout,
+        socket_factory=factory or rc._tcp_connect,
+    )
     kwargs.setdefault('default_speed', 0.1)
     kwargs.setdefault('angular_speed', 2.0)
     return bc.RobotBridge(client, LIMITS, reconnect_initial_s=0.05, reconnect_max_s=0.2, **kwargs)
@@ -75,17 +86,29 @@ def sim():
 
 def test_phase_values_match_tap_event():
     from tactile_msgs.msg import TapEvent
+
     assert (bc.STARTED, bc.AT_DEPTH, bc.DONE, bc.FAILED) == (
-        TapEvent.STARTED, TapEvent.AT_DEPTH, TapEvent.DONE, TapEvent.FAILED)
+        TapEvent.STARTED,
+        TapEvent.AT_DEPTH,
+        TapEvent.DONE,
+        TapEvent.FAILED,
+    )
 
 
-@pytest.mark.parametrize('target, speed, reason', [
-    (Frame([0.30, 0.0, 0.02]), None, 'x = 300.0 mm is outside the workspace'),
-    (Frame([0.0, 0.0, 0.001]), None, 'z = 1.0 mm is outside the workspace'),
-    (Frame([0.0, 0.0, 0.02], [math.cos(0.1), math.sin(0.1), 0, 0]), None, 'tilt 11.46 deg exceeds'),
-    (Frame([0.0, 0.0, 0.02], transforms.from_yaw(2.0)), None, 'yaw 114.6 deg is outside'),
-    (Frame([0.0, 0.0, 0.02]), 0.5, 'speed 500.0 mm/s exceeds the limit 200.0 mm/s'),
-])
+@pytest.mark.parametrize(
+    'target, speed, reason',
+    [
+        (Frame([0.30, 0.0, 0.02]), None, 'x = 300.0 mm is outside the workspace'),
+        (Frame([0.0, 0.0, 0.001]), None, 'z = 1.0 mm is outside the workspace'),
+        (
+            Frame([0.0, 0.0, 0.02], [math.cos(0.1), math.sin(0.1), 0, 0]),
+            None,
+            'tilt 11.46 deg exceeds',
+        ),
+        (Frame([0.0, 0.0, 0.02], transforms.from_yaw(2.0)), None, 'yaw 114.6 deg is outside'),
+        (Frame([0.0, 0.0, 0.02]), 0.5, 'speed 500.0 mm/s exceeds the limit 200.0 mm/s'),
+    ],
+)
 def test_refused_moves_send_zero_bytes(sim, target, speed, reason):
     factory = CountingFactory()
     bridge = make_bridge(sim, factory)
@@ -105,11 +128,19 @@ def test_refused_tap_sends_zero_bytes(sim):
     bridge.connect()
     before = factory.sent
     phases = []
-    outcome = bridge.tap(bc.TapGoal(0.0, 0.0, 0.0, 0.008, 0.001), FAST,
-                         lambda p, m: phases.append((p, m)), threading.Event())
+    outcome = bridge.tap(
+        bc.TapGoal(0.0, 0.0, 0.0, 0.008, 0.001),
+        FAST,
+        lambda p, m: phases.append((p, m)),
+        threading.Event(),
+    )
     assert not outcome.success and 'tap depth 8.00 mm outside [0, 5.00] mm' in outcome.message
-    outcome = bridge.tap(bc.TapGoal(0.3, 0.0, 0.0, 0.004, 0.001), FAST,
-                         lambda p, m: phases.append((p, m)), threading.Event())
+    outcome = bridge.tap(
+        bc.TapGoal(0.3, 0.0, 0.0, 0.004, 0.001),
+        FAST,
+        lambda p, m: phases.append((p, m)),
+        threading.Event(),
+    )
     assert 'x = 300.0 mm is outside' in outcome.message
     assert [p for p, _ in phases] == [bc.FAILED, bc.FAILED]
     assert factory.sent == before
@@ -142,10 +173,14 @@ def test_move_to_and_tap_sequence(sim):
     def on_phase(phase, message):
         events.append((phase, sim.arm.sensor_pose().position.copy()))
 
-    outcome = bridge.tap(bc.TapGoal(0.05, 0.0, 0.3, 0.004, 0.001), FAST, on_phase, threading.Event())
+    outcome = bridge.tap(
+        bc.TapGoal(0.05, 0.0, 0.3, 0.004, 0.001), FAST, on_phase, threading.Event()
+    )
     assert outcome.success, outcome.message
     assert [p for p, _ in events] == [bc.STARTED, bc.AT_DEPTH, bc.DONE]
-    np.testing.assert_allclose(events[1][1], [0.05, 0.0, 0.006], atol=1e-6)  # 4 mm below the 10 mm crest
+    np.testing.assert_allclose(
+        events[1][1], [0.05, 0.0, 0.006], atol=1e-6
+    )  # 4 mm below the 10 mm crest
     np.testing.assert_allclose(events[2][1], [0.05, 0.0, 0.015], atol=1e-6)  # back at clearance
     assert transforms.yaw_of(sim.arm.sensor_pose().quaternion) == pytest.approx(0.3, abs=1e-5)
     assert sim.arm.visited_min[2] == pytest.approx(0.006, abs=1e-6)  # never deeper than commanded
@@ -163,7 +198,9 @@ def test_cancel_during_dwell_retracts(sim):
         if phase == bc.AT_DEPTH:
             cancel.set()
 
-    settings = bc.TapSettings(dwell=30.0, tap_speed=0.1, travel_speed=0.2)  # cancel ends the long dwell
+    settings = bc.TapSettings(
+        dwell=30.0, tap_speed=0.1, travel_speed=0.2
+    )  # cancel ends the long dwell
     outcome = bridge.tap(bc.TapGoal(0.0, 0.0, 0.0, 0.004, 0.001), settings, on_phase, cancel)
     assert outcome.cancelled and not outcome.success and 'retracted' in outcome.message
     assert phases == [bc.STARTED, bc.AT_DEPTH, bc.FAILED]
@@ -201,8 +238,12 @@ def test_drop_mid_tap_fails_without_replay_then_reconnects():
         bridge = make_bridge(server)
         bridge.connect()
         phases = []
-        outcome = bridge.tap(bc.TapGoal(0.0, 0.0, 0.0, 0.004, 0.001), FAST,
-                             lambda p, m: phases.append((p, m)), threading.Event())
+        outcome = bridge.tap(
+            bc.TapGoal(0.0, 0.0, 0.0, 0.004, 0.001),
+            FAST,
+            lambda p, m: phases.append((p, m)),
+            threading.Event(),
+        )
         assert not outcome.success and not outcome.cancelled
         assert 'connection lost during the move to tap approach pose' in outcome.message
         assert 'not retried' in outcome.message
@@ -260,7 +301,9 @@ def test_late_move_reply_times_out_and_is_reported_not_retried():
         bridge.client.reply_timeout = 0.1
         moves_before = server.stats.commands
         # 10 mm at 0.1 m/s = 0.1 s; timeout 0.1 * 1.5 + 0.1 s < 0.1 s motion + 0.25 s delay
-        with pytest.raises(bc.MotionFailed, match='connection lost during the move.*MOVE_LINEAR.*not retried'):
+        with pytest.raises(
+            bc.MotionFailed, match='connection lost during the move.*MOVE_LINEAR.*not retried'
+        ):
             bridge.move_to(Frame([0, 0, 0.02]))
         assert not bridge.connected and bridge.pose is None
         assert server.stats.commands - moves_before == 1  # the move, once
@@ -273,8 +316,14 @@ def test_reconnect_backs_off_while_the_controller_refuses():
     try:
         clock = [0.0]
         client = rc.RapidClient('127.0.0.1', server.port, reply_timeout=1.0)
-        bridge = bc.RobotBridge(client, LIMITS, default_speed=0.1, reconnect_initial_s=1.0,
-                                reconnect_max_s=4.0, clock=lambda: clock[0])
+        bridge = bc.RobotBridge(
+            client,
+            LIMITS,
+            default_speed=0.1,
+            reconnect_initial_s=1.0,
+            reconnect_max_s=4.0,
+            clock=lambda: clock[0],
+        )
         attempts = []
         for t in [0.0, 0.5, 1.0, 2.9, 3.0, 6.9, 7.0, 7.0]:
             clock[0] = t
@@ -292,32 +341,55 @@ def test_reconnect_backs_off_while_the_controller_refuses():
 
 def test_limits_validation():
     with pytest.raises(ValueError, match='xmin<xmax'):
-        Limits(box=(1, 0, 0, 1, 0, 1), max_tilt=0.1, yaw_min=-1, yaw_max=1, max_speed=1, max_angular_speed=1)
+        Limits(
+            box=(1, 0, 0, 1, 0, 1),
+            max_tilt=0.1,
+            yaw_min=-1,
+            yaw_max=1,
+            max_speed=1,
+            max_angular_speed=1,
+        )
     with pytest.raises(ValueError, match='yaw limits'):
-        Limits(box=(0, 1, 0, 1, 0, 1), max_tilt=0.1, yaw_min=1, yaw_max=-1, max_speed=1, max_angular_speed=1)
+        Limits(
+            box=(0, 1, 0, 1, 0, 1),
+            max_tilt=0.1,
+            yaw_min=1,
+            yaw_max=-1,
+            max_speed=1,
+            max_angular_speed=1,
+        )
     with pytest.raises(LimitViolation, match='not unit length'):
         LIMITS.check_pose([0, 0, 0.02], [2, 0, 0, 0])
 
 
-@pytest.mark.parametrize('faults, expected', [
-    (Faults(nack_codes=parse_codes('2')), 'controller refused the move to tap travel pose'),
-    (Faults(garbage_codes=parse_codes('2')), 'garbage ack'),
-    (Faults(short_reply_codes=parse_codes('2')), 'connection closed after 1 of 2 bytes'),
-    (Faults(reply_delay_s=1.5), 'no complete reply within the timeout'),
-    (Faults(drop_on_command=10), 'connection lost during the move'),
-    (Faults(garbage_codes=parse_codes('9')), 'GET_POSE: garbage ack'),
-    (Faults(refuse_connections=100), 'connect failed'),
-], ids=['nack', 'garbage', 'short', 'delay', 'drop', 'garbage-pose', 'refused'])
+@pytest.mark.parametrize(
+    'faults, expected',
+    [
+        (Faults(nack_codes=parse_codes('2')), 'controller refused the move to tap travel pose'),
+        (Faults(garbage_codes=parse_codes('2')), 'garbage ack'),
+        (Faults(short_reply_codes=parse_codes('2')), 'connection closed after 1 of 2 bytes'),
+        (Faults(reply_delay_s=1.5), 'no complete reply within the timeout'),
+        (Faults(drop_on_command=10), 'connection lost during the move'),
+        (Faults(garbage_codes=parse_codes('9')), 'GET_POSE: garbage ack'),
+        (Faults(refuse_connections=100), 'connect failed'),
+    ],
+    ids=['nack', 'garbage', 'short', 'delay', 'drop', 'garbage-pose', 'refused'],
+)
 def test_every_fault_ends_in_a_clear_error_bounded_and_inside_the_limits(faults, expected):
     import time
+
     server = start_sim(faults)
     try:
         bridge = make_bridge(server, reply_timeout=0.5)
         start = time.monotonic()
         try:
             bridge.connect()
-            outcome = bridge.tap(bc.TapGoal(0.02, 0.0, 0.2, 0.004, 0.001), FAST, lambda p, m: None,
-                                 threading.Event())
+            outcome = bridge.tap(
+                bc.TapGoal(0.02, 0.0, 0.2, 0.004, 0.001),
+                FAST,
+                lambda p, m: None,
+                threading.Event(),
+            )
             message = outcome.message
             assert not outcome.success
         except rc.RapidError:

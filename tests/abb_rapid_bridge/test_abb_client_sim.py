@@ -1,16 +1,17 @@
 """The client against the simulated controller, including every injected fault."""
+
 import math
 import socket
 import time
 
 import numpy as np
 import pytest
-
-from abb_rapid_bridge import client as rc
-from abb_rapid_bridge import protocol, transforms
 from abb_rapid_bridge.sim_core import Faults, KinematicArm, SimController, parse_codes
 from abb_rapid_bridge.transforms import Frame
 from isolation import free_port
+
+from abb_rapid_bridge import client as rc
+from abb_rapid_bridge import protocol, transforms
 
 WORKSPACE = (-0.3, 0.3, -0.2, 0.2, 0.003, 0.3)
 START = Frame([0.0, 0.0, 0.030], transforms.IDENTITY)
@@ -48,8 +49,10 @@ def test_every_command_against_the_sim(sim):
     target = protocol.pose_to_wire([0.01, 0.02, 0.02], transforms.from_yaw(0.3))
     client.move_linear(target)
     np.testing.assert_allclose(client.get_pose(), target, atol=1e-4)
-    client.move_circular(protocol.pose_to_wire([0.02, 0.03, 0.02], transforms.from_yaw(0.3)),
-                         protocol.pose_to_wire([0.03, 0.02, 0.02], transforms.from_yaw(0.3)))
+    client.move_circular(
+        protocol.pose_to_wire([0.02, 0.03, 0.02], transforms.from_yaw(0.3)),
+        protocol.pose_to_wire([0.03, 0.02, 0.02], transforms.from_yaw(0.3)),
+    )
     np.testing.assert_allclose(client.get_pose()[:3], (30, 20, 20), atol=1e-3)
     client.move_joints((10, 20, 30, 40, 50, 60))
     np.testing.assert_allclose(client.get_joints(), (10, 20, 30, 40, 50, 60))
@@ -119,6 +122,7 @@ def test_info_without_terminator_from_a_labs_style_server():
         def serve():
             assert conn.recv(2) == b'\x00\x00'
             conn.sendall(b'\x00\x01' + b'120-501234, 6.10, IRB 120, 192.168.125.1')
+
         t = threading.Thread(target=serve)
         t.start()
         assert client.info() == '120-501234, 6.10, IRB 120, 192.168.125.1'
@@ -137,6 +141,7 @@ def test_client_counts_bytes(sim):
 
 
 # ---- injected faults: each ends in a clear error, bounded by the timeouts ----
+
 
 def test_nack_fault():
     with make_sim(Faults(nack_codes=parse_codes('9'))) as server:
@@ -169,7 +174,9 @@ def test_short_reply_fault():
 def test_delayed_reply_times_out_then_reconnects_cleanly():
     with make_sim(Faults(reply_delay_s=0.6)) as server:
         client = connect(server, reply_timeout=0.2)
-        with pytest.raises(rc.Timeout, match='GET_POSE'):  # the client's 0.2 s deadline, not the 0.6 s reply
+        with pytest.raises(
+            rc.Timeout, match='GET_POSE'
+        ):  # the client's 0.2 s deadline, not the 0.6 s reply
             client.get_pose()
         assert not client.connected  # the late reply can never be read as the next one
         client.reply_timeout = 3.0
@@ -231,8 +238,10 @@ def test_parse_codes():
 def test_move_circular_collinear_is_refused(sim):
     client = connect(sim)
     with pytest.raises(rc.Nack):
-        client.move_circular(protocol.pose_to_wire([0, 0, 0.02], transforms.IDENTITY),
-                             protocol.pose_to_wire([0, 0, 0.01], transforms.IDENTITY))
+        client.move_circular(
+            protocol.pose_to_wire([0, 0, 0.02], transforms.IDENTITY),
+            protocol.pose_to_wire([0, 0, 0.01], transforms.IDENTITY),
+        )
     client.close()
 
 

@@ -3,15 +3,15 @@
 With sim_tactip's sim_camera installed, it runs too and the test checks that
 camera frames arrive during the dwell (between AT_DEPTH and DONE).
 """
+
 import math
 import os
 import threading
 
 import pytest
-from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
-
 from abb_graph import Process, executable
 from isolation import domain, free_port
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 DOMAIN_ID = domain(31)
 DWELL = 0.6
@@ -28,15 +28,33 @@ class Graph:
         self.port = free_port()
         self.sim = None
         self.start_sim()
-        self.bridge = Process('abb_rapid_bridge', 'bridge_node', {
-            'port': self.port, 'dwell': DWELL, 'tap_speed': 0.02, 'travel_speed': 0.05,
-            'reconnect_backoff': '[0.2, 0.5]', 'reply_timeout': 1.0, 'connect_timeout': 1.0},
-            DOMAIN_ID, tmp_path, node_name='bridge')
+        self.bridge = Process(
+            'abb_rapid_bridge',
+            'bridge_node',
+            {
+                'port': self.port,
+                'dwell': DWELL,
+                'tap_speed': 0.02,
+                'travel_speed': 0.05,
+                'reconnect_backoff': '[0.2, 0.5]',
+                'reply_timeout': 1.0,
+                'connect_timeout': 1.0,
+            },
+            DOMAIN_ID,
+            tmp_path,
+            node_name='bridge',
+        )
         self.camera = Process('sim_tactip', 'sim_camera', {}, DOMAIN_ID, tmp_path)
 
     def start_sim(self):
-        self.sim = Process('abb_rapid_bridge', 'sim_controller', {'port': self.port}, DOMAIN_ID, self.tmp,
-                           node_name='sim_controller')
+        self.sim = Process(
+            'abb_rapid_bridge',
+            'sim_controller',
+            {'port': self.port},
+            DOMAIN_ID,
+            self.tmp,
+            node_name='sim_controller',
+        )
 
     def stop(self):
         for p in (self.camera, self.bridge, self.sim):
@@ -61,30 +79,52 @@ class Probe:
         from geometry_msgs.msg import PoseStamped
         from rclpy.action import ActionClient
         from sensor_msgs.msg import Image
+        from tactile_common.qos import EVENT_QOS, SENSOR_QOS, STATUS_QOS
+
         from tactile_msgs.action import Tap
         from tactile_msgs.msg import MarkerFrame, TapEvent
         from tactile_msgs.srv import MoveTo
 
-        from tactile_common.qos import EVENT_QOS, SENSOR_QOS, STATUS_QOS
-
         self.ros = ros
         self.node = ros.node('abb_probe')
         self.lock = threading.Lock()
-        self.events, self.sim_poses, self.robot_poses, self.images, self.status = [], [], [], [], {}
+        self.events, self.sim_poses, self.robot_poses, self.images, self.status = (
+            [],
+            [],
+            [],
+            [],
+            {},
+        )
         self.markers, self.status_history = [], []
-        self.node.create_subscription(TapEvent, '/robot/tap_event', self._on(self.events), EVENT_QOS)
+        self.node.create_subscription(
+            TapEvent, '/robot/tap_event', self._on(self.events), EVENT_QOS
+        )
         # Keep every sim pose: the test's one executor also decodes 30 Hz images, and the lowest
         # (at-depth) pose must not be overwritten in a keep-last queue while it waits.
-        self.node.create_subscription(PoseStamped, '/sim/sensor_pose', self._on(self.sim_poses),
-                                      QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE))
-        self.node.create_subscription(PoseStamped, '/robot/pose', self._on(self.robot_poses), EVENT_QOS)
-        self.node.create_subscription(Image, '/tactip/image_raw', self._on(self.images), SENSOR_QOS)
-        self.node.create_subscription(MarkerFrame, '/tactip/sim/markers', self._on(self.markers), SENSOR_QOS)
-        self.node.create_subscription(DiagnosticStatus, '/bridge/status', self._on_status, STATUS_QOS)
+        self.node.create_subscription(
+            PoseStamped,
+            '/sim/sensor_pose',
+            self._on(self.sim_poses),
+            QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE),
+        )
+        self.node.create_subscription(
+            PoseStamped, '/robot/pose', self._on(self.robot_poses), EVENT_QOS
+        )
+        self.node.create_subscription(
+            Image, '/tactip/image_raw', self._on(self.images), SENSOR_QOS
+        )
+        self.node.create_subscription(
+            MarkerFrame, '/tactip/sim/markers', self._on(self.markers), SENSOR_QOS
+        )
+        self.node.create_subscription(
+            DiagnosticStatus, '/bridge/status', self._on_status, STATUS_QOS
+        )
         self.tap = ActionClient(self.node, Tap, '/robot/tap')
         self.move = self.node.create_client(MoveTo, '/robot/move_to')
         self.Tap, self.MoveTo, self.TapEvent = Tap, MoveTo, TapEvent
-        ros.wait_for(lambda: self.tap.server_is_ready() and self.move.service_is_ready(), timeout=30)
+        ros.wait_for(
+            lambda: self.tap.server_is_ready() and self.move.service_is_ready(), timeout=30
+        )
         ros.wait_for(lambda: self.status.get('connected') == 'True', timeout=30)
         # Discovery is per participant: a late match with sim_controller once left a tap with no
         # sim poses at all. Its idle-rate pose proves the match before any test moves the arm.
@@ -94,6 +134,7 @@ class Probe:
         def callback(msg):
             with self.lock:
                 store.append((self.node.get_clock().now().nanoseconds, msg))
+
         return callback
 
     def _on_status(self, msg):
@@ -101,8 +142,9 @@ class Probe:
         self.status_history.append(self.status)
 
     def send_tap(self, x=0.0, theta=0.0, depth=0.004, approach=0.001, wait=True):
-        future = self.tap.send_goal_async(self.Tap.Goal(x=x, y=0.0, theta=theta, depth=depth,
-                                                        approach_height=approach))
+        future = self.tap.send_goal_async(
+            self.Tap.Goal(x=x, y=0.0, theta=theta, depth=depth, approach_height=approach)
+        )
         self.ros.wait_for(future.done, timeout=10)
         handle = future.result()
         if not wait or not handle.accepted:
@@ -120,6 +162,7 @@ class Probe:
 
     def call_move(self, x, y, z, yaw=0.0, speed=0.0):
         from geometry_msgs.msg import Pose
+
         pose = Pose()
         pose.position.x, pose.position.y, pose.position.z = x, y, z
         pose.orientation.w, pose.orientation.z = math.cos(yaw / 2), math.sin(yaw / 2)
@@ -153,9 +196,13 @@ def test_tap_end_to_end(graph, ros):
         frames_in_dwell = sum(1 for t, _ in probe.images if at_depth_t <= t <= dwell_end_t)
         started_t = phases[0][0]
         before = [abs_mean(m.displacement) for t, m in probe.markers if t < started_t]
-        during = [abs_mean(m.displacement) for t, m in probe.markers if at_depth_t <= t <= dwell_end_t]
-    assert min(zs) == pytest.approx(0.010 - 0.004, abs=2e-5)  # pressed exactly 4 mm below the crest
-    assert min(zs) >= 0.006 - 2e-5                             # and never deeper
+        during = [
+            abs_mean(m.displacement) for t, m in probe.markers if at_depth_t <= t <= dwell_end_t
+        ]
+    assert min(zs) == pytest.approx(
+        0.010 - 0.004, abs=2e-5
+    )  # pressed exactly 4 mm below the crest
+    assert min(zs) >= 0.006 - 2e-5  # and never deeper
     # the status timer kept running while the tap held the connection (multi-threaded executor)
     assert any(st.get('busy_with') == f'tap {result.tap_id}' for st in probe.status_history)
     ros.wait_for(lambda: probe.robot_poses, timeout=5)
@@ -181,10 +228,13 @@ def test_second_goal_while_busy_is_rejected(graph, ros):
 
 def test_cancel_during_dwell_retracts(graph, ros):
     from action_msgs.msg import GoalStatus
+
     probe = Probe(ros)
     handle = probe.send_tap(x=0.0, wait=False)
     assert handle.accepted
-    ros.wait_for(lambda: any(e.phase == probe.TapEvent.AT_DEPTH for _, e in list(probe.events)), timeout=20)
+    ros.wait_for(
+        lambda: any(e.phase == probe.TapEvent.AT_DEPTH for _, e in list(probe.events)), timeout=20
+    )
     cancel = handle.cancel_goal_async()
     ros.wait_for(cancel.done, timeout=5)
     response = probe.result(handle)
@@ -211,16 +261,33 @@ def test_move_to_outside_workspace_is_refused_with_reason(graph, ros):
 
 def test_tap_cli(graph, tmp_path):
     import subprocess
+
     env = dict(os.environ, ROS_DOMAIN_ID=str(DOMAIN_ID))
     cli = [str(executable('abb_rapid_bridge', 'tap'))]
-    done = subprocess.run(cli + ['--stimulus', '5', '--position-mm', '2', '--orientation-deg', '30'],
-                          env=env, capture_output=True, text=True, timeout=60)
+    done = subprocess.run(
+        cli + ['--stimulus', '5', '--position-mm', '2', '--orientation-deg', '30'],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert done.returncode == 0, done.stdout + done.stderr
-    assert 'x=2.0 mm' in done.stdout and 'phase AT_DEPTH' in done.stdout and 'succeeded' in done.stdout
-    refused = subprocess.run(cli + ['--stimulus', '9', '--position-mm', '60'],  # x = 340 mm: outside
-                             env=env, capture_output=True, text=True, timeout=60)
+    assert (
+        'x=2.0 mm' in done.stdout
+        and 'phase AT_DEPTH' in done.stdout
+        and 'succeeded' in done.stdout
+    )
+    refused = subprocess.run(
+        cli + ['--stimulus', '9', '--position-mm', '60'],  # x = 340 mm: outside
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert refused.returncode == 1 and 'x = 340.0 mm is outside the workspace' in refused.stdout
-    bad = subprocess.run(cli + ['--stimulus', '10'], env=env, capture_output=True, text=True, timeout=60)
+    bad = subprocess.run(
+        cli + ['--stimulus', '10'], env=env, capture_output=True, text=True, timeout=60
+    )
     assert bad.returncode == 2 and '--stimulus must be 1..9' in bad.stderr
 
 
@@ -233,17 +300,24 @@ def test_controller_restart_fails_taps_clearly_then_reconnects(graph, ros):
     assert 'current pose unknown' in response.result.message
     connects = int(probe.status['connects'])
     graph.start_sim()
-    ros.wait_for(lambda: probe.status.get('connected') == 'True' and int(probe.status['connects']) > connects,
-                 timeout=20)
+    ros.wait_for(
+        lambda: (
+            probe.status.get('connected') == 'True' and int(probe.status['connects']) > connects
+        ),
+        timeout=20,
+    )
     response = probe.call_move(0.0, 0.0, 0.025)
     assert response.success, response.message
 
 
-@pytest.mark.parametrize('exe, params, reason', [
-    ('bridge_node', {'workspace': '[0.1, -0.1, -0.1, 0.1, 0.0, 0.1]'}, 'xmin<xmax'),
-    ('bridge_node', {'tap_speed': 0.2}, 'exceeds the limit 50.0 mm/s'),
-    ('sim_controller', {'fault.nack_codes': "'2,42'"}, "'42' is not a command code"),
-])
+@pytest.mark.parametrize(
+    'exe, params, reason',
+    [
+        ('bridge_node', {'workspace': '[0.1, -0.1, -0.1, 0.1, 0.0, 0.1]'}, 'xmin<xmax'),
+        ('bridge_node', {'tap_speed': 0.2}, 'exceeds the limit 50.0 mm/s'),
+        ('sim_controller', {'fault.nack_codes': "'2,42'"}, "'42' is not a command code"),
+    ],
+)
 def test_invalid_parameters_stop_the_node_with_a_reason(tmp_path, exe, params, reason):
     process = Process('abb_rapid_bridge', exe, dict(params, port=free_port()), DOMAIN_ID, tmp_path)
     process.proc.wait(timeout=30)

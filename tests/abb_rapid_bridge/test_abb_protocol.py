@@ -1,34 +1,52 @@
 """Codec: byte-exact frames for every command and reply, round trips, units."""
+
 import math
 import struct
 
 import numpy as np
 import pytest
-from hypothesis import given, strategies as st
+from abb_rapid_bridge.protocol import Command, ProtocolError
+from hypothesis import given
+from hypothesis import strategies as st
 
 from abb_rapid_bridge import protocol
-from abb_rapid_bridge.protocol import Command, ProtocolError
 
 # Byte-exact expectations written out by hand (big-endian uint16 code, float32 values).
 POSE = (100.0, -20.5, 300.25, 1.0, 0.0, 0.0, 0.0)
 EXPECTED_REQUESTS = [
     (Command.INFO, (), b'\x00\x00'),
-    (Command.MOVE_JOINTS, (0, 10, -20, 30.5, 90, -400),
-     b'\x00\x01' + b''.join(struct.pack('>f', v) for v in (0, 10, -20, 30.5, 90, -400))),
-    (Command.MOVE_LINEAR, POSE, b'\x00\x02' + bytes.fromhex(
-        '42c80000' 'c1a40000' '43962000' '3f800000' '00000000' '00000000' '00000000')),
+    (
+        Command.MOVE_JOINTS,
+        (0, 10, -20, 30.5, 90, -400),
+        b'\x00\x01' + b''.join(struct.pack('>f', v) for v in (0, 10, -20, 30.5, 90, -400)),
+    ),
+    (
+        Command.MOVE_LINEAR,
+        POSE,
+        b'\x00\x02' + bytes.fromhex('42c80000c1a40000439620003f800000000000000000000000000000'),
+    ),
     (Command.MOVE_CIRCULAR, POSE + POSE, b'\x00\x03' + struct.pack('>14f', *(POSE + POSE))),
-    (Command.SET_TCP, (0, 0, 95, 1, 0, 0, 0), b'\x00\x04' + struct.pack('>7f', 0, 0, 95, 1, 0, 0, 0)),
+    (
+        Command.SET_TCP,
+        (0, 0, 95, 1, 0, 0, 0),
+        b'\x00\x04' + struct.pack('>7f', 0, 0, 95, 1, 0, 0, 0),
+    ),
     (Command.SET_WORK_OBJECT, POSE, b'\x00\x05' + struct.pack('>7f', *POSE)),
-    (Command.SET_SPEED, (20.0, 30.0), b'\x00\x06' + bytes.fromhex('41a00000' '41f00000')),
-    (Command.SET_ZONE, (1, 0.3, 0.3, 0.03), b'\x00\x07' + b'\x00\x01' + struct.pack('>3f', 0.3, 0.3, 0.03)),
+    (Command.SET_SPEED, (20.0, 30.0), b'\x00\x06' + bytes.fromhex('41a0000041f00000')),
+    (
+        Command.SET_ZONE,
+        (1, 0.3, 0.3, 0.03),
+        b'\x00\x07' + b'\x00\x01' + struct.pack('>3f', 0.3, 0.3, 0.03),
+    ),
     (Command.GET_JOINTS, (), b'\x00\x08'),
     (Command.GET_POSE, (), b'\x00\x09'),
     (Command.CLOSE, (), b'\x00\x63'),
 ]
 
 
-@pytest.mark.parametrize('code, values, expected', EXPECTED_REQUESTS, ids=lambda x: getattr(x, 'name', None))
+@pytest.mark.parametrize(
+    'code, values, expected', EXPECTED_REQUESTS, ids=lambda x: getattr(x, 'name', None)
+)
 def test_request_frames_are_byte_exact_and_round_trip(code, values, expected):
     frame = protocol.encode_request(code, values)
     assert frame == expected
@@ -52,8 +70,12 @@ def test_nack_is_the_ack_alone(code):
 def test_reply_frames_are_byte_exact():
     assert protocol.encode_reply(Command.MOVE_LINEAR) == b'\x00\x01'
     joints = (1.0, 2.0, 3.0, 4.0, 5.0, 6.0)
-    assert protocol.encode_reply(Command.GET_JOINTS, values=joints) == b'\x00\x01' + struct.pack('>6f', *joints)
-    assert protocol.encode_reply(Command.GET_POSE, values=POSE) == b'\x00\x01' + struct.pack('>7f', *POSE)
+    assert protocol.encode_reply(Command.GET_JOINTS, values=joints) == b'\x00\x01' + struct.pack(
+        '>6f', *joints
+    )
+    assert protocol.encode_reply(Command.GET_POSE, values=POSE) == b'\x00\x01' + struct.pack(
+        '>7f', *POSE
+    )
     assert protocol.encode_reply(Command.INFO, text='IRB 120') == b'\x00\x01IRB 120\n'
     with pytest.raises(ProtocolError, match='no reply'):
         protocol.encode_reply(Command.CLOSE)
@@ -65,13 +87,17 @@ def test_reply_payload_decoding_and_sizes():
     assert protocol.reply_payload_size(Command.MOVE_LINEAR) == 0
     frame = protocol.encode_reply(Command.GET_POSE, values=POSE)
     assert protocol.decode_ack(frame[:2]) is True
-    np.testing.assert_allclose(protocol.decode_payload(Command.GET_POSE, frame[2:]), POSE, rtol=1e-6)
+    np.testing.assert_allclose(
+        protocol.decode_payload(Command.GET_POSE, frame[2:]), POSE, rtol=1e-6
+    )
     assert protocol.decode_info(b'abc\n') == 'abc'
     assert protocol.decode_info(b'no terminator') == 'no terminator'
 
 
-@pytest.mark.parametrize('bad, match', [
-    (b'\xbe\xef', 'garbage ack'), (b'\x00', 'ack must be 2 bytes'), (b'\x00\x02', 'garbage ack')])
+@pytest.mark.parametrize(
+    'bad, match',
+    [(b'\xbe\xef', 'garbage ack'), (b'\x00', 'ack must be 2 bytes'), (b'\x00\x02', 'garbage ack')],
+)
 def test_bad_acks_are_protocol_errors(bad, match):
     with pytest.raises(ProtocolError, match=match):
         protocol.decode_ack(bad)

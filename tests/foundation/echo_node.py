@@ -2,10 +2,10 @@
 
 usage: python echo_node.py TYPE TOPIC [TYPE TOPIC ...]   (TYPE like tactile_msgs/msg/TapEvent)
 """
+
 import sys
 
 from rclpy.node import Node
-
 from tactile_common.cli import import_type
 from tactile_common.node_support import spin_node
 from tactile_common.qos import EVENT_QOS
@@ -18,7 +18,9 @@ class EchoNode(Node):
         for type_name, topic in pairs:
             msg_class = import_type(type_name)
             publisher = self.create_publisher(msg_class, topic + '/echo', EVENT_QOS)
-            self._keep.append(self.create_subscription(msg_class, topic, publisher.publish, EVENT_QOS))
+            self._keep.append(
+                self.create_subscription(msg_class, topic, publisher.publish, EVENT_QOS)
+            )
 
 
 if __name__ == '__main__':

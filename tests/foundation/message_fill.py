@@ -1,13 +1,28 @@
 """Fill any generated message with random values, so round trips test every field."""
+
 import random
 
-from rosidl_parser.definition import (AbstractNestedType, AbstractSequence, AbstractString, Array, BasicType,
-                                      BoundedSequence, NamespacedType)
+from rosidl_parser.definition import (
+    AbstractNestedType,
+    AbstractString,
+    Array,
+    BasicType,
+    BoundedSequence,
+    NamespacedType,
+)
 
 INTEGER_RANGES = {
-    'int8': (-128, 127), 'uint8': (0, 255), 'int16': (-2**15, 2**15 - 1), 'uint16': (0, 2**16 - 1),
-    'int32': (-2**31, 2**31 - 1), 'uint32': (0, 2**32 - 1), 'int64': (-2**63, 2**63 - 1), 'uint64': (0, 2**64 - 1),
-    'byte': (0, 255), 'char': (0, 255), 'octet': (0, 255),
+    'int8': (-128, 127),
+    'uint8': (0, 255),
+    'int16': (-(2**15), 2**15 - 1),
+    'uint16': (0, 2**16 - 1),
+    'int32': (-(2**31), 2**31 - 1),
+    'uint32': (0, 2**32 - 1),
+    'int64': (-(2**63), 2**63 - 1),
+    'uint64': (0, 2**64 - 1),
+    'byte': (0, 255),
+    'char': (0, 255),
+    'octet': (0, 255),
 }
 
 

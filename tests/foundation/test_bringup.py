@@ -7,6 +7,7 @@ and replaying it through camera_node into a fresh tracker gives the same
 observation; down.sh leaves no process and no orphaned Fast DDS
 shared-memory segment behind.
 """
+
 import os
 import re
 import signal
@@ -16,7 +17,6 @@ from pathlib import Path
 
 import pytest
 import yaml
-
 from isolation import domain, free_port
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -41,7 +41,7 @@ def mapped_shm() -> set:
             for fd in (proc / 'fd').iterdir():
                 target = os.readlink(fd)
                 if target.startswith('/dev/shm/'):
-                    names.add(target[len('/dev/shm/'):])
+                    names.add(target[len('/dev/shm/') :])
         except OSError:
             continue
     return names
@@ -72,12 +72,24 @@ def graph_params_on_a_free_port(tmp_path: Path) -> Path:
 
 def test_up_tap_status_down(env, tmp_path):
     before = shm_segments()
-    up = run(['bash', str(ROOT / 'tactile_ws/up.sh'), '--sim', '--record',
-              '--params', str(graph_params_on_a_free_port(tmp_path))], env, timeout=180)
+    up = run(
+        [
+            'bash',
+            str(ROOT / 'tactile_ws/up.sh'),
+            '--sim',
+            '--record',
+            '--params',
+            str(graph_params_on_a_free_port(tmp_path)),
+        ],
+        env,
+        timeout=180,
+    )
     try:
         assert 'all 5 nodes are up with their topics' in up.stdout, up.stdout
         current = tmp_path / 'runs' / 'current'
-        pids = {name: int((current / f'{name}.pid').read_text()) for name in SIM_NODES + ['recorder']}
+        pids = {
+            name: int((current / f'{name}.pid').read_text()) for name in SIM_NODES + ['recorder']
+        }
 
         status = run(['bash', str(ROOT / 'tactile_ws/status.sh')], env, timeout=60).stdout
         for name in SIM_NODES:
@@ -85,10 +97,28 @@ def test_up_tap_status_down(env, tmp_path):
         image_rate = float(re.search(r'/tactip/image_raw\s+([0-9.]+) Hz', status).group(1))
         assert image_rate > 5.0, status  # 30 Hz nominal; a loaded CI machine may drop some
 
-        echo = subprocess.Popen(['ros2', 'topic', 'echo', '/tactip/tap', '--once', '--timeout', '30'],
-                                env=env, stdout=subprocess.PIPE, text=True)
-        tap = run(['ros2', 'run', 'abb_rapid_bridge', 'tap', '--stimulus', '5', '--position-mm', '1',
-                   '--orientation-deg', '20'], env, timeout=60)
+        echo = subprocess.Popen(
+            ['ros2', 'topic', 'echo', '/tactip/tap', '--once', '--timeout', '30'],
+            env=env,
+            stdout=subprocess.PIPE,
+            text=True,
+        )
+        tap = run(
+            [
+                'ros2',
+                'run',
+                'abb_rapid_bridge',
+                'tap',
+                '--stimulus',
+                '5',
+                '--position-mm',
+                '1',
+                '--orientation-deg',
+                '20',
+            ],
+            env,
+            timeout=60,
+        )
         tap_id = int(re.search(r'tap_id (\d+) succeeded', tap.stdout).group(1))
         out, _ = echo.communicate(timeout=60)
         observation = yaml.safe_load(out.split('---\n')[0])
@@ -97,9 +127,17 @@ def test_up_tap_status_down(env, tmp_path):
         assert observation['n_markers'] == 127
         assert observation['frames_averaged'] == 5
         assert len(observation['displacement']) == 129  # 128 shown, then the truncation mark
-        assert max(abs(v) for v in observation['displacement'][:128]) > 1.0  # pressed: markers moved
-        pose = observation['sensor_pose']['position']  # the bridge's pose at depth: 1 mm across, 4 mm deep
-        assert abs(pose['x'] - 0.001) < 1e-4 and abs(pose['y']) < 1e-4 and abs(pose['z'] - 0.006) < 1e-4
+        assert (
+            max(abs(v) for v in observation['displacement'][:128]) > 1.0
+        )  # pressed: markers moved
+        pose = observation['sensor_pose'][
+            'position'
+        ]  # the bridge's pose at depth: 1 mm across, 4 mm deep
+        assert (
+            abs(pose['x'] - 0.001) < 1e-4
+            and abs(pose['y']) < 1e-4
+            and abs(pose['z'] - 0.006) < 1e-4
+        )
     finally:
         down = run(['bash', str(ROOT / 'tactile_ws/down.sh')], env, timeout=60, check=False)
     assert down.returncode == 0, down.stdout + down.stderr
@@ -143,15 +181,20 @@ def orphaned_segments(before: set) -> list:
 def assert_recorded(path: Path, tap_id: int):
     """up.sh --record wrote a complete MCAP holding the graph's images, tap events and the observation."""
     from rclpy.serialization import deserialize_message
-    from tactile_msgs.msg import TapObservation
     from tactip_driver.mcap_io import McapRecording
+
+    from tactile_msgs.msg import TapObservation
 
     recording = McapRecording(str(path))
     assert recording.complete
     messages = list(recording.messages())
     topics = {m.topic for m in messages}
-    assert {'/tactip/image_raw', '/robot/tap_event', '/tactip/tap', '/robot/pose'} <= topics, topics
-    taps = [deserialize_message(m.data, TapObservation) for m in messages if m.topic == '/tactip/tap']
+    assert {'/tactip/image_raw', '/robot/tap_event', '/tactip/tap', '/robot/pose'} <= topics, (
+        topics
+    )
+    taps = [
+        deserialize_message(m.data, TapObservation) for m in messages if m.topic == '/tactip/tap'
+    ]
     assert [tap.tap_id for tap in taps] == [tap_id]
 
 
@@ -159,8 +202,9 @@ def full_tap_displacement(path: Path, tap_id: int):
     """The whole 254-vector of a tap, read from the recording (echo truncates it)."""
     import numpy as np
     from rclpy.serialization import deserialize_message
-    from tactile_msgs.msg import TapObservation
     from tactip_driver.mcap_io import McapRecording
+
+    from tactile_msgs.msg import TapObservation
 
     def read():
         for message in McapRecording(str(path)).messages(['/tactip/tap']):
@@ -168,6 +212,7 @@ def full_tap_displacement(path: Path, tap_id: int):
             if tap.tap_id == tap_id:
                 return np.array(tap.displacement)
         return None
+
     deadline = time.monotonic() + 10  # the recorder flushes once a second
     while (displacement := read()) is None and time.monotonic() < deadline:
         time.sleep(0.5)
@@ -180,15 +225,43 @@ def assert_replay_reproduces_the_tap(path: Path, tap_id: int, live, env):
     import numpy as np
 
     replay_env = {**env, 'ROS_DOMAIN_ID': str(domain(57))}
-    echo = subprocess.Popen(['ros2', 'topic', 'echo', '/tactip/tap', '--once', '--full-length', '--timeout', '60'],
-                            env=replay_env, stdout=subprocess.PIPE, text=True)
-    nodes = [subprocess.Popen(['ros2', 'run', 'marker_tracker', 'tracker_node'], env=replay_env,
-                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)]
-    time.sleep(2.0)  # the tracker subscribes before the first replayed frame, so it sees the no-contact start
-    nodes.append(subprocess.Popen(['ros2', 'run', 'tactip_driver', 'camera_node', '--ros-args',
-                                   '-p', f'source:={path}', '-p', 'replay_rate:=2.0',
-                                   '-p', "replay_topics:=['/robot/tap_event', '/robot/pose']"],
-                                  env=replay_env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+    echo = subprocess.Popen(
+        ['ros2', 'topic', 'echo', '/tactip/tap', '--once', '--full-length', '--timeout', '60'],
+        env=replay_env,
+        stdout=subprocess.PIPE,
+        text=True,
+    )
+    nodes = [
+        subprocess.Popen(
+            ['ros2', 'run', 'marker_tracker', 'tracker_node'],
+            env=replay_env,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+        )
+    ]
+    time.sleep(
+        2.0
+    )  # the tracker subscribes before the first replayed frame, so it sees the no-contact start
+    nodes.append(
+        subprocess.Popen(
+            [
+                'ros2',
+                'run',
+                'tactip_driver',
+                'camera_node',
+                '--ros-args',
+                '-p',
+                f'source:={path}',
+                '-p',
+                'replay_rate:=2.0',
+                '-p',
+                "replay_topics:=['/robot/tap_event', '/robot/pose']",
+            ],
+            env=replay_env,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+        )
+    )
     try:
         out, _ = echo.communicate(timeout=120)
     finally:
@@ -203,7 +276,7 @@ def assert_replay_reproduces_the_tap(path: Path, tap_id: int, live, env):
     # no-contact references differ: the live tracker fixed its own from frames
     # before the recording began, each the mean of 5 noisy frames (0.8 px per
     # frame), so the two differ by about 0.8 / sqrt(5) * sqrt(2) = 0.5 px RMS.
-    assert np.sqrt(np.mean(difference ** 2)) < 0.8, difference
+    assert np.sqrt(np.mean(difference**2)) < 0.8, difference
     assert np.corrcoef(replayed['displacement'], live)[0, 1] > 0.99
 
 
@@ -211,5 +284,9 @@ def test_up_refuses_a_second_graph_and_down_is_safe_when_nothing_runs(env):
     assert 'nothing to stop' in run(['bash', str(ROOT / 'tactile_ws/down.sh')], env).stdout
     bad = run(['bash', str(ROOT / 'tactile_ws/up.sh'), '--bogus'], env, check=False)
     assert bad.returncode == 2 and "unknown argument '--bogus'" in bad.stderr
-    missing = run(['bash', str(ROOT / 'tactile_ws/up.sh'), '--params', '/nonexistent/p.yaml'], env, check=False)
+    missing = run(
+        ['bash', str(ROOT / 'tactile_ws/up.sh'), '--params', '/nonexistent/p.yaml'],
+        env,
+        check=False,
+    )
     assert missing.returncode == 2

@@ -1,4 +1,5 @@
 """The project's ros2 verbs against a live test publisher in another process."""
+
 import os
 import re
 import shutil
@@ -10,7 +11,6 @@ from pathlib import Path
 
 import pytest
 import yaml
-
 from isolation import domain
 
 DOMAIN = str(domain(53))
@@ -18,9 +18,13 @@ ENV = {**os.environ, 'ROS_DOMAIN_ID': DOMAIN}
 
 
 def ros2(*args, timeout=30, check=True):
-    result = subprocess.run(['ros2', *args], env=ENV, capture_output=True, text=True, timeout=timeout)
+    result = subprocess.run(
+        ['ros2', *args], env=ENV, capture_output=True, text=True, timeout=timeout
+    )
     if check:
-        assert result.returncode == 0, f'ros2 {" ".join(args)} failed:\n{result.stdout}\n{result.stderr}'
+        assert result.returncode == 0, (
+            f'ros2 {" ".join(args)} failed:\n{result.stdout}\n{result.stderr}'
+        )
     return result
 
 
@@ -38,7 +42,9 @@ def retry(function, attempts=4):
 @pytest.fixture(scope='module')
 def publisher():
     assert shutil.which('ros2', path=ENV['PATH']).endswith('tactile_ws/bin/ros2')
-    process = subprocess.Popen([sys.executable, str(Path(__file__).with_name('sample_publisher.py'))], env=ENV)
+    process = subprocess.Popen(
+        [sys.executable, str(Path(__file__).with_name('sample_publisher.py'))], env=ENV
+    )
     time.sleep(1.0)
     yield process
     process.send_signal(signal.SIGINT)
@@ -49,6 +55,7 @@ def test_topic_list_with_types(publisher):
     def check():
         lines = ros2('topic', 'list', '-t').stdout.splitlines()
         assert '/tactip/prediction [tactile_msgs/msg/TactilePrediction]' in lines
+
     retry(check)
 
 
@@ -66,11 +73,17 @@ def test_echo_once_prints_a_nested_prediction(publisher):
 
 
 def test_echo_field_and_no_arr(publisher):
-    estimates = yaml.safe_load(ros2('topic', 'echo', '/tactip/prediction', '--once',
-                                    '--field', 'estimates').stdout.split('---\n')[0])
+    estimates = yaml.safe_load(
+        ros2('topic', 'echo', '/tactip/prediction', '--once', '--field', 'estimates').stdout.split(
+            '---\n'
+        )[0]
+    )
     assert [e['name'] for e in estimates] == ['position', 'orientation']
-    stamp = yaml.safe_load(ros2('topic', 'echo', '/tactip/prediction', '--once',
-                                '--field', 'header.stamp').stdout.split('---\n')[0])
+    stamp = yaml.safe_load(
+        ros2(
+            'topic', 'echo', '/tactip/prediction', '--once', '--field', 'header.stamp'
+        ).stdout.split('---\n')[0]
+    )
     assert set(stamp) == {'sec', 'nanosec'}
     out = ros2('topic', 'echo', '/tactip/prediction', '--once', '--no-arr').stdout
     assert '<sequence length: 2>' in out
@@ -79,8 +92,9 @@ def test_echo_field_and_no_arr(publisher):
 
 
 def test_topic_hz_measures_the_publishing_rate(publisher):
-    process = subprocess.Popen(['ros2', 'topic', 'hz', '/tactip/prediction'], env=ENV,
-                               stdout=subprocess.PIPE, text=True)
+    process = subprocess.Popen(
+        ['ros2', 'topic', 'hz', '/tactip/prediction'], env=ENV, stdout=subprocess.PIPE, text=True
+    )
     time.sleep(4.0)
     process.send_signal(signal.SIGINT)
     out, _ = process.communicate(timeout=15)
@@ -107,16 +121,27 @@ def _assert_in(item, items):
 
 
 def test_param_list_get_and_set_change_the_live_node(publisher):
-    names = [line.strip() for line in ros2('param', 'list', '/sample_publisher').stdout.splitlines()]
+    names = [
+        line.strip() for line in ros2('param', 'list', '/sample_publisher').stdout.splitlines()
+    ]
     assert {'model_id', 'rate_hz', 'use_sim_time'} <= set(names)
-    assert ros2('param', 'get', '/sample_publisher', 'rate_hz').stdout.strip() == 'Double value is: 20.0'
-    assert ros2('param', 'set', '/sample_publisher', 'model_id', 'mdn5-retrained').stdout.strip() == \
-        'Set parameter successful'
-    assert ros2('param', 'get', 'sample_publisher', 'model_id').stdout.strip() == 'String value is: mdn5-retrained'
+    assert (
+        ros2('param', 'get', '/sample_publisher', 'rate_hz').stdout.strip()
+        == 'Double value is: 20.0'
+    )
+    assert (
+        ros2('param', 'set', '/sample_publisher', 'model_id', 'mdn5-retrained').stdout.strip()
+        == 'Set parameter successful'
+    )
+    assert (
+        ros2('param', 'get', 'sample_publisher', 'model_id').stdout.strip()
+        == 'String value is: mdn5-retrained'
+    )
 
     def published_model_id():
         out = ros2('topic', 'echo', '/tactip/prediction', '--once', '--field', 'model_id').stdout
         assert out.split('\n')[0] == 'mdn5-retrained', out
+
     retry(published_model_id)
     missing = ros2('param', 'get', '/sample_publisher', 'no_such_parameter', check=False)
     assert missing.returncode == 1 and 'Parameter not set' in missing.stdout

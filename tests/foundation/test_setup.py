@@ -1,4 +1,5 @@
 """tactile_ws/setup.sh is idempotent: a second run on a built workspace changes nothing."""
+
 import os
 import subprocess
 from pathlib import Path
@@ -17,8 +18,13 @@ def snapshot(directory: Path) -> dict:
 
 
 def run_setup():
-    return subprocess.run(['bash', str(ROOT / 'tactile_ws/setup.sh')], capture_output=True, text=True,
-                          timeout=1800, env={k: v for k, v in os.environ.items() if k != 'AMENT_PREFIX_PATH'})
+    return subprocess.run(
+        ['bash', str(ROOT / 'tactile_ws/setup.sh')],
+        capture_output=True,
+        text=True,
+        timeout=1800,
+        env={k: v for k, v in os.environ.items() if k != 'AMENT_PREFIX_PATH'},
+    )
 
 
 def test_second_run_changes_nothing():
@@ -40,7 +46,12 @@ def test_a_failing_step_is_named(tmp_path):
     script = (ROOT / 'tactile_ws/setup.sh').read_text()
     (clone / 'tactile_ws/setup.sh').write_text(script)
     (clone / 'tactile_ws/requirements.txt').write_text('this-is-not==a valid requirement line\n')
-    result = subprocess.run(['bash', str(clone / 'tactile_ws/setup.sh')], capture_output=True, text=True,
-                            timeout=600, env={**os.environ, 'PYTHON': 'python3'})
+    result = subprocess.run(
+        ['bash', str(clone / 'tactile_ws/setup.sh')],
+        capture_output=True,
+        text=True,
+        timeout=600,
+        env={**os.environ, 'PYTHON': 'python3'},
+    )
     assert result.returncode != 0
     assert 'setup FAILED at step: install pinned packages' in result.stderr

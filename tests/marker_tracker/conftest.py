@@ -1,7 +1,7 @@
 """Synthetic TacTip frames shared by the marker_tracker tests."""
+
 import numpy as np
 import pytest
-
 from marker_tracker.synthetic import dome_positions, render
 
 
@@ -14,6 +14,8 @@ def lattice():
 @pytest.fixture
 def draw():
     """draw(positions, seed=0, **render_kwargs) -> mono8 frame."""
+
     def _draw(positions, seed=0, **kwargs):
         return render(positions, rng=np.random.default_rng(seed), **kwargs)
+
     return _draw

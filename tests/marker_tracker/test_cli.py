@@ -1,4 +1,5 @@
 """The detect tool on a realistic snapshot, as a person tuning a sensor runs it."""
+
 import json
 import os
 import subprocess
@@ -7,7 +8,6 @@ import sys
 import cv2
 import numpy as np
 import pytest
-
 from marker_tracker.detect_cli import main
 from marker_tracker.synthetic import realistic_frame
 
@@ -18,7 +18,9 @@ ROOT = os.path.abspath(os.path.join(os.path.dirname(__file__), '..', '..'))
 def snapshot(tmp_path):
     image, truth = realistic_frame(rng=np.random.default_rng(11))
     path = tmp_path / 'tactip.png'
-    cv2.imwrite(str(path), cv2.cvtColor(image, cv2.COLOR_GRAY2BGR))  # colour file: converted to gray
+    cv2.imwrite(
+        str(path), cv2.cvtColor(image, cv2.COLOR_GRAY2BGR)
+    )  # colour file: converted to gray
     return path, truth
 
 
@@ -50,6 +52,8 @@ def test_installed_executable(snapshot):
     path, _ = snapshot
     exe = os.path.join(ROOT, 'install', 'marker_tracker', 'lib', 'marker_tracker', 'detect')
     command = [exe] if os.path.exists(exe) else [sys.executable, '-m', 'marker_tracker.detect_cli']
-    result = subprocess.run(command + [str(path), '--threshold', '8'], capture_output=True, text=True, timeout=60)
+    result = subprocess.run(
+        command + [str(path), '--threshold', '8'], capture_output=True, text=True, timeout=60
+    )
     assert result.returncode == 0, result.stderr
     assert result.stdout.startswith('127 markers found')

@@ -1,10 +1,10 @@
 """Detection: sub-pixel accuracy, no assumed marker count, shape filters, ROI and mask."""
+
 import numpy as np
 import pytest
-from scipy.optimize import linear_sum_assignment
-
 from marker_tracker.detection import DetectionError, DetectorConfig, MarkerDetector
 from marker_tracker.synthetic import dome_positions, realistic_frame
+from scipy.optimize import linear_sum_assignment
 
 
 def match_errors(found, truth):
@@ -21,7 +21,9 @@ def match_errors(found, truth):
 def test_sub_pixel_centres_on_a_noisy_blurred_frame(lattice, draw, downscale):
     rng = np.random.default_rng(3)
     truth = lattice + rng.uniform(-0.5, 0.5, lattice.shape)  # arbitrary sub-pixel phases
-    found = MarkerDetector(DetectorConfig(downscale=downscale)).detect(draw(truth, blur_sigma=1.0, noise_sigma=3.0))
+    found = MarkerDetector(DetectorConfig(downscale=downscale)).detect(
+        draw(truth, blur_sigma=1.0, noise_sigma=3.0)
+    )
     errors, spurious = match_errors(found, truth)
     assert np.isfinite(errors).all() and spurious == 0
     assert errors.mean() < 0.15
@@ -34,7 +36,8 @@ def test_detects_any_marker_count(n_markers, draw, downscale):
     spacing = 30.0 if n_markers < 100 else 19.0
     truth = dome_positions(n_markers, (320.0, 240.0), spacing=spacing, dome_radius=260.0)
     found = MarkerDetector(DetectorConfig(downscale=downscale)).detect(
-        draw(truth, radius=3.0 if n_markers > 100 else 4.0))
+        draw(truth, radius=3.0 if n_markers > 100 else 4.0)
+    )
     errors, spurious = match_errors(found, truth)
     assert len(found) == n_markers and spurious == 0 and np.isfinite(errors).all()
 
@@ -51,6 +54,7 @@ def test_realistic_frame_lighting_glare_and_dim_rim_markers(downscale):
 
 def test_glare_arc_is_rejected_by_shape(lattice, draw):
     import cv2
+
     image = draw(lattice)
     cv2.ellipse(image, (320, 240), (225, 225), 0, -80, -10, 255, 3)
     found = MarkerDetector().detect(image)
@@ -61,9 +65,14 @@ def test_glare_arc_is_rejected_by_shape(lattice, draw):
 def test_compactness_alone_rejects_a_thick_glare_arc_at_any_downscale(lattice, draw, downscale):
     """With the elongation test switched off, min_fill must still reject a glare arc, whatever the downscale."""
     import cv2
+
     image = draw(lattice)
-    cv2.ellipse(image, (320, 240), (60, 60), 0, 0, 120, 255, 9)  # a thick 120 deg arc, not very elongated
-    found = MarkerDetector(DetectorConfig(downscale=downscale, max_aspect=100.0, max_area=100_000)).detect(image)
+    cv2.ellipse(
+        image, (320, 240), (60, 60), 0, 0, 120, 255, 9
+    )  # a thick 120 deg arc, not very elongated
+    found = MarkerDetector(
+        DetectorConfig(downscale=downscale, max_aspect=100.0, max_area=100_000)
+    ).detect(image)
     _, spurious = match_errors(found, lattice)
     assert spurious == 0
 
@@ -78,10 +87,17 @@ def test_crop_and_mask_offsets_and_exclusion(lattice, draw, downscale):
     image = draw(lattice)
     crop = (160, 80, 320, 320)
     cropped = MarkerDetector(DetectorConfig(crop=crop, downscale=downscale)).detect(image)
-    inside = ((lattice[:, 0] > 165) & (lattice[:, 0] < 475) & (lattice[:, 1] > 85) & (lattice[:, 1] < 395))
+    inside = (
+        (lattice[:, 0] > 165)
+        & (lattice[:, 0] < 475)
+        & (lattice[:, 1] > 85)
+        & (lattice[:, 1] < 395)
+    )
     errors, _ = match_errors(cropped, lattice[inside])
     assert np.isfinite(errors).all() and errors.mean() < 0.15  # frame coordinates, not ROI ones
-    masked = MarkerDetector(DetectorConfig(mask_radius=0.5, downscale=downscale)).detect(image)  # radius 120 px
+    masked = MarkerDetector(DetectorConfig(mask_radius=0.5, downscale=downscale)).detect(
+        image
+    )  # radius 120 px
     radius = np.hypot(*(masked - (319.5, 239.5)).T)
     assert len(masked) > 20 and radius.max() < 120
     assert len(masked) < len(lattice)
@@ -93,8 +109,15 @@ def test_inverted_dark_markers(lattice, draw):
     assert np.isfinite(match_errors(found, lattice)[0]).all()
 
 
-@pytest.mark.parametrize('bad', [np.zeros((4, 4, 3), np.uint8), np.zeros((10, 10), np.float32),
-                                 np.zeros((2, 2), np.uint8), 'image'])
+@pytest.mark.parametrize(
+    'bad',
+    [
+        np.zeros((4, 4, 3), np.uint8),
+        np.zeros((10, 10), np.float32),
+        np.zeros((2, 2), np.uint8),
+        'image',
+    ],
+)
 def test_bad_input_raises_detection_error(bad):
     with pytest.raises(DetectionError):
         MarkerDetector().detect(bad)
@@ -102,12 +125,25 @@ def test_bad_input_raises_detection_error(bad):
 
 def test_crop_outside_frame_is_a_detection_error():
     with pytest.raises(DetectionError, match='does not fit'):
-        MarkerDetector(DetectorConfig(crop=(600, 0, 100, 100))).detect(np.zeros((480, 640), np.uint8))
+        MarkerDetector(DetectorConfig(crop=(600, 0, 100, 100))).detect(
+            np.zeros((480, 640), np.uint8)
+        )
 
 
-@pytest.mark.parametrize('change', [dict(block_size=30), dict(threshold=0), dict(min_area=10, max_area=5),
-                                    dict(min_fill=1.5), dict(max_aspect=0.5), dict(crop=(0, 0, 0, 10)),
-                                    dict(mask_radius=-1), dict(downscale=3), dict(nonsense=1)])
+@pytest.mark.parametrize(
+    'change',
+    [
+        dict(block_size=30),
+        dict(threshold=0),
+        dict(min_area=10, max_area=5),
+        dict(min_fill=1.5),
+        dict(max_aspect=0.5),
+        dict(crop=(0, 0, 0, 10)),
+        dict(mask_radius=-1),
+        dict(downscale=3),
+        dict(nonsense=1),
+    ],
+)
 def test_invalid_config_is_refused(change):
     with pytest.raises(ValueError):
         DetectorConfig().updated(**change)

@@ -2,9 +2,8 @@
 
 import numpy as np
 import pytest
-
-from marker_tracker.synthetic import dome_positions, render
 from isolation import domain
+from marker_tracker.synthetic import dome_positions, render
 
 N = 127
 REFERENCE = dome_positions(N, (320.0, 240.0), spacing=30.0, dome_radius=200.0)
@@ -18,6 +17,7 @@ def _domain(monkeypatch):
 
 def image_msg(positions, stamp, seed=0, **kwargs):
     from tactile_common.image_conversion import numpy_to_image
+
     pixels = render(positions, rng=np.random.default_rng(seed), **kwargs)
     return numpy_to_image(pixels, 'mono8', stamp, 'tactip_camera')
 
@@ -26,15 +26,15 @@ class Harness:
     """The tracker node plus a helper node that feeds it and records what it publishes."""
 
     def __init__(self, ros, **params):
-        from geometry_msgs.msg import PoseStamped
-        from rclpy.parameter import Parameter
         from diagnostic_msgs.msg import DiagnosticStatus
-        from sensor_msgs.msg import Image
-        from tactile_common import topics
-        from tactile_common.qos import EVENT_QOS, SENSOR_QOS, STATUS_QOS
-        from tactile_msgs.msg import MarkerFrame, TapEvent, TapObservation
-
+        from geometry_msgs.msg import PoseStamped
         from marker_tracker.tracker_node import TrackerNode
+        from rclpy.parameter import Parameter
+        from sensor_msgs.msg import Image
+        from tactile_common.qos import EVENT_QOS, SENSOR_QOS, STATUS_QOS
+
+        from tactile_common import topics
+        from tactile_msgs.msg import MarkerFrame, TapEvent, TapObservation
 
         self.ros = ros
         overrides = [Parameter(k, value=v) for k, v in {'status_period_s': 0.2, **params}.items()]
@@ -44,12 +44,24 @@ class Harness:
         self.image_pub = self.peer.create_publisher(Image, topics.IMAGE_RAW, SENSOR_QOS)
         self.event_pub = self.peer.create_publisher(TapEvent, topics.ROBOT_TAP_EVENT, EVENT_QOS)
         self.pose_pub = self.peer.create_publisher(PoseStamped, topics.ROBOT_POSE, EVENT_QOS)
-        self.peer.create_subscription(MarkerFrame, topics.DISPLACEMENT, self.frames.append, SENSOR_QOS)
-        self.peer.create_subscription(TapObservation, topics.TAP_OBSERVATION, self.taps.append, EVENT_QOS)
-        self.peer.create_subscription(DiagnosticStatus, '/marker_tracker/status', self.status.append, STATUS_QOS)
-        ros.wait_for(lambda: self.image_pub.get_subscription_count() and self.event_pub.get_subscription_count()
-                     and self.pose_pub.get_subscription_count() and self.frames is not None
-                     and self.peer.count_publishers(topics.DISPLACEMENT))
+        self.peer.create_subscription(
+            MarkerFrame, topics.DISPLACEMENT, self.frames.append, SENSOR_QOS
+        )
+        self.peer.create_subscription(
+            TapObservation, topics.TAP_OBSERVATION, self.taps.append, EVENT_QOS
+        )
+        self.peer.create_subscription(
+            DiagnosticStatus, '/marker_tracker/status', self.status.append, STATUS_QOS
+        )
+        ros.wait_for(
+            lambda: (
+                self.image_pub.get_subscription_count()
+                and self.event_pub.get_subscription_count()
+                and self.pose_pub.get_subscription_count()
+                and self.frames is not None
+                and self.peer.count_publishers(topics.DISPLACEMENT)
+            )
+        )
         self.TapEvent = TapEvent
         self.PoseStamped = PoseStamped
 
@@ -66,13 +78,17 @@ class Harness:
                 self.image_pub.publish(msg)
                 return False
             return True
+
         self.ros.wait_for(echoed, timeout=10.0, period=0.05)
-        return next(f for f in self.frames if (f.header.stamp.sec, f.header.stamp.nanosec) == stamp)
+        return next(
+            f for f in self.frames if (f.header.stamp.sec, f.header.stamp.nanosec) == stamp
+        )
 
     def build_reference(self):
         def tracking():
             self.image_pub.publish(image_msg(REFERENCE, self.now()))
             return bool(self.frames)
+
         self.ros.wait_for(tracking, timeout=10.0, period=0.05)
 
     def status_value(self, key):
@@ -87,6 +103,7 @@ class Harness:
 
     def _header(self):
         from std_msgs.msg import Header
+
         return Header(stamp=self.now(), frame_id='work')
 
 
@@ -105,16 +122,23 @@ def test_frames_and_a_tap_event_give_one_averaged_observation(ros):
         assert frame.n_tracked == N and len(frame.displacement) == 2 * N and all(frame.tracked)
     ros.wait_for(lambda: h.taps, timeout=10.0)
     (tap,) = h.taps
-    assert tap.tap_id == 42 and tap.n_markers == N and tap.n_tracked == N and tap.frames_averaged == 5
-    reference = np.array(h.frames[-1].positions).reshape(-1, 2) - np.array(h.frames[-1].displacement).reshape(-1, 2)
+    assert (
+        tap.tap_id == 42 and tap.n_markers == N and tap.n_tracked == N and tap.frames_averaged == 5
+    )
+    reference = np.array(h.frames[-1].positions).reshape(-1, 2) - np.array(
+        h.frames[-1].displacement
+    ).reshape(-1, 2)
     np.testing.assert_allclose(reference, REFERENCE, atol=0.3)
     np.testing.assert_allclose(np.array(tap.displacement).reshape(-1, 2), PRESS, atol=0.3)
-    assert tap.sensor_pose.position.x == pytest.approx(0.05) and tap.sensor_pose.position.z == pytest.approx(0.011)
+    assert tap.sensor_pose.position.x == pytest.approx(
+        0.05
+    ) and tap.sensor_pose.position.z == pytest.approx(0.011)
 
 
 def test_debug_image_is_published_while_someone_listens(ros):
     from sensor_msgs.msg import Image
     from tactile_common.qos import SENSOR_QOS
+
     h = Harness(ros, debug_every_n=1)
     images = []
     h.peer.create_subscription(Image, '/tactip/debug_image', images.append, SENSOR_QOS)
@@ -123,6 +147,7 @@ def test_debug_image_is_published_while_someone_listens(ros):
     def got_one():
         h.image_pub.publish(image_msg(REFERENCE + PRESS, h.now()))
         return images
+
     ros.wait_for(got_one, timeout=10.0, period=0.05)
     assert images[0].encoding == 'bgr8' and (images[0].width, images[0].height) == (640, 480)
 
@@ -143,44 +168,65 @@ def test_at_depth_before_the_reference_is_reported(ros):
 
 def test_bad_frames_are_rejected_counted_and_the_node_keeps_running(ros):
     from sensor_msgs.msg import Image
+
     h = Harness(ros)
     h.build_reference()
     good = image_msg(REFERENCE, h.now())
-    wrong_encoding = Image(header=good.header, height=480, width=640, encoding='32FC1', step=2560,
-                           data=bytes(480 * 2560))
-    corrupt = Image(header=good.header, height=480, width=640, encoding='mono8', step=640, data=bytes(1000))
+    wrong_encoding = Image(
+        header=good.header,
+        height=480,
+        width=640,
+        encoding='32FC1',
+        step=2560,
+        data=bytes(480 * 2560),
+    )
+    corrupt = Image(
+        header=good.header, height=480, width=640, encoding='mono8', step=640, data=bytes(1000)
+    )
     empty = Image(header=good.header, height=0, width=0, encoding='mono8', step=0, data=b'')
     small = image_msg(REFERENCE / 2, h.now(), shape=(240, 320))
-    expected = {'wrong_encoding': wrong_encoding, 'corrupt': corrupt, 'empty': empty, 'wrong_size': small}
+    expected = {
+        'wrong_encoding': wrong_encoding,
+        'corrupt': corrupt,
+        'empty': empty,
+        'wrong_size': small,
+    }
 
     def all_counted():
         for reason, msg in expected.items():
             if h.status_value(f'rejected.{reason}') in (None, '0'):
                 h.image_pub.publish(msg)
         return all(h.status_value(f'rejected.{reason}') not in (None, '0') for reason in expected)
+
     ros.wait_for(all_counted, timeout=15.0, period=0.1)
     assert h.send_until_tracked(REFERENCE, seed=9).n_tracked == N
 
 
 def test_parameters_are_validated_and_changeable_at_run_time(ros):
-    from rclpy.parameter import Parameter
     from marker_tracker.tracker_node import TrackerNode
+    from rclpy.parameter import Parameter
+
     h = Harness(ros)
     h.build_reference()
     node = h.node
     bad = node.set_parameters([Parameter('block_size', value=30)])[0]
     assert not bad.successful and 'block_size' in bad.reason
     assert node.set_parameters([Parameter('threshold', value=10.0)])[0].successful
-    assert node._detector.config.threshold == 10.0 and node._tracker.reference_ready  # no reset needed
+    assert (
+        node._detector.config.threshold == 10.0 and node._tracker.reference_ready
+    )  # no reset needed
     assert node.set_parameters([Parameter('n_markers', value=37)])[0].successful
     assert node._tracker.n_markers == 37 and not node._tracker.reference_ready
-    assert not node.set_parameters([Parameter('status_period_s', value=2.0)])[0].successful  # read-only
+    assert not node.set_parameters([Parameter('status_period_s', value=2.0)])[
+        0
+    ].successful  # read-only
     with pytest.raises(ValueError, match='max_jump'):
         TrackerNode(context=ros.context, parameter_overrides=[Parameter('max_jump', value=-1.0)])
 
 
 def test_reset_reference_service(ros):
     from std_srvs.srv import Trigger
+
     h = Harness(ros)
     h.build_reference()
     client = h.peer.create_client(Trigger, '/marker_tracker/reset_reference')
@@ -198,5 +244,8 @@ def test_reset_reference_service(ros):
         h.image_pub.publish(image_msg(shifted, h.now()))
         frame = h.frames[-1] if h.frames else None
         return frame is not None
+
     ros.wait_for(tracking_again, timeout=10.0, period=0.05)
-    np.testing.assert_allclose(np.array(frame.displacement), 0.0, atol=0.3)  # new reference = new rest pose
+    np.testing.assert_allclose(
+        np.array(frame.displacement), 0.0, atol=0.3
+    )  # new reference = new rest pose

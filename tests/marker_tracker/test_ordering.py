@@ -1,7 +1,7 @@
 """Canonical order: centre, then hex rings counter-clockwise on screen from the +x corner, any input order."""
+
 import numpy as np
 import pytest
-
 from marker_tracker.ordering import OrderingError, canonical_order, ring_indices
 from marker_tracker.synthetic import dome_positions, hex_lattice
 
@@ -12,10 +12,17 @@ def test_hex_lattice_rings_have_6k_markers():
     assert [int((hops == k).sum()) for k in range(7)] == [1, 6, 12, 18, 24, 30, 36]
 
 
-@pytest.mark.parametrize('n_markers,rotation', [(127, 0.0), (127, 12.0), (127, -25.0), (331, 5.0), (37, 0.0)])
+@pytest.mark.parametrize(
+    'n_markers,rotation', [(127, 0.0), (127, 12.0), (127, -25.0), (331, 5.0), (37, 0.0)]
+)
 def test_order_is_recovered_from_shuffled_noisy_detections(n_markers, rotation):
-    truth = dome_positions(n_markers, (300.0, 250.0), spacing=18.0 if n_markers > 200 else 28.0,
-                           dome_radius=240.0, rotation_deg=rotation)
+    truth = dome_positions(
+        n_markers,
+        (300.0, 250.0),
+        spacing=18.0 if n_markers > 200 else 28.0,
+        dome_radius=240.0,
+        rotation_deg=rotation,
+    )
     rng = np.random.default_rng(n_markers)
     for trial in range(5):
         perm = rng.permutation(n_markers)
@@ -27,7 +34,9 @@ def test_order_is_recovered_from_shuffled_noisy_detections(n_markers, rotation):
 def test_start_angle_picks_the_first_ring_direction():
     truth = hex_lattice(19, 20.0) + 100.0
     order = canonical_order(truth, 19, start_angle_deg=60.0)
-    assert order[0] == 0 and order[1] == 2  # ring 1 starts at the 60 deg corner, then counter-clockwise
+    assert (
+        order[0] == 0 and order[1] == 2
+    )  # ring 1 starts at the 60 deg corner, then counter-clockwise
 
 
 def test_extra_detections_outside_the_lattice_are_left_out():

@@ -1,9 +1,9 @@
 """Property: any image, however odd, gives a well-formed result and never an exception."""
+
 import numpy as np
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
-
 from marker_tracker.detection import MarkerDetector
 from marker_tracker.synthetic import hex_lattice, render
 from marker_tracker.tracking import MarkerTracker
@@ -14,11 +14,20 @@ REFERENCE = render(LATTICE, shape=(80, 96), radius=3.0, noise_sigma=0.0)
 
 images = st.one_of(
     arrays(np.uint8, st.tuples(st.integers(3, 96), st.integers(3, 120))),
-    st.builds(lambda fill, shape: np.full(shape, fill, np.uint8), st.integers(0, 255),
-              st.tuples(st.integers(3, 80), st.integers(3, 96))),
-    st.builds(lambda seed: render(LATTICE + np.random.default_rng(seed).normal(0, 4, LATTICE.shape),
-                                  shape=(80, 96), radius=3.0, rng=np.random.default_rng(seed)),
-              st.integers(0, 2 ** 32 - 1)),
+    st.builds(
+        lambda fill, shape: np.full(shape, fill, np.uint8),
+        st.integers(0, 255),
+        st.tuples(st.integers(3, 80), st.integers(3, 96)),
+    ),
+    st.builds(
+        lambda seed: render(
+            LATTICE + np.random.default_rng(seed).normal(0, 4, LATTICE.shape),
+            shape=(80, 96),
+            radius=3.0,
+            rng=np.random.default_rng(seed),
+        ),
+        st.integers(0, 2**32 - 1),
+    ),
 )
 
 

@@ -1,8 +1,16 @@
 """Tap aggregation: N frames after AT_DEPTH into one observation, or a reported failure."""
+
 import numpy as np
 import pytest
-
-from marker_tracker.taps import AT_DEPTH, DONE, FAILED, STARTED, TapAggregator, TapFailure, TapObservationData
+from marker_tracker.taps import (
+    AT_DEPTH,
+    DONE,
+    FAILED,
+    STARTED,
+    TapAggregator,
+    TapFailure,
+    TapObservationData,
+)
 
 TRACKED = np.ones(4, bool)
 
@@ -49,7 +57,11 @@ def test_timeout_emits_nothing_and_reports():
     taps.on_frame(frame(1), TRACKED, 1, now=10.1)
     assert taps.check_timeout(now=10.4) is None
     failure = taps.check_timeout(now=10.6)
-    assert isinstance(failure, TapFailure) and failure.reason == 'timeout' and failure.frames_collected == 1
+    assert (
+        isinstance(failure, TapFailure)
+        and failure.reason == 'timeout'
+        and failure.frames_collected == 1
+    )
     assert taps.pending_tap is None
     assert taps.on_frame(frame(1), TRACKED, 2, now=10.7) is None
 
@@ -68,7 +80,11 @@ def test_frames_past_the_dwell_window_end_the_tap_without_an_average():
     for k in range(3):  # 30 fps: three frames inside the dwell
         assert taps.on_frame(frame(1), TRACKED, stamp=100.0 + 0.033 * (k + 1), now=0.1) is None
     outcome = taps.on_frame(frame(1), TRACKED, stamp=100.3, now=0.2)  # the robot is retracting
-    assert isinstance(outcome, TapFailure) and outcome.reason == 'window' and outcome.frames_collected == 3
+    assert (
+        isinstance(outcome, TapFailure)
+        and outcome.reason == 'window'
+        and outcome.frames_collected == 3
+    )
     assert taps.pending_tap is None
 
 

@@ -1,7 +1,7 @@
 """Tracking: one-to-one gated assignment, reference building, lost markers, re-acquisition."""
+
 import numpy as np
 import pytest
-
 from marker_tracker.ordering import nearest_neighbour_distances
 from marker_tracker.tracking import MarkerTracker, assign
 
@@ -31,8 +31,10 @@ def test_assign_handles_empty_inputs():
 def tracker_with_reference(lattice, frames=3, seed=0):
     rng = np.random.default_rng(seed)
     tracker = MarkerTracker(len(lattice), reference_frames=frames)
-    states = [tracker.update(rng.permutation(lattice + rng.normal(0, 0.1, lattice.shape))).state
-              for _ in range(frames)]
+    states = [
+        tracker.update(rng.permutation(lattice + rng.normal(0, 0.1, lattice.shape))).state
+        for _ in range(frames)
+    ]
     assert states == ['building'] * (frames - 1) + ['tracking']
     return tracker
 
@@ -47,7 +49,9 @@ def test_waits_until_enough_markers_are_seen(lattice):
 def test_reference_is_the_mean_of_the_reference_frames_in_canonical_order(lattice):
     tracker = tracker_with_reference(lattice, frames=5)
     np.testing.assert_allclose(tracker.reference, lattice, atol=0.3)  # mean of 5 frames, noise 0.1
-    assert tracker.spacing == pytest.approx(np.median(nearest_neighbour_distances(lattice)), rel=0.02)
+    assert tracker.spacing == pytest.approx(
+        np.median(nearest_neighbour_distances(lattice)), rel=0.02
+    )
 
 
 def test_identities_survive_a_press_with_large_motion(lattice):
@@ -56,12 +60,14 @@ def test_identities_survive_a_press_with_large_motion(lattice):
     centre = lattice[40]
     for depth in list(np.linspace(0, 1, 8)) + list(np.linspace(1, 0, 8)):
         offset = lattice - centre
-        push = 12.0 * depth * np.exp(-np.hypot(*offset.T) ** 2 / (2 * 60.0 ** 2))
+        push = 12.0 * depth * np.exp(-(np.hypot(*offset.T) ** 2) / (2 * 60.0**2))
         truth = lattice + push[:, None] * offset / np.maximum(np.hypot(*offset.T), 1)[:, None]
         result = tracker.update(rng.permutation(truth + rng.normal(0, 0.2, truth.shape)))
         assert result.n_tracked == 127
         np.testing.assert_allclose(result.positions, truth, atol=1.0)
-        np.testing.assert_allclose(result.displacement, (truth - tracker.reference).ravel(), atol=1.0)
+        np.testing.assert_allclose(
+            result.displacement, (truth - tracker.reference).ravel(), atol=1.0
+        )
 
 
 def test_lost_markers_keep_a_flagged_last_position_and_are_reacquired(lattice):
@@ -84,7 +90,9 @@ def test_lost_markers_keep_a_flagged_last_position_and_are_reacquired(lattice):
 
 def test_a_spurious_detection_far_from_any_marker_is_not_matched(lattice):
     tracker = tracker_with_reference(lattice)
-    result = tracker.update(np.vstack([lattice[1:], [[lattice[0, 0] + 25.0, lattice[0, 1] + 15.0]]]))
+    result = tracker.update(
+        np.vstack([lattice[1:], [[lattice[0, 0] + 25.0, lattice[0, 1] + 15.0]]])
+    )
     assert not result.tracked[0] and result.n_tracked == 126
 
 
@@ -95,7 +103,9 @@ def test_reset_forgets_the_reference(lattice):
     assert tracker.update(lattice + 5.0).state == 'building'
 
 
-@pytest.mark.parametrize('kwargs', [dict(n_markers=1), dict(reference_frames=0), dict(max_jump=0.0)])
+@pytest.mark.parametrize(
+    'kwargs', [dict(n_markers=1), dict(reference_frames=0), dict(max_jump=0.0)]
+)
 def test_invalid_tracker_settings(kwargs):
     with pytest.raises(ValueError):
         MarkerTracker(**kwargs)
@@ -108,8 +118,12 @@ def test_a_single_reference_frame_fixes_the_reference_at_once(lattice):
     np.testing.assert_allclose(result.displacement, 0.0)
 
 
-@pytest.mark.parametrize('shape,amplitude,width', [('dome', 0.8, 50.0), ('dome', 1.0, 50.0), ('ring', 0.8, 30.0)])
-def test_a_press_beyond_the_gate_in_one_frame_never_swaps_identities(lattice, shape, amplitude, width):
+@pytest.mark.parametrize(
+    'shape,amplitude,width', [('dome', 0.8, 50.0), ('dome', 1.0, 50.0), ('ring', 0.8, 30.0)]
+)
+def test_a_press_beyond_the_gate_in_one_frame_never_swaps_identities(
+    lattice, shape, amplitude, width
+):
     """Markers move up to a full spacing in one frame (the gate is half a spacing): the later
     passes follow the press from its edge inwards and the consistency check refuses the
     neighbour-stealing matches that plain gated assignment makes here."""
@@ -117,7 +131,7 @@ def test_a_press_beyond_the_gate_in_one_frame_never_swaps_identities(lattice, sh
     offset = lattice - lattice[0]
     distance = np.hypot(*offset.T)
     centre = 0.0 if shape == 'dome' else 40.0
-    push = amplitude * tracker.spacing * np.exp(-(distance - centre) ** 2 / (2 * width ** 2))
+    push = amplitude * tracker.spacing * np.exp(-((distance - centre) ** 2) / (2 * width**2))
     pressed = lattice + push[:, None] * offset / np.maximum(distance, 1.0)[:, None]
     result = tracker.update(pressed)
     assert result.n_tracked == 127

@@ -1,8 +1,8 @@
 """Shared fixtures: one generated data set (the paper's protocol) and a noise-free sim."""
+
 import os
 
 import pytest
-
 from sim_tactip.generate_dataset import main as generate
 from sim_tactip.sim import NoiseModel, TacTipSim
 from tactile_common.dataset import load_dataset
@@ -16,8 +16,22 @@ def paper_dataset(tmp_path_factory):
     """
     path = tmp_path_factory.mktemp('sim_data') / 'train.h5'
     seed = os.environ.get('SIM_TEST_SEED', '1')
-    assert generate(['--stimuli', '1-9', '--taps-per-stimulus', '1000', '--seed', seed,
-                     '--out', str(path), '--quiet']) == 0
+    assert (
+        generate(
+            [
+                '--stimuli',
+                '1-9',
+                '--taps-per-stimulus',
+                '1000',
+                '--seed',
+                seed,
+                '--out',
+                str(path),
+                '--quiet',
+            ]
+        )
+        == 0
+    )
     return load_dataset(path)
 
 

@@ -4,8 +4,8 @@ Position is measured in the work frame (apex x minus crest x, mm) and
 orientation is the sensor yaw (deg), as the robot's labels are. The noise
 level is that of taps that touch nothing.
 """
+
 import numpy as np
-import pytest
 from scipy.spatial import cKDTree
 
 SHARP = [1, 2, 3, 4]
@@ -24,6 +24,7 @@ def wrap_deg(angle):
 def free_space_norms(sim, n=400):
     """Displacement norms of taps that touch nothing (19 mm beside the sharp edge): eq. (1) noise."""
     from sim_tactip.sim import TacTipSim
+
     with TacTipSim(seed=99) as noisy:
         taps, contact = noisy.tap_batch(1, np.full(n, 19.0), np.zeros(n))
     assert not contact.any()
@@ -78,8 +79,8 @@ def test_2_flat_stimulus_gives_the_same_displacement_at_every_position(paper_dat
     # A nearest-neighbour position estimate is no better than guessing.
     guess = p[leave_one_out_neighbour(x)]
     rms = np.sqrt(np.mean((guess - p) ** 2))
-    assert rms > 0.8 * np.sqrt(2 * 30.0 ** 2 / 12)
-    for k in (5, 8):   # while curved stimuli locate well
+    assert rms > 0.8 * np.sqrt(2 * 30.0**2 / 12)
+    for k in (5, 8):  # while curved stimuli locate well
         sel = (d.stimulus == k) & (np.abs(d.position_mm) < 10)
         guess_k = d.position_mm[sel][leave_one_out_neighbour(d.displacement[sel])]
         assert np.sqrt(np.mean((guess_k - d.position_mm[sel]) ** 2)) < 2.5
@@ -97,7 +98,7 @@ def test_3_orientation_of_the_flattest_stimuli_is_hard_to_tell(paper_dataset, ex
         o = d.orientation_deg[sel]
         guess = o[leave_one_out_neighbour(d.displacement[sel])]
         errors[k] = float(np.sqrt(np.mean(wrap_deg(guess - o) ** 2)))
-    assert errors[9] > 40, errors                       # flat: no orientation at all
+    assert errors[9] > 40, errors  # flat: no orientation at all
     assert errors[8] > 1.2 * max(errors[k] for k in range(1, 6)), errors
     # Orientation signal per degree against the per-tap noise: a Cramer-Rao bound.
     sigma = 0.8 / np.sqrt(5)
@@ -132,8 +133,12 @@ def test_4_orientation_wraps_round_minus_and_plus_90_deg_are_one_ridge(paper_dat
     # ... and in the data: taps near +90 deg look like those near -90 deg at minus the position.
     d = paper_dataset
     for k in (3, 5, 7):
-        up = ((d.stimulus == k) & (d.orientation_deg > 80) & (np.abs(d.position_mm) > 3)
-              & (np.abs(d.position_mm) < 12))
+        up = (
+            (d.stimulus == k)
+            & (d.orientation_deg > 80)
+            & (np.abs(d.position_mm) > 3)
+            & (np.abs(d.position_mm) < 12)
+        )
         down = (d.stimulus == k) & (d.orientation_deg < -80)
         nearest = cKDTree(d.displacement[down]).query(d.displacement[up])[1]
         matched = d.position_mm[down][nearest]

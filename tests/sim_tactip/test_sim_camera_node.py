@@ -1,4 +1,5 @@
 """sim_camera: images and ground truth at the simulated pose, pose handling, clean exit."""
+
 import math
 import os
 import signal
@@ -6,9 +7,8 @@ import subprocess
 
 import numpy as np
 import pytest
-from rclpy.parameter import Parameter
-
 from isolation import domain
+from rclpy.parameter import Parameter
 
 REPO = os.path.abspath(os.path.join(os.path.dirname(__file__), '..', '..'))
 EXE = os.path.join(REPO, 'install', 'sim_tactip', 'lib', 'sim_tactip', 'sim_camera')
@@ -21,6 +21,7 @@ def _domain(monkeypatch):
 
 def pose_msg(x, y, z, yaw, frame='work'):
     from geometry_msgs.msg import PoseStamped
+
     msg = PoseStamped()
     msg.header.frame_id = frame
     msg.pose.position.x, msg.pose.position.y, msg.pose.position.z = x, y, z
@@ -32,14 +33,21 @@ def test_camera_publishes_frames_and_follows_the_pose(ros):
     from diagnostic_msgs.msg import DiagnosticStatus
     from geometry_msgs.msg import PoseStamped
     from sensor_msgs.msg import Image
-    from tactile_msgs.msg import MarkerFrame
-
     from sim_tactip.camera_node import SimCameraNode
     from tactile_common.image_conversion import image_to_numpy
     from tactile_common.qos import SENSOR_QOS, STATUS_QOS
 
-    camera = ros.add(SimCameraNode(context=ros.context, parameter_overrides=[
-        Parameter('rate_hz', value=20.0), Parameter('noise', value=False)]))
+    from tactile_msgs.msg import MarkerFrame
+
+    camera = ros.add(
+        SimCameraNode(
+            context=ros.context,
+            parameter_overrides=[
+                Parameter('rate_hz', value=20.0),
+                Parameter('noise', value=False),
+            ],
+        )
+    )
     helper = ros.node('sim_camera_test_helper')
     images, markers, statuses = [], [], []
     helper.create_subscription(Image, '/tactip/image_raw', images.append, SENSOR_QOS)
@@ -58,8 +66,9 @@ def test_camera_publishes_frames_and_follows_the_pose(ros):
 
     # Matching image and ground truth (same stamp): the markers are on bright pixels.
     stamps = {(m.header.stamp.sec, m.header.stamp.nanosec): m for m in markers}
-    pair = next(i for i in reversed(images)
-                if (i.header.stamp.sec, i.header.stamp.nanosec) in stamps)
+    pair = next(
+        i for i in reversed(images) if (i.header.stamp.sec, i.header.stamp.nanosec) in stamps
+    )
     truth = np.asarray(stamps[(pair.header.stamp.sec, pair.header.stamp.nanosec)].positions)
     pixels = image_to_numpy(pair)
     u, v = np.round(truth.reshape(-1, 2)).astype(int).T
@@ -69,12 +78,14 @@ def test_camera_publishes_frames_and_follows_the_pose(ros):
     def pressed():
         poses.publish(pose_msg(0.001, 0.0, 0.006, 0.3))
         return markers and np.abs(markers[-1].displacement).max() > 5.0
+
     ros.wait_for(pressed, timeout=20)
 
     # A pose in another frame is rejected, counted and the pose kept.
     def rejected():
         poses.publish(pose_msg(0.1, 0.0, 0.03, 0.0, frame='map'))
         return any(any(kv.key == 'rejected.wrong_frame' for kv in s.values) for s in statuses)
+
     ros.wait_for(rejected, timeout=20)
     assert camera.sim.pose[0] == pytest.approx(0.001)
     status = statuses[-1]
@@ -83,11 +94,18 @@ def test_camera_publishes_frames_and_follows_the_pose(ros):
     assert status.level == DiagnosticStatus.WARN
 
 
-@pytest.mark.parametrize('name, value', [('rate_hz', -1.0), ('initial_pose', [0.0, 0.0]),
-                                         ('marker_noise_px', 50.0),
-                                         ('scene_file', '/nonexistent/scene.yaml')])
+@pytest.mark.parametrize(
+    'name, value',
+    [
+        ('rate_hz', -1.0),
+        ('initial_pose', [0.0, 0.0]),
+        ('marker_noise_px', 50.0),
+        ('scene_file', '/nonexistent/scene.yaml'),
+    ],
+)
 def test_invalid_parameters_are_refused(ros, name, value):
     from sim_tactip.camera_node import SimCameraNode
+
     with pytest.raises(ValueError):
         SimCameraNode(context=ros.context, parameter_overrides=[Parameter(name, value=value)])
 
@@ -97,12 +115,18 @@ def test_executable_runs_and_stops_cleanly_on_sigint(ros):
     from tactile_common.qos import SENSOR_QOS
 
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain(11)), PYTHONUNBUFFERED='1')
-    process = subprocess.Popen([EXE, '--ros-args', '-p', 'rate_hz:=10.0'], env=env,
-                               stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    process = subprocess.Popen(
+        [EXE, '--ros-args', '-p', 'rate_hz:=10.0'],
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
     try:
         images = []
         ros.node('sim_camera_exe_probe').create_subscription(
-            Image, '/tactip/image_raw', images.append, SENSOR_QOS)
+            Image, '/tactip/image_raw', images.append, SENSOR_QOS
+        )
         ros.wait_for(lambda: images, timeout=30)
     finally:
         process.send_signal(signal.SIGINT)

@@ -1,13 +1,14 @@
 """generate_dataset: contents, determinism, resume after interruption, bad arguments."""
+
 import json
 import os
 
 import numpy as np
 import pytest
-
-from sim_tactip import generate_dataset
 from sim_tactip.sim import NoiseModel, TacTipSim
 from tactile_common.dataset import DatasetError, load_dataset, partial_path
+
+from sim_tactip import generate_dataset
 
 SMALL = ['--stimuli', '2,5-6', '--taps-per-stimulus', '60', '--batch', '25', '--quiet']
 
@@ -60,7 +61,10 @@ def test_interrupted_run_resumes_to_the_same_file(tmp_path, monkeypatch):
     code, path = generate(tmp_path, 'resumed.h5', '--seed', '7')
     assert code == 130
     assert not path.exists(), 'nothing claims to be complete'
-    assert load_dataset(partial_path(path), allow_incomplete=True).attrs['n_rows'] == 25 + 25 + 10 + 25
+    assert (
+        load_dataset(partial_path(path), allow_incomplete=True).attrs['n_rows']
+        == 25 + 25 + 10 + 25
+    )
     with pytest.raises(DatasetError):
         load_dataset(partial_path(path))
     monkeypatch.setattr(TacTipSim, 'tap_batch', real)
@@ -75,15 +79,18 @@ def test_interrupted_run_resumes_to_the_same_file(tmp_path, monkeypatch):
     np.testing.assert_array_equal(a.contact, b.contact)
 
 
-@pytest.mark.parametrize('args, message', [
-    (['--stimuli', '0-3'], 'unknown stimulus 0'),
-    (['--stimuli', '10'], 'unknown stimulus 10'),
-    (['--stimuli', 'two'], 'bad stimulus list'),
-    (['--depth-mm', '-1'], 'must be >= 0'),
-    (['--depth-mm', 'nan'], 'must be >= 0'),
-    (['--taps-per-stimulus', '-5'], 'positive integer'),
-    (['--position-range-mm', '40'], 'position-range'),
-])
+@pytest.mark.parametrize(
+    'args, message',
+    [
+        (['--stimuli', '0-3'], 'unknown stimulus 0'),
+        (['--stimuli', '10'], 'unknown stimulus 10'),
+        (['--stimuli', 'two'], 'bad stimulus list'),
+        (['--depth-mm', '-1'], 'must be >= 0'),
+        (['--depth-mm', 'nan'], 'must be >= 0'),
+        (['--taps-per-stimulus', '-5'], 'positive integer'),
+        (['--position-range-mm', '40'], 'position-range'),
+    ],
+)
 def test_bad_arguments_give_a_clear_error_and_no_file(tmp_path, capsys, args, message):
     out = tmp_path / 'bad.h5'
     try:
@@ -121,10 +128,12 @@ def test_tap_api_and_its_errors():
         tap = sim.tap(5, 2.0, 30.0)
         assert tap.shape == (254,) and tap.dtype == np.float32 and sim.last_contact
         assert np.abs(tap).max() > 5
-        for bad, message in [((10, 0.0, 0.0), 'unknown stimulus'),
-                             ((5, 0.0, 0.0, -1.0), 'depth'),
-                             ((5, 30.0, 0.0), 'position'),
-                             ((5, float('nan'), 0.0), 'finite')]:
+        for bad, message in [
+            ((10, 0.0, 0.0), 'unknown stimulus'),
+            ((5, 0.0, 0.0, -1.0), 'depth'),
+            ((5, 30.0, 0.0), 'position'),
+            ((5, float('nan'), 0.0), 'finite'),
+        ]:
             with pytest.raises(ValueError, match=message):
                 sim.tap(*bad)
         with pytest.raises(ValueError, match='finite'):
@@ -145,7 +154,11 @@ def test_determinism_of_the_sim_under_a_seed():
     def run(seed):
         with TacTipSim(seed=seed) as sim:
             sim.set_pose(0.001, 0.0, 0.0062, 0.2)
-            return sim.marker_positions(), sim.render(), sim.tap_batch(3, [1.0, -4.0], [5.0, 60.0])[0]
+            return (
+                sim.marker_positions(),
+                sim.render(),
+                sim.tap_batch(3, [1.0, -4.0], [5.0, 60.0])[0],
+            )
 
     a, b, c = run(5), run(5), run(6)
     for x, y in zip(a, b):

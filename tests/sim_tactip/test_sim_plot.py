@@ -1,19 +1,24 @@
 """plot_dataset writes readable PNGs, and refuses files that are not complete data sets."""
+
 import math
 import os
 from types import SimpleNamespace
 
 import cv2
 import pytest
+from sim_tactip.camera_node import yaw_of
 
 from sim_tactip import generate_dataset, plot_dataset
-from sim_tactip.camera_node import yaw_of
 
 
 def test_plots_of_a_generated_dataset(tmp_path, capsys):
     data = tmp_path / 'small.h5'
-    assert generate_dataset.main(['--stimuli', '1,5,9', '--taps-per-stimulus', '120',
-                                  '--out', str(data), '--quiet']) == 0
+    assert (
+        generate_dataset.main(
+            ['--stimuli', '1,5,9', '--taps-per-stimulus', '120', '--out', str(data), '--quiet']
+        )
+        == 0
+    )
     out = tmp_path / 'plots'
     assert plot_dataset.main([str(data), '--out-dir', str(out)]) == 0
     written = capsys.readouterr().out.split()

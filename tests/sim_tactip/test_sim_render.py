@@ -1,8 +1,8 @@
 """The camera renderer: format, the look of a TacTip frame, ground truth on the blobs."""
+
 import cv2
 import numpy as np
 import pytest
-
 from sim_tactip.sim import TacTipSim
 
 
@@ -18,8 +18,9 @@ def blob_centroids(image, threshold=120):
     return labels, centroids[1:], stats[1:]
 
 
-@pytest.mark.parametrize('pose', [(0.0, 0.0, 0.030, 0.0), (0.002, 0.0, 0.006, 0.6),
-                                  (0.150, 0.01, 0.0055, -1.2)])
+@pytest.mark.parametrize(
+    'pose', [(0.0, 0.0, 0.030, 0.0), (0.002, 0.0, 0.006, 0.6), (0.150, 0.01, 0.0055, -1.2)]
+)
 def test_ground_truth_markers_lie_on_bright_blobs(sim, pose):
     sim.set_pose(*pose)
     truth = sim.marker_positions()
@@ -51,7 +52,7 @@ def test_frame_looks_like_the_sensor(sim):
     # Blur: pin edges are ramps, not steps.
     row = a[int(round(positions[0, 1]))]
     centre = int(round(positions[0, 0]))
-    profile = row[centre - 10:centre + 11]
+    profile = row[centre - 10 : centre + 11]
     assert np.sum((profile > profile.min() + 20) & (profile < profile.max() - 20)) >= 2
 
 

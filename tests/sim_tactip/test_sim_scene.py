@@ -1,9 +1,9 @@
 """The generated stimulus meshes in PyBullet, the labels, and scene validation."""
+
 import math
 
 import numpy as np
 import pytest
-
 from sim_tactip.scene import PyBulletScene, SceneConfig, SceneError, extrude, ridge_section
 
 
@@ -18,7 +18,8 @@ def test_shared_scene_file_matches_the_contract():
     config = SceneConfig.load()
     assert config.surface_z == pytest.approx(0.010)
     assert [config.crest_x(k) for k in range(1, 10)] == pytest.approx(
-        [(k - 5) * 0.070 for k in range(1, 10)])
+        [(k - 5) * 0.070 for k in range(1, 10)]
+    )
     assert config.initial_pose['z'] == pytest.approx(config.surface_z + 0.020)
 
 
@@ -43,13 +44,16 @@ def test_rays_find_every_crest_at_surface_height(world):
         if radius > 0.006:
             # Still on the crest arc 3 mm out: the mesh is the stated radius.
             assert config.surface_z - side[0] == pytest.approx(
-                radius - math.sqrt(radius ** 2 - 0.003 ** 2), abs=3e-6)
+                radius - math.sqrt(radius**2 - 0.003**2), abs=3e-6
+            )
 
 
 def test_sharper_ridges_fall_away_faster(world):
     config = world.config
-    drops = [config.surface_z - world.surface_heights(np.array([config.crest_x(k) + 0.002]), 0.0)[0]
-             for k in range(1, 10)]
+    drops = [
+        config.surface_z - world.surface_heights(np.array([config.crest_x(k) + 0.002]), 0.0)[0]
+        for k in range(1, 10)
+    ]
     assert all(a > b for a, b in zip(drops[:8], drops[1:]))
     assert drops[8] == pytest.approx(0.0, abs=1e-6)
 

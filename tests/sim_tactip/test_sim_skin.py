@@ -1,9 +1,9 @@
 """Marker layout and order, camera, and the soft-skin displacement model."""
+
 import math
 
 import numpy as np
 import pytest
-
 from sim_tactip.skin import IMAGE_HEIGHT, IMAGE_WIDTH, SkinGeometry, conform, hex_layout
 
 
@@ -18,9 +18,14 @@ def test_canonical_marker_order():
         # ... and goes counter-clockwise (towards +y).
         assert layout[start + 1][1] > 0
         size = 6 * ring
-        ring_points = layout[start:start + size]
-        hex_radius = np.max(np.abs(ring_points @ np.array(
-            [[math.cos(a), math.sin(a)] for a in np.radians([30, 90, 150])]).T), axis=1)
+        ring_points = layout[start : start + size]
+        hex_radius = np.max(
+            np.abs(
+                ring_points
+                @ np.array([[math.cos(a), math.sin(a)] for a in np.radians([30, 90, 150])]).T
+            ),
+            axis=1,
+        )
         np.testing.assert_allclose(hex_radius, ring * 0.003 * math.sqrt(3) / 2, atol=1e-12)
     # Nearest neighbours are one pitch apart.
     distances = np.linalg.norm(layout[:, None] - layout[None], axis=2)
@@ -37,7 +42,9 @@ def test_reference_markers_inside_the_image_and_centred():
     assert radius.max() < 230
     # Camera convention: sensor +x is image +u, sensor +y is image -v.
     assert ref[1][0] > ref[0][0] + 20
-    quarter = 1 + int(np.argmin(np.linalg.norm(hex_layout(0.003, 1)[1:] - [0.0015, 0.0026], axis=1)))
+    quarter = 1 + int(
+        np.argmin(np.linalg.norm(hex_layout(0.003, 1)[1:] - [0.0015, 0.0026], axis=1))
+    )
     assert skin.reference[quarter][1] < skin.reference[0][1] - 10
 
 
@@ -52,7 +59,9 @@ def test_conform_rounds_sharp_features_only():
     assert np.all(rounded >= wedge - 1e-9)
     # Curvature at the crest is about 1 / conform_radius, not infinite.
     centre = len(x) // 2
-    curvature = -(rounded[centre + 50] - 2 * rounded[centre] + rounded[centre - 50]) / (50 * step) ** 2
+    curvature = (
+        -(rounded[centre + 50] - 2 * rounded[centre] + rounded[centre - 50]) / (50 * step) ** 2
+    )
     assert curvature == pytest.approx(1 / 0.002, rel=0.1)
 
 

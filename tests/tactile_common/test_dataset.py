@@ -1,30 +1,33 @@
 """The data-set format: round trip, resume, and clear errors for bad files."""
+
 import json
 import os
 
 import h5py
 import numpy as np
 import pytest
-
-from tactile_common.dataset import (DatasetError, DatasetWriter, load_dataset,
-                                    partial_path)
+from tactile_common.dataset import DatasetError, DatasetWriter, load_dataset, partial_path
 
 N_MARKERS = 127
 
 
 def batch(rows, start=0):
     rng = np.random.default_rng(start)
-    return dict(displacement=rng.normal(size=(rows, 2 * N_MARKERS)),
-                position_mm=np.arange(start, start + rows) * 0.5,
-                orientation_deg=np.linspace(-90, 90, rows),
-                lroc=np.full(rows, 1.5), stimulus=np.arange(rows) % 9 + 1,
-                contact=np.arange(rows) % 2 == 0)
+    return dict(
+        displacement=rng.normal(size=(rows, 2 * N_MARKERS)),
+        position_mm=np.arange(start, start + rows) * 0.5,
+        orientation_deg=np.linspace(-90, 90, rows),
+        lroc=np.full(rows, 1.5),
+        stimulus=np.arange(rows) % 9 + 1,
+        contact=np.arange(rows) % 2 == 0,
+    )
 
 
 def test_round_trip_and_atomic_publish(tmp_path):
     path = tmp_path / 'taps.h5'
-    with DatasetWriter(path, attrs={'source': 'sim', 'seed': 7,
-                                    'params_json': {'depth_mm': 4.0}}) as writer:
+    with DatasetWriter(
+        path, attrs={'source': 'sim', 'seed': 7, 'params_json': {'depth_mm': 4.0}}
+    ) as writer:
         writer.append(**batch(10))
         writer.append(**batch(5, start=10))
         assert writer.n_written == 15

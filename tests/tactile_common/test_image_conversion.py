@@ -4,16 +4,21 @@ Every message here is assembled byte by byte (rows padded, byte order chosen)
 rather than produced by numpy_to_image, so the decoder is checked against the
 wire format and not against its own inverse.
 """
+
 import struct
 
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import Image
-
-from tactile_common.image_conversion import (ImageConversionError, image_to_numpy, numpy_to_image,
-                                             to_mono8)
+from tactile_common.image_conversion import (
+    ImageConversionError,
+    image_to_numpy,
+    numpy_to_image,
+    to_mono8,
+)
 
 PAD = b'\xee'  # padding bytes get a value no pixel below has, so leaking padding shows up
 
@@ -41,7 +46,9 @@ def test_mono8_with_padded_rows():
 def test_mono16_either_byte_order_with_padded_rows(big_endian):
     values = [[1, 256, 65535], [513, 0, 4660]]
     fmt = '>3H' if big_endian else '<3H'
-    msg = hand_built('mono16', [struct.pack(fmt, *row) for row in values], step=10, big_endian=big_endian)
+    msg = hand_built(
+        'mono16', [struct.pack(fmt, *row) for row in values], step=10, big_endian=big_endian
+    )
     msg.width = 3
     pixels = image_to_numpy(msg)
     assert pixels.dtype == np.uint16 and pixels.dtype.isnative
@@ -76,9 +83,15 @@ def test_a_message_that_went_through_serialization_decodes():
     np.testing.assert_array_equal(image_to_numpy(received), [[300, 7]])
 
 
-@pytest.mark.parametrize('encoding,shape,dtype', [
-    ('mono8', (3, 4), np.uint8), ('mono16', (2, 5), np.uint16),
-    ('bgr8', (3, 2, 3), np.uint8), ('rgb8', (1, 1, 3), np.uint8)])
+@pytest.mark.parametrize(
+    'encoding,shape,dtype',
+    [
+        ('mono8', (3, 4), np.uint8),
+        ('mono16', (2, 5), np.uint16),
+        ('bgr8', (3, 2, 3), np.uint8),
+        ('rgb8', (1, 1, 3), np.uint8),
+    ],
+)
 def test_numpy_to_image_packs_rows_and_round_trips(encoding, shape, dtype):
     array = np.arange(np.prod(shape), dtype=dtype).reshape(shape) * 37
     msg = numpy_to_image(array, encoding, frame_id='tactip_camera')
@@ -91,14 +104,25 @@ def test_numpy_to_image_packs_rows_and_round_trips(encoding, shape, dtype):
 
 
 @settings(max_examples=60, deadline=None)
-@given(encoding=st.sampled_from(['mono8', 'mono16', 'bgr8', 'rgb8']), height=st.integers(1, 6),
-       width=st.integers(1, 6), padding=st.integers(0, 7), big_endian=st.booleans(), seed=st.integers(0, 2**31))
-def test_any_padding_and_byte_order_decodes_to_the_packed_pixels(encoding, height, width, padding, big_endian,
-                                                                  seed):
+@given(
+    encoding=st.sampled_from(['mono8', 'mono16', 'bgr8', 'rgb8']),
+    height=st.integers(1, 6),
+    width=st.integers(1, 6),
+    padding=st.integers(0, 7),
+    big_endian=st.booleans(),
+    seed=st.integers(0, 2**31),
+)
+def test_any_padding_and_byte_order_decodes_to_the_packed_pixels(
+    encoding, height, width, padding, big_endian, seed
+):
     dtype = np.uint16 if encoding == 'mono16' else np.uint8
     channels = 3 if encoding in ('bgr8', 'rgb8') else 1
     shape = (height, width, channels) if channels > 1 else (height, width)
-    pixels = np.random.default_rng(seed).integers(0, np.iinfo(dtype).max, size=shape, endpoint=True).astype(dtype)
+    pixels = (
+        np.random.default_rng(seed)
+        .integers(0, np.iinfo(dtype).max, size=shape, endpoint=True)
+        .astype(dtype)
+    )
     wire = pixels.astype(np.dtype(dtype).newbyteorder('>' if big_endian else '<'))
     rows = [wire[r].tobytes() for r in range(height)]
     msg = hand_built(encoding, rows, step=len(rows[0]) + padding, big_endian=big_endian)
@@ -113,36 +137,44 @@ def bad(**fields):
     return msg
 
 
-@pytest.mark.parametrize('msg,needle', [
-    (bad(encoding='yuv422'), 'unsupported encoding'),
-    (bad(encoding=''), 'unsupported encoding'),
-    (bad(step=1), 'smaller than one row'),
-    (bad(data=bytes(3)), 'expected step'),
-    (bad(height=0, data=b''), 'empty image'),
-    (bad(width=0, step=0), 'empty image'),
-    (bad(encoding='mono16', step=3, data=bytes(6)), 'smaller than one row'),
-])
+@pytest.mark.parametrize(
+    'msg,needle',
+    [
+        (bad(encoding='yuv422'), 'unsupported encoding'),
+        (bad(encoding=''), 'unsupported encoding'),
+        (bad(step=1), 'smaller than one row'),
+        (bad(data=bytes(3)), 'expected step'),
+        (bad(height=0, data=b''), 'empty image'),
+        (bad(width=0, step=0), 'empty image'),
+        (bad(encoding='mono16', step=3, data=bytes(6)), 'smaller than one row'),
+    ],
+)
 def test_bad_messages_raise_a_clear_error(msg, needle):
     with pytest.raises(ImageConversionError, match=needle):
         image_to_numpy(msg)
 
 
-@pytest.mark.parametrize('array,encoding,needle', [
-    (np.zeros((2, 2), np.uint8), 'jpeg', 'unsupported encoding'),
-    (np.zeros((2, 2, 3), np.uint8), 'mono8', 'needs shape'),
-    (np.zeros((2, 2), np.uint8), 'bgr8', 'needs shape'),
-    (np.zeros((2, 2, 4), np.uint8), 'rgb8', 'needs shape'),
-    (np.zeros((2, 2), np.float32), 'mono8', 'needs dtype'),
-    (np.zeros((2, 2), np.uint8), 'mono16', 'needs dtype'),
-    (np.zeros((0, 2), np.uint8), 'mono8', 'empty image'),
-])
+@pytest.mark.parametrize(
+    'array,encoding,needle',
+    [
+        (np.zeros((2, 2), np.uint8), 'jpeg', 'unsupported encoding'),
+        (np.zeros((2, 2, 3), np.uint8), 'mono8', 'needs shape'),
+        (np.zeros((2, 2), np.uint8), 'bgr8', 'needs shape'),
+        (np.zeros((2, 2, 4), np.uint8), 'rgb8', 'needs shape'),
+        (np.zeros((2, 2), np.float32), 'mono8', 'needs dtype'),
+        (np.zeros((2, 2), np.uint8), 'mono16', 'needs dtype'),
+        (np.zeros((0, 2), np.uint8), 'mono8', 'empty image'),
+    ],
+)
 def test_bad_arrays_raise_a_clear_error(array, encoding, needle):
     with pytest.raises(ImageConversionError, match=needle):
         numpy_to_image(array, encoding)
 
 
 def test_to_mono8_reduces_each_encoding():
-    np.testing.assert_array_equal(to_mono8(np.array([[0x1234, 0xff00]], np.uint16), 'mono16'), [[0x12, 0xff]])
+    np.testing.assert_array_equal(
+        to_mono8(np.array([[0x1234, 0xFF00]], np.uint16), 'mono16'), [[0x12, 0xFF]]
+    )
     blue_bgr = np.array([[[255, 0, 0]]], np.uint8)
     assert to_mono8(blue_bgr, 'bgr8')[0, 0] == round(0.114 * 255)
     assert to_mono8(blue_bgr[..., ::-1].copy(), 'rgb8')[0, 0] == round(0.114 * 255)

@@ -5,6 +5,7 @@ destroying an executor while it may still do so crashed the recorder a few
 times in a hundred Ctrl-C (SIGSEGV in rcl_trigger_guard_condition). The race
 itself cannot be forced from a test, so this pins the order that avoids it.
 """
+
 import subprocess
 import sys
 import textwrap
@@ -38,6 +39,8 @@ CHILD = textwrap.dedent('''
 
 def test_ctrl_c_stops_the_signal_thread_before_the_executor_is_shut_down():
     # A child process: spin_node initialises rclpy's default context and its process-wide handlers.
-    result = subprocess.run([sys.executable, '-c', CHILD], capture_output=True, text=True, timeout=60)
+    result = subprocess.run(
+        [sys.executable, '-c', CHILD], capture_output=True, text=True, timeout=60
+    )
     assert result.returncode == 0, result.stderr
     assert result.stdout.split() == ['0', 'True', 'True', 'True'], result.stdout + result.stderr

@@ -1,21 +1,23 @@
 """camera_node in a private context: frames, stamps and rate from a real video decode, status, failures."""
+
 import time
 
 import numpy as np
 import pytest
 from diagnostic_msgs.msg import DiagnosticStatus
+from driver_helpers import frame_index
+from isolation import domain
 from rclpy.parameter import Parameter
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Image
-
-from driver_helpers import frame_index
 from tactile_common.image_conversion import image_to_numpy
 from tactile_common.qos import STATUS_QOS
 from tactip_driver.camera_node import CameraNode
-from isolation import domain
 from test_driver_capture import FlakyCamera
 
-DEEP_SENSOR_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=200, reliability=ReliabilityPolicy.BEST_EFFORT)
+DEEP_SENSOR_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST, depth=200, reliability=ReliabilityPolicy.BEST_EFFORT
+)
 
 
 @pytest.fixture(autouse=True)
@@ -25,13 +27,16 @@ def _domain(monkeypatch):
 
 def make_node(ros, params, source_object=None):
     overrides = [Parameter(name, value=value) for name, value in params.items()]
-    return ros.add(CameraNode(source=source_object, context=ros.context, parameter_overrides=overrides))
+    return ros.add(
+        CameraNode(source=source_object, context=ros.context, parameter_overrides=overrides)
+    )
 
 
 def listen(ros, topic, msg_type, qos):
     received = []
     ros.node(f'listener_{abs(hash(topic)) % 10**6}').create_subscription(
-        msg_type, topic, lambda msg: received.append((time.monotonic(), msg)), qos)
+        msg_type, topic, lambda msg: received.append((time.monotonic(), msg)), qos
+    )
     return received
 
 
@@ -43,7 +48,9 @@ def test_video_frames_are_published_in_order_stamped_at_the_file_rate(ros, video
     images = listen(ros, '/tactip/image_raw', Image, DEEP_SENSOR_QOS)
     statuses = listen(ros, '/camera/status', DiagnosticStatus, STATUS_QOS)
     time.sleep(0.5)  # let the listener be discovered before the first frame goes out
-    node = make_node(ros, {'source': str(video_file), 'frame_id': 'tactip_cam', 'status_period_s': 0.2})
+    node = make_node(
+        ros, {'source': str(video_file), 'frame_id': 'tactip_cam', 'status_period_s': 0.2}
+    )
     ros.wait_for(lambda: node.capture.status()['state'] == 'finished', timeout=30)
     ros.wait_for(lambda: len(images) >= 30, timeout=5)
     msgs = [msg for _, msg in images]
@@ -55,8 +62,12 @@ def test_video_frames_are_published_in_order_stamped_at_the_file_rate(ros, video
     assert np.all(np.diff(stamps) > 0) and (stamps[-1] - stamps[0]) / 1e9 >= 29 / 20.0 * 0.98
     now = node.get_clock().now().nanoseconds
     assert 0 < now - stamps[-1] < 60e9
-    ros.wait_for(lambda: any(status_of(msg)['state'] == 'finished' for _, msg in statuses), timeout=5)
-    final = next(status_of(msg) for _, msg in reversed(statuses) if status_of(msg)['state'] == 'finished')
+    ros.wait_for(
+        lambda: any(status_of(msg)['state'] == 'finished' for _, msg in statuses), timeout=5
+    )
+    final = next(
+        status_of(msg) for _, msg in reversed(statuses) if status_of(msg)['state'] == 'finished'
+    )
     assert final['frames'] == '30' and final['read_failures'] == '0'
     assert any(float(status_of(msg)['fps']) > 0 for _, msg in statuses)
 
@@ -75,16 +86,33 @@ def test_a_failing_camera_shows_in_status_and_frames_resume(ros):
     statuses = listen(ros, '/camera/status', DiagnosticStatus, STATUS_QOS)
     images = listen(ros, '/tactip/image_raw', Image, DEEP_SENSOR_QOS)
     camera = FlakyCamera(fail_after=5, failed_opens=3, fps=50.0)
-    node = make_node(ros, {'drop_frames': 0, 'retry_initial_s': 0.3, 'retry_max_s': 0.6,
-                           'status_period_s': 0.1, 'width': 0, 'height': 0}, camera)
-    ros.wait_for(lambda: any(msg.level == DiagnosticStatus.ERROR for _, msg in statuses), timeout=20)
+    node = make_node(
+        ros,
+        {
+            'drop_frames': 0,
+            'retry_initial_s': 0.3,
+            'retry_max_s': 0.6,
+            'status_period_s': 0.1,
+            'width': 0,
+            'height': 0,
+        },
+        camera,
+    )
+    ros.wait_for(
+        lambda: any(msg.level == DiagnosticStatus.ERROR for _, msg in statuses), timeout=20
+    )
     failing = next(msg for _, msg in statuses if msg.level == DiagnosticStatus.ERROR)
     assert failing.message.startswith('reconnecting') and 'unplugged' in failing.message
     ros.wait_for(lambda: node.capture.status()['reconnects'] == 1, timeout=20)
     before = len(images)
     ros.wait_for(lambda: len(images) > before + 3, timeout=20)
-    ros.wait_for(lambda: any(msg.level == DiagnosticStatus.OK and status_of(msg)['reconnects'] == '1'
-                             for _, msg in statuses), timeout=5)
+    ros.wait_for(
+        lambda: any(
+            msg.level == DiagnosticStatus.OK and status_of(msg)['reconnects'] == '1'
+            for _, msg in statuses
+        ),
+        timeout=5,
+    )
     recovered = status_of(statuses[-1][1])
     assert recovered['state'] == 'running' and recovered['read_failures'] == '1'
     assert 'unplugged' in recovered['last_error']
@@ -92,13 +120,21 @@ def test_a_failing_camera_shows_in_status_and_frames_resume(ros):
 
 def test_an_unopenable_source_fails_at_start_naming_it(ros):
     with pytest.raises(ValueError, match='/dev/video93.*does not exist'):
-        CameraNode(context=ros.context, parameter_overrides=[Parameter('source', value='/dev/video93')])
+        CameraNode(
+            context=ros.context, parameter_overrides=[Parameter('source', value='/dev/video93')]
+        )
 
 
-@pytest.mark.parametrize('name,value,needle', [
-    ('encoding', 'rgb8', 'encoding'), ('replay_stamps', 'later', 'replay_stamps'),
-    ('at_end', 'rewind', 'at_end'), ('frame_rate', 0.0, 'frame_rate'), ('exposure', -3.0, 'exposure'),
-])
+@pytest.mark.parametrize(
+    'name,value,needle',
+    [
+        ('encoding', 'rgb8', 'encoding'),
+        ('replay_stamps', 'later', 'replay_stamps'),
+        ('at_end', 'rewind', 'at_end'),
+        ('frame_rate', 0.0, 'frame_rate'),
+        ('exposure', -3.0, 'exposure'),
+    ],
+)
 def test_invalid_parameters_are_refused(ros, video_file, name, value, needle):
     overrides = [Parameter('source', value=str(video_file)), Parameter(name, value=value)]
     with pytest.raises(ValueError, match=needle):

@@ -1,15 +1,22 @@
 """The ROS-free capture core: real decode paths (OpenCV video, PNG folder), pacing, failure and recovery."""
+
 import threading
 import time
 
 import cv2
 import numpy as np
 import pytest
-
 from driver_helpers import frame_index, synthetic_frame
 from tactip_driver.capture import Capture, CaptureSettings, to_output
-from tactip_driver.sources import (BadFrame, Frame, ImageFolderSource, ReadError, SourceError, VideoFileSource,
-                                   open_source)
+from tactip_driver.sources import (
+    BadFrame,
+    Frame,
+    ImageFolderSource,
+    ReadError,
+    SourceError,
+    VideoFileSource,
+    open_source,
+)
 
 
 class Collector:
@@ -51,7 +58,9 @@ def test_video_file_frames_arrive_in_order_at_the_file_rate(video_file):
     media = [frame.media_ns for frame in sink.frames]
     assert media == [round(i * 1e9 / 20.0) for i in range(30)]
     status = capture.status()
-    assert status['state'] == 'finished' and status['frames'] == 30 and status['read_failures'] == 0
+    assert (
+        status['state'] == 'finished' and status['frames'] == 30 and status['read_failures'] == 0
+    )
 
 
 def test_replay_rate_speeds_a_video_up(video_file):
@@ -60,7 +69,9 @@ def test_replay_rate_speeds_a_video_up(video_file):
 
 
 def test_bgr8_output_and_resize(video_file):
-    sink, _, _ = run_to_end(open_source(str(video_file)), encoding='bgr8', width=320, height=240, rate=10.0)
+    sink, _, _ = run_to_end(
+        open_source(str(video_file)), encoding='bgr8', width=320, height=240, rate=10.0
+    )
     assert sink.images[0].shape == (240, 320, 3)
     assert [frame_index(image) for image in sink.images] == list(range(30))
 
@@ -80,8 +91,12 @@ def test_image_folder_in_name_order_with_colour_and_a_corrupt_file(image_folder)
 
 def test_loop_starts_the_file_again(image_folder):
     sink = Collector()
-    capture = Capture(open_source(str(image_folder), fps=500.0), CaptureSettings(at_end='loop'), sink.on_frame,
-                      on_event=sink.on_event)
+    capture = Capture(
+        open_source(str(image_folder), fps=500.0),
+        CaptureSettings(at_end='loop'),
+        sink.on_frame,
+        on_event=sink.on_event,
+    )
     capture.start()
     try:
         deadline = time.monotonic() + 20
@@ -134,12 +149,18 @@ class FlakyCamera:
 def test_a_failing_camera_is_reported_retried_with_backoff_and_resumes():
     camera = FlakyCamera()
     sink = Collector()
-    capture = Capture(camera, CaptureSettings(drop_frames=3, retry_initial_s=0.01, retry_max_s=0.04),
-                      sink.on_frame, on_event=sink.on_event)
+    capture = Capture(
+        camera,
+        CaptureSettings(drop_frames=3, retry_initial_s=0.01, retry_max_s=0.04),
+        sink.on_frame,
+        on_event=sink.on_event,
+    )
     capture.start()
     try:
         deadline = time.monotonic() + 20
-        while (capture.status()['reconnects'] < 1 or len(sink.images) < 10) and time.monotonic() < deadline:
+        while (
+            capture.status()['reconnects'] < 1 or len(sink.images) < 10
+        ) and time.monotonic() < deadline:
             time.sleep(0.01)
     finally:
         capture.stop()
@@ -172,8 +193,12 @@ def test_gaps_in_capture_times_count_as_dropped_frames():
 
     camera.read = read
     sink = Collector()
-    capture = Capture(camera, CaptureSettings(retry_initial_s=60, retry_max_s=60), sink.on_frame,
-                      on_event=sink.on_event)
+    capture = Capture(
+        camera,
+        CaptureSettings(retry_initial_s=60, retry_max_s=60),
+        sink.on_frame,
+        on_event=sink.on_event,
+    )
     capture.start()
     deadline = time.monotonic() + 10
     while not sink.events and time.monotonic() < deadline:
@@ -208,7 +233,9 @@ def wait_until(predicate, timeout=10):
 def test_a_camera_stalled_inside_its_read_is_reported_before_the_read_times_out():
     camera = StallingCamera()
     sink = Collector()
-    capture = Capture(camera, CaptureSettings(stall_after_s=0.2), sink.on_frame, on_event=sink.on_event)
+    capture = Capture(
+        camera, CaptureSettings(stall_after_s=0.2), sink.on_frame, on_event=sink.on_event
+    )
     capture.start()
     try:
         assert camera.stalled.wait(10)
@@ -225,8 +252,12 @@ def test_a_camera_stalled_inside_its_read_is_reported_before_the_read_times_out(
 
 def test_a_file_that_pauses_is_not_a_stalled_camera(image_folder):
     sink = Collector()
-    capture = Capture(open_source(str(image_folder), fps=2.0), CaptureSettings(stall_after_s=0.05),
-                      sink.on_frame, on_event=sink.on_event)
+    capture = Capture(
+        open_source(str(image_folder), fps=2.0),
+        CaptureSettings(stall_after_s=0.05),
+        sink.on_frame,
+        on_event=sink.on_event,
+    )
     capture.start()
     try:
         assert wait_until(lambda: len(sink.images) >= 2)
@@ -235,11 +266,14 @@ def test_a_file_that_pauses_is_not_a_stalled_camera(image_folder):
         capture.stop()
 
 
-@pytest.mark.parametrize('spec,needle', [
-    ('/no/such/video.avi', 'no file or folder of that name'),
-    ('/dev/video97', 'the device does not exist'),
-    ('', 'no source given'),
-])
+@pytest.mark.parametrize(
+    'spec,needle',
+    [
+        ('/no/such/video.avi', 'no file or folder of that name'),
+        ('/dev/video97', 'the device does not exist'),
+        ('', 'no source given'),
+    ],
+)
 def test_unopenable_sources_say_what_was_tried(spec, needle):
     with pytest.raises(SourceError, match=needle):
         open_source(spec)
@@ -265,17 +299,26 @@ def test_to_output_conversions():
     rgb[..., 0] = 200  # red in RGB order
     assert to_output(rgb, 'rgb8', 'bgr8')[0, 0].tolist() == [0, 0, 200]
     assert to_output(rgb, 'rgb8', 'mono8')[0, 0] == round(0.299 * 200)
-    assert to_output(np.full((1, 2), 0xAB00, np.uint16), 'mono16', 'mono8').tolist() == [[0xAB, 0xAB]]
+    assert to_output(np.full((1, 2), 0xAB00, np.uint16), 'mono16', 'mono8').tolist() == [
+        [0xAB, 0xAB]
+    ]
     assert to_output(np.zeros((4, 6), np.uint8), 'mono8', 'bgr8', 3, 2).shape == (2, 3, 3)
     with pytest.raises(BadFrame, match='cannot convert'):
         to_output(np.zeros((2, 2), np.uint8), 'yuv422', 'mono8')
 
 
-@pytest.mark.parametrize('settings,needle', [
-    (dict(encoding='rgb8'), 'encoding'), (dict(at_end='rewind'), 'at_end'), (dict(width=640), 'width'),
-    (dict(drop_frames=-1), 'drop_frames'), (dict(rate=0.0), 'rate'), (dict(retry_initial_s=0.0), 'retry'),
-    (dict(stall_after_s=0.0), 'stall_after_s'),
-])
+@pytest.mark.parametrize(
+    'settings,needle',
+    [
+        (dict(encoding='rgb8'), 'encoding'),
+        (dict(at_end='rewind'), 'at_end'),
+        (dict(width=640), 'width'),
+        (dict(drop_frames=-1), 'drop_frames'),
+        (dict(rate=0.0), 'rate'),
+        (dict(retry_initial_s=0.0), 'retry'),
+        (dict(stall_after_s=0.0), 'stall_after_s'),
+    ],
+)
 def test_invalid_settings_are_refused(settings, needle):
     with pytest.raises(ValueError, match=needle):
         CaptureSettings(**settings).validate()
@@ -286,7 +329,9 @@ def test_mjpg_decode_really_happened(video_file):
     capture = cv2.VideoCapture(str(video_file))
     ok, first = capture.read()
     capture.release()
-    assert ok and int(cv2.VideoCapture(str(video_file)).get(cv2.CAP_PROP_FOURCC)) == cv2.VideoWriter_fourcc(*'MJPG')
+    assert ok and int(
+        cv2.VideoCapture(str(video_file)).get(cv2.CAP_PROP_FOURCC)
+    ) == cv2.VideoWriter_fourcc(*'MJPG')
     assert not np.array_equal(first[..., 0], synthetic_frame(0))
 
 
@@ -294,10 +339,16 @@ def test_simulated_tactip_frames_survive_the_video_round_trip(sim_video):
     path, originals = sim_video
     sink, capture, _ = run_to_end(open_source(str(path)), rate=5.0)
     assert len(sink.images) == len(originals) and capture.status()['bad_frames'] == 0
-    errors = np.array([[np.abs(image.astype(np.int16) - original).mean() for original in originals]
-                       for image in sink.images])
+    errors = np.array(
+        [
+            [np.abs(image.astype(np.int16) - original).mean() for original in originals]
+            for image in sink.images
+        ]
+    )
     assert np.all(np.diag(errors) < 3.0)  # JPEG loss only
-    assert list(errors.argmin(axis=1)) == list(range(len(originals)))  # each frame is its own original
+    assert list(errors.argmin(axis=1)) == list(
+        range(len(originals))
+    )  # each frame is its own original
 
 
 class FakeVideoCapture:
@@ -310,8 +361,11 @@ class FakeVideoCapture:
     def __init__(self, device, backend):
         self.device, self.backend = device, backend
         self.settings = []
-        self.values = {cv2.CAP_PROP_FRAME_WIDTH: 1280.0, cv2.CAP_PROP_FRAME_HEIGHT: 720.0,
-                       cv2.CAP_PROP_FPS: 30.0}
+        self.values = {
+            cv2.CAP_PROP_FRAME_WIDTH: 1280.0,
+            cv2.CAP_PROP_FRAME_HEIGHT: 720.0,
+            cv2.CAP_PROP_FPS: 30.0,
+        }
         FakeVideoCapture.instances.append(self)
 
     def isOpened(self):
@@ -329,8 +383,15 @@ class FakeVideoCapture:
         return FakeVideoCapture.plugged
 
     def retrieve(self):
-        return True, np.full((int(self.values[cv2.CAP_PROP_FRAME_HEIGHT]),
-                              int(self.values[cv2.CAP_PROP_FRAME_WIDTH]), 3), 90, np.uint8)
+        return True, np.full(
+            (
+                int(self.values[cv2.CAP_PROP_FRAME_HEIGHT]),
+                int(self.values[cv2.CAP_PROP_FRAME_WIDTH]),
+                3,
+            ),
+            90,
+            np.uint8,
+        )
 
     def release(self):
         pass
@@ -339,7 +400,12 @@ class FakeVideoCapture:
 @pytest.fixture
 def fake_v4l2(monkeypatch):
     import tactip_driver.sources as sources
-    FakeVideoCapture.instances, FakeVideoCapture.openable, FakeVideoCapture.plugged = [], True, True
+
+    FakeVideoCapture.instances, FakeVideoCapture.openable, FakeVideoCapture.plugged = (
+        [],
+        True,
+        True,
+    )
     monkeypatch.setattr(sources.cv2, 'VideoCapture', FakeVideoCapture)
     return FakeVideoCapture
 
@@ -349,19 +415,37 @@ def test_camera_settings_reach_the_driver_in_order(fake_v4l2):
     capture = fake_v4l2.instances[-1]
     assert capture.device == 2 and capture.backend == cv2.CAP_V4L2
     props = [prop for prop, _ in capture.settings]
-    assert props == [cv2.CAP_PROP_FRAME_WIDTH, cv2.CAP_PROP_FRAME_HEIGHT, cv2.CAP_PROP_FPS,
-                     cv2.CAP_PROP_AUTO_EXPOSURE, cv2.CAP_PROP_EXPOSURE, cv2.CAP_PROP_BRIGHTNESS]
-    assert dict(capture.settings)[cv2.CAP_PROP_AUTO_EXPOSURE] == 1  # manual, before the exposure value
+    assert props == [
+        cv2.CAP_PROP_FRAME_WIDTH,
+        cv2.CAP_PROP_FRAME_HEIGHT,
+        cv2.CAP_PROP_FPS,
+        cv2.CAP_PROP_AUTO_EXPOSURE,
+        cv2.CAP_PROP_EXPOSURE,
+        cv2.CAP_PROP_BRIGHTNESS,
+    ]
+    assert (
+        dict(capture.settings)[cv2.CAP_PROP_AUTO_EXPOSURE] == 1
+    )  # manual, before the exposure value
     assert dict(capture.settings)[cv2.CAP_PROP_EXPOSURE] == 156.0
     assert cv2.CAP_PROP_CONTRAST not in props  # NaN: left as the camera has it
-    assert source.actual['width'] == 640 and source.actual['fps'] == 60.0 and source.nominal_fps == 60.0
+    assert (
+        source.actual['width'] == 640
+        and source.actual['fps'] == 60.0
+        and source.nominal_fps == 60.0
+    )
     frame = source.read()
-    assert frame.encoding == 'bgr8' and frame.pixels.shape == (480, 640, 3) and frame.media_ns is None
+    assert (
+        frame.encoding == 'bgr8' and frame.pixels.shape == (480, 640, 3) and frame.media_ns is None
+    )
 
 
 def test_camera_left_at_its_defaults_and_unplugged(fake_v4l2):
-    source = open_source('/dev/null', width=0, height=0)  # /dev/null exists, so the fake "opens" it
-    assert fake_v4l2.instances[-1].settings == [(cv2.CAP_PROP_FPS, 30.0)]  # size, exposure... untouched
+    source = open_source(
+        '/dev/null', width=0, height=0
+    )  # /dev/null exists, so the fake "opens" it
+    assert fake_v4l2.instances[-1].settings == [
+        (cv2.CAP_PROP_FPS, 30.0)
+    ]  # size, exposure... untouched
     assert source.actual['width'] == 1280
     fake_v4l2.plugged = False
     with pytest.raises(ReadError, match='unplugged'):
@@ -380,10 +464,17 @@ def test_a_consumer_that_raises_does_not_stop_the_capture(image_folder):
             raise RuntimeError('publisher gone')
         sink.on_frame(image, frame)
 
-    capture = Capture(open_source(str(image_folder), fps=500.0), CaptureSettings(), on_frame,
-                      on_event=sink.on_event)
+    capture = Capture(
+        open_source(str(image_folder), fps=500.0),
+        CaptureSettings(),
+        on_frame,
+        on_event=sink.on_event,
+    )
     capture.start()
     assert sink.done.wait(20)
     capture.stop()
     assert [frame_index(image) for image in sink.images] == [0, 1] + list(range(3, 12))
-    assert capture.status()['publish_errors'] == 1 and 'publisher gone' in capture.status()['last_error']
+    assert (
+        capture.status()['publish_errors'] == 1
+        and 'publisher gone' in capture.status()['last_error']
+    )

@@ -1,8 +1,8 @@
 """A recording damaged on disk ends its replay with a reported error, never a silent stop."""
-import numpy as np
-from rclpy.serialization import serialize_message
 
+import numpy as np
 from driver_helpers import synthetic_frame
+from rclpy.serialization import serialize_message
 from tactile_common.image_conversion import numpy_to_image
 from tactip_driver.capture import Capture, CaptureSettings
 from tactip_driver.mcap_io import McapRecorder
@@ -23,14 +23,18 @@ def test_a_corrupt_chunk_ends_the_replay_with_an_error_and_the_thread_says_so(tm
     write_recording(path)
     data = bytearray(path.read_bytes())
     middle = len(data) // 2
-    data[middle:middle + 64] = bytes(64)  # zero bytes inside a compressed chunk
+    data[middle : middle + 64] = bytes(64)  # zero bytes inside a compressed chunk
     path.write_bytes(bytes(data))
 
     source = McapSource(str(path))
     source.open()  # the summary at the end is intact: the damage shows only when that chunk is read
     frames, events = [], []
-    capture = Capture(source, CaptureSettings(rate=50.0),
-                      lambda image, frame: frames.append(image), on_event=lambda kind, text: events.append((kind, text)))
+    capture = Capture(
+        source,
+        CaptureSettings(rate=50.0),
+        lambda image, frame: frames.append(image),
+        on_event=lambda kind, text: events.append((kind, text)),
+    )
     capture.start()
     capture._thread.join(timeout=30)
     status = capture.status()

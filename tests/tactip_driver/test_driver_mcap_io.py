@@ -1,4 +1,5 @@
 """MCAP writing and reading: schemas from the installed .msg files, footer on close, interrupted files."""
+
 import os
 
 import numpy as np
@@ -7,18 +8,29 @@ from geometry_msgs.msg import Pose
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 from rclpy.serialization import serialize_message
-
 from tactile_common.image_conversion import numpy_to_image
+from tactip_driver.mcap_io import (
+    McapIoError,
+    McapRecorder,
+    McapRecording,
+    decode,
+    message_definition,
+)
+
 from tactile_msgs.msg import TapObservation
-from tactip_driver.mcap_io import McapIoError, McapRecorder, McapRecording, decode, message_definition
 
 
 def test_definition_holds_every_nested_type_once_in_ros2msg_form():
     text = message_definition('tactile_msgs/msg/TapObservation')
     sections = text.split('=' * 80 + '\n')
     names = [section.splitlines()[0] for section in sections[1:]]
-    assert names == ['MSG: std_msgs/Header', 'MSG: geometry_msgs/Pose', 'MSG: builtin_interfaces/Time',
-                     'MSG: geometry_msgs/Point', 'MSG: geometry_msgs/Quaternion']
+    assert names == [
+        'MSG: std_msgs/Header',
+        'MSG: geometry_msgs/Pose',
+        'MSG: builtin_interfaces/Time',
+        'MSG: geometry_msgs/Point',
+        'MSG: geometry_msgs/Quaternion',
+    ]
     assert sections[0].startswith('# One tap') and 'float32[] displacement' in sections[0]
 
 
@@ -32,8 +44,14 @@ def test_unknown_types_are_a_clear_error():
 
 
 def observation(tap_id):
-    return TapObservation(tap_id=tap_id, n_markers=2, n_tracked=2, frames_averaged=5,
-                          displacement=[0.5, -1.0, 2.0, 0.25], sensor_pose=Pose())
+    return TapObservation(
+        tap_id=tap_id,
+        n_markers=2,
+        n_tracked=2,
+        frames_averaged=5,
+        displacement=[0.5, -1.0, 2.0, 0.25],
+        sensor_pose=Pose(),
+    )
 
 
 def test_recording_is_partial_until_closed_then_readable_by_mcap_ros2(tmp_path):
@@ -52,8 +70,10 @@ def test_recording_is_partial_until_closed_then_readable_by_mcap_ros2(tmp_path):
     with open(path, 'rb') as handle:
         reader = make_reader(handle, decoder_factories=[DecoderFactory()])
         assert reader.get_header().profile == 'ros2'
-        decoded = [(channel.topic, schema.encoding, message) for schema, channel, _, message
-                   in reader.iter_decoded_messages()]
+        decoded = [
+            (channel.topic, schema.encoding, message)
+            for schema, channel, _, message in reader.iter_decoded_messages()
+        ]
     assert [entry[0] for entry in decoded] == ['/tactip/tap'] * 3 + ['/tactip/image_raw']
     assert all(entry[1] == 'ros2msg' for entry in decoded)
     assert [entry[2].tap_id for entry in decoded[:3]] == [0, 1, 2]
@@ -61,8 +81,10 @@ def test_recording_is_partial_until_closed_then_readable_by_mcap_ros2(tmp_path):
     assert bytes(decoded[3][2].data) == bytes(range(12)) and decoded[3][2].header.frame_id == 'cam'
     recording = McapRecording(str(path))
     assert recording.complete
-    assert recording.topics == {'/tactip/tap': 'tactile_msgs/msg/TapObservation',
-                                '/tactip/image_raw': 'sensor_msgs/msg/Image'}
+    assert recording.topics == {
+        '/tactip/tap': 'tactile_msgs/msg/TapObservation',
+        '/tactip/image_raw': 'sensor_msgs/msg/Image',
+    }
 
 
 def test_an_interrupted_recording_reads_up_to_its_last_flushed_chunk(tmp_path):
@@ -84,8 +106,10 @@ def test_an_interrupted_recording_reads_up_to_its_last_flushed_chunk(tmp_path):
     recorder.flush()
     whole = open(partial, 'rb').read()
     cut = tmp_path / 'cut_mid_chunk.mcap'
-    cut.write_bytes(whole[:len(data) + (len(whole) - len(data)) // 2])
-    assert [decode(message).tap_id for message in McapRecording(str(cut)).messages()] == list(range(10))
+    cut.write_bytes(whole[: len(data) + (len(whole) - len(data)) // 2])
+    assert [decode(message).tap_id for message in McapRecording(str(cut)).messages()] == list(
+        range(10)
+    )
 
 
 def test_existing_output_is_not_overwritten_unless_asked(tmp_path):

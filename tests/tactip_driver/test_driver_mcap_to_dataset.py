@@ -1,15 +1,16 @@
 """mcap_to_dataset: TapObservations of a recording to the HDF5 tap data set, labelled by CSV or pose."""
+
 import math
 
 import numpy as np
 import pytest
 from geometry_msgs.msg import Pose, PoseStamped
 from rclpy.serialization import serialize_message
-
 from tactile_common.dataset import load_dataset
-from tactile_msgs.msg import TapObservation
 from tactip_driver.mcap_io import McapRecorder
 from tactip_driver.mcap_to_dataset import ConversionError, convert, fold_tap_labels, main
+
+from tactile_msgs.msg import TapObservation
 
 N_MARKERS = 127
 
@@ -37,8 +38,14 @@ def write_recording(path, taps, robot_poses=()):
                 recorder.write('/robot/pose', serialize_message(PoseStamped(pose=item)), time)
                 continue
             tap_id, sensor_pose, scale = item
-            msg = TapObservation(tap_id=tap_id, n_markers=N_MARKERS, n_tracked=N_MARKERS, frames_averaged=5,
-                                 displacement=displacement(tap_id, scale).tolist(), sensor_pose=sensor_pose or Pose())
+            msg = TapObservation(
+                tap_id=tap_id,
+                n_markers=N_MARKERS,
+                n_tracked=N_MARKERS,
+                frames_averaged=5,
+                displacement=displacement(tap_id, scale).tolist(),
+                sensor_pose=sensor_pose or Pose(),
+            )
             recorder.write('/tactip/tap', serialize_message(msg), time)
 
 
@@ -46,8 +53,10 @@ def test_labels_from_a_csv_keyed_by_tap_id(tmp_path):
     run = tmp_path / 'run.mcap'
     write_recording(run, [(7, None, 2.0), (8, None, 0.1), (9, None, 2.0)])
     labels = tmp_path / 'labels.csv'
-    labels.write_text('tap_id,position_mm,orientation_deg,lroc,stimulus,contact\n'
-                      '9,-3.5,45,0.3,5,true\n7,1.25,-10,1.2,7,1\n8,14,80,2.1,9,0\n')
+    labels.write_text(
+        'tap_id,position_mm,orientation_deg,lroc,stimulus,contact\n'
+        '9,-3.5,45,0.3,5,true\n7,1.25,-10,1.2,7,1\n8,14,80,2.1,9,0\n'
+    )
     out = tmp_path / 'run.h5'
     report = convert(str(run), str(out), labels=str(labels), progress=False)
     assert report.written == 3 and report.skipped == {}
@@ -62,12 +71,15 @@ def test_labels_from_a_csv_keyed_by_tap_id(tmp_path):
 
 def test_labels_from_the_sensor_pose_and_the_scene_plate(tmp_path):
     from sim_tactip.scene import SceneConfig
+
     scene = SceneConfig.load()
     run = tmp_path / 'run.mcap'
     # Tap 1 carries its pose; tap 2 has none and takes the last /robot/pose before it; tap 3 has no pose at all.
-    write_recording(run, [(1, pose(0.0035, 0.01, 0.006, math.radians(30)), 2.0),
-                          (2, None, 0.2), (3, None, 2.0)],
-                    robot_poses=[(1500, pose(scene.crest_x(6) - 0.006, -0.02, 0.006, math.radians(120)))])
+    write_recording(
+        run,
+        [(1, pose(0.0035, 0.01, 0.006, math.radians(30)), 2.0), (2, None, 0.2), (3, None, 2.0)],
+        robot_poses=[(1500, pose(scene.crest_x(6) - 0.006, -0.02, 0.006, math.radians(120)))],
+    )
     out = tmp_path / 'run.h5'
     report = convert(str(run), str(out), progress=False)
     assert report.written == 3
@@ -118,10 +130,25 @@ def test_cli_writes_and_reports(tmp_path, capsys):
     assert load_dataset(str(tmp_path / 'out.h5')).stimulus.tolist() == [4]
 
 
-@pytest.mark.parametrize('yaw_deg,position,folded', [(0, 2, 0), (90, 2, -90), (-90, 2, -90), (135, 2, -45),
-                                                     (-135, -2, 45), (179, 2, -1), (360, 2, 0), (-270, 2, 90 - 180)])
-def test_orientation_folds_into_plus_minus_90_negating_position_per_half_turn(yaw_deg, position, folded):
+@pytest.mark.parametrize(
+    'yaw_deg,position,folded',
+    [
+        (0, 2, 0),
+        (90, 2, -90),
+        (-90, 2, -90),
+        (135, 2, -45),
+        (-135, -2, 45),
+        (179, 2, -1),
+        (360, 2, 0),
+        (-270, 2, 90 - 180),
+    ],
+)
+def test_orientation_folds_into_plus_minus_90_negating_position_per_half_turn(
+    yaw_deg, position, folded
+):
     """Each half turn folded away negates the position: (p, theta) = (-p, theta +/- 180 deg)."""
     half_turns = round((yaw_deg - folded) / 180)
     expected_position = -position if half_turns % 2 else position
-    assert fold_tap_labels(position, math.radians(yaw_deg)) == pytest.approx((expected_position, folded))
+    assert fold_tap_labels(position, math.radians(yaw_deg)) == pytest.approx(
+        (expected_position, folded)
+    )

@@ -1,4 +1,5 @@
 """record as a process (Ctrl-C and SIGTERM), then camera_node replaying the file: the same images and taps."""
+
 import os
 import signal
 import subprocess
@@ -7,25 +8,28 @@ import time
 import numpy as np
 import pytest
 from diagnostic_msgs.msg import DiagnosticStatus
+from driver_helpers import synthetic_frame
+from isolation import domain
 from rclpy.parameter import Parameter
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Image
 from std_msgs.msg import Header
-
-from driver_helpers import synthetic_frame
 from tactile_common.image_conversion import numpy_to_image
 from tactile_common.qos import EVENT_QOS, STATUS_QOS
-from tactile_msgs.msg import TapEvent
 from tactip_driver.camera_node import CameraNode, ros_time
 from tactip_driver.mcap_io import McapRecording, decode
-from isolation import domain
+
+from tactile_msgs.msg import TapEvent
 
 DOMAIN = str(domain(44))
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 RECORD = os.path.join(ROOT, 'install', 'tactip_driver', 'lib', 'tactip_driver', 'record')
-RELIABLE_IMAGES = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE)
-BEST_EFFORT_DEEP = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=200,
-                              reliability=ReliabilityPolicy.BEST_EFFORT)
+RELIABLE_IMAGES = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE
+)
+BEST_EFFORT_DEEP = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST, depth=200, reliability=ReliabilityPolicy.BEST_EFFORT
+)
 
 
 @pytest.fixture(autouse=True)
@@ -36,8 +40,13 @@ def _domain(monkeypatch):
 class RecorderProcess:
     def __init__(self, output, topics):
         env = dict(os.environ, ROS_DOMAIN_ID=DOMAIN)
-        self.process = subprocess.Popen([RECORD, '-o', str(output), *topics], env=env,
-                                        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        self.process = subprocess.Popen(
+            [RECORD, '-o', str(output), *topics],
+            env=env,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+        )
 
     def stop(self, sig=signal.SIGINT, timeout=20):
         if self.process.poll() is None:
@@ -66,7 +75,11 @@ def recorder_process():
 def recorder_counts(statuses):
     if not statuses:
         return {}
-    return {kv.key[len('messages.'):]: int(kv.value) for kv in statuses[-1].values if kv.key.startswith('messages.')}
+    return {
+        kv.key[len('messages.') :]: int(kv.value)
+        for kv in statuses[-1].values
+        if kv.key.startswith('messages.')
+    }
 
 
 def stamp_ns(stamp):
@@ -81,26 +94,42 @@ def test_record_then_replay_gives_the_same_images_and_taps(ros, recorder_process
     event_pub = talker.create_publisher(TapEvent, '/robot/tap_event', EVENT_QOS)
     statuses = []
     talker.create_subscription(DiagnosticStatus, '/recorder/status', statuses.append, STATUS_QOS)
-    ros.wait_for(lambda: image_pub.get_subscription_count() and event_pub.get_subscription_count(), timeout=30)
+    ros.wait_for(
+        lambda: image_pub.get_subscription_count() and event_pub.get_subscription_count(),
+        timeout=30,
+    )
     start = talker.get_clock().now().nanoseconds
     for index in range(24):
         stamp = ros_time(start + index * 40_000_000)
         image_pub.publish(numpy_to_image(synthetic_frame(index), 'mono8', stamp, 'tactip_camera'))
         if index % 8 == 4:
-            event_pub.publish(TapEvent(header=Header(stamp=stamp, frame_id='work'),
-                                       tap_id=index // 8 + 1, phase=TapEvent.AT_DEPTH))
+            event_pub.publish(
+                TapEvent(
+                    header=Header(stamp=stamp, frame_id='work'),
+                    tap_id=index // 8 + 1,
+                    phase=TapEvent.AT_DEPTH,
+                )
+            )
         time.sleep(0.04)
-    ros.wait_for(lambda: recorder_counts(statuses) == {'/tactip/image_raw': 24, '/robot/tap_event': 3},
-                 timeout=20)
+    ros.wait_for(
+        lambda: recorder_counts(statuses) == {'/tactip/image_raw': 24, '/robot/tap_event': 3},
+        timeout=20,
+    )
     code, output = recorder.stop(signal.SIGINT)
     assert code == 0, output
-    assert 'wrote 27 messages' in output and path.exists() and not os.path.exists(str(path) + '.partial')
+    assert (
+        'wrote 27 messages' in output
+        and path.exists()
+        and not os.path.exists(str(path) + '.partial')
+    )
 
     recording = McapRecording(str(path))
     assert recording.complete
     recorded = list(recording.messages())
     recorded_images = [decode(m) for m in recorded if m.topic == '/tactip/image_raw']
-    assert [bytes(msg.data) for msg in recorded_images] == [synthetic_frame(i).tobytes() for i in range(24)]
+    assert [bytes(msg.data) for msg in recorded_images] == [
+        synthetic_frame(i).tobytes() for i in range(24)
+    ]
 
     # Replay at the recorded rate through the camera node, the taps alongside.
     listener = ros.node('replay_listener')
@@ -108,16 +137,23 @@ def test_record_then_replay_gives_the_same_images_and_taps(ros, recorder_process
     listener.create_subscription(Image, '/tactip/image_raw', images.append, BEST_EFFORT_DEEP)
     listener.create_subscription(TapEvent, '/robot/tap_event', events.append, EVENT_QOS)
     time.sleep(0.5)
-    overrides = [Parameter('source', value=str(path)), Parameter('replay_topics', value=['/robot/tap_event'])]
+    overrides = [
+        Parameter('source', value=str(path)),
+        Parameter('replay_topics', value=['/robot/tap_event']),
+    ]
     began = time.monotonic()
     node = ros.add(CameraNode(context=ros.context, parameter_overrides=overrides))
     ros.wait_for(lambda: node.capture.status()['state'] == 'finished', timeout=30)
     elapsed = time.monotonic() - began
     ros.wait_for(lambda: len(images) >= 24 and len(events) >= 3, timeout=5)
     assert [bytes(msg.data) for msg in images] == [synthetic_frame(i).tobytes() for i in range(24)]
-    assert [stamp_ns(msg.header.stamp) for msg in images] == [start + i * 40_000_000 for i in range(24)]
+    assert [stamp_ns(msg.header.stamp) for msg in images] == [
+        start + i * 40_000_000 for i in range(24)
+    ]
     assert [(msg.tap_id, msg.phase) for msg in events] == [(1, 1), (2, 1), (3, 1)]
-    assert [stamp_ns(msg.header.stamp) for msg in events] == [start + i * 40_000_000 for i in (4, 12, 20)]
+    assert [stamp_ns(msg.header.stamp) for msg in events] == [
+        start + i * 40_000_000 for i in (4, 12, 20)
+    ]
     # At the recorded rate: the replay takes at least the recorded span.
     span = (recorded[-1].log_time_ns - recorded[0].log_time_ns) / 1e9
     assert elapsed >= span * 0.95
@@ -145,8 +181,13 @@ def test_sigterm_also_closes_the_file_cleanly(ros, recorder_process, tmp_path):
 def test_record_refuses_to_overwrite(tmp_path):
     path = tmp_path / 'exists.mcap'
     path.write_bytes(b'keep me')
-    result = subprocess.run([RECORD, '-o', str(path)], env=dict(os.environ, ROS_DOMAIN_ID=DOMAIN),
-                            capture_output=True, text=True, timeout=30)
+    result = subprocess.run(
+        [RECORD, '-o', str(path)],
+        env=dict(os.environ, ROS_DOMAIN_ID=DOMAIN),
+        capture_output=True,
+        text=True,
+        timeout=30,
+    )
     assert result.returncode == 2 and 'already exists' in result.stderr
     assert path.read_bytes() == b'keep me'
 
@@ -154,6 +195,7 @@ def test_record_refuses_to_overwrite(tmp_path):
 def test_replay_with_stamps_moved_to_now_keeps_images_and_taps_in_step(ros, tmp_path):
     from rclpy.serialization import serialize_message
     from tactip_driver.mcap_io import McapRecorder
+
     path = tmp_path / 'old.mcap'
     recorded_start = 1_600_000_000 * 10**9  # a session from 2020
     with McapRecorder(str(path)) as recorder:
@@ -161,18 +203,27 @@ def test_replay_with_stamps_moved_to_now_keeps_images_and_taps_in_step(ros, tmp_
         recorder.add_topic('/robot/tap_event', 'tactile_msgs/msg/TapEvent')
         for index in range(10):
             stamp = recorded_start + index * 30_000_000
-            image = numpy_to_image(synthetic_frame(index), 'mono8', ros_time(stamp), 'tactip_camera')
+            image = numpy_to_image(
+                synthetic_frame(index), 'mono8', ros_time(stamp), 'tactip_camera'
+            )
             recorder.write('/tactip/image_raw', serialize_message(image), stamp + 2_000_000)
             if index == 5:
-                event = TapEvent(header=Header(stamp=ros_time(stamp + 1_000_000)), tap_id=9, phase=TapEvent.AT_DEPTH)
+                event = TapEvent(
+                    header=Header(stamp=ros_time(stamp + 1_000_000)),
+                    tap_id=9,
+                    phase=TapEvent.AT_DEPTH,
+                )
                 recorder.write('/robot/tap_event', serialize_message(event), stamp + 3_000_000)
     listener = ros.node('now_listener')
     images, events = [], []
     listener.create_subscription(Image, '/tactip/image_raw', images.append, BEST_EFFORT_DEEP)
     listener.create_subscription(TapEvent, '/robot/tap_event', events.append, EVENT_QOS)
     time.sleep(0.5)
-    overrides = [Parameter('source', value=str(path)), Parameter('replay_topics', value=['/robot/tap_event']),
-                 Parameter('replay_stamps', value='now')]
+    overrides = [
+        Parameter('source', value=str(path)),
+        Parameter('replay_topics', value=['/robot/tap_event']),
+        Parameter('replay_stamps', value='now'),
+    ]
     node = ros.add(CameraNode(context=ros.context, parameter_overrides=overrides))
     ros.wait_for(lambda: len(images) >= 10 and len(events) >= 1, timeout=20)
     now = node.get_clock().now().nanoseconds

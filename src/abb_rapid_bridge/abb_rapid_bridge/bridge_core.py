@@ -8,6 +8,7 @@ Safety rules (docs/abb_rapid_bridge.md):
   until a reconnect has read it again;
 - only reconnects are automatic, with exponential backoff.
 """
+
 from __future__ import annotations
 
 import math
@@ -19,7 +20,7 @@ import numpy as np
 
 from . import client as rc
 from . import protocol, transforms
-from .safety import LimitViolation, Limits
+from .safety import Limits, LimitViolation
 from .transforms import Frame
 
 # Tap phases: the values of tactile_msgs/TapEvent's constants (tested to match).
@@ -43,13 +44,13 @@ class TapGoal:
 
 @dataclass(frozen=True)
 class TapSettings:
-    surface_z: float = 0.010      # stimulus crest height in the work frame
-    clearance: float = 0.005      # height above the crest for moves between taps
-    max_depth: float = 0.005      # deepest indentation a goal may ask for
-    settle: float = 0.1           # seconds at depth before AT_DEPTH (gel and camera pipeline settle)
-    dwell: float = 0.25           # seconds after AT_DEPTH while frames are taken
-    tap_speed: float = 0.010      # m/s for approach, press and retract
-    travel_speed: float = 0.020   # m/s for moves at clearance height
+    surface_z: float = 0.010  # stimulus crest height in the work frame
+    clearance: float = 0.005  # height above the crest for moves between taps
+    max_depth: float = 0.005  # deepest indentation a goal may ask for
+    settle: float = 0.1  # seconds at depth before AT_DEPTH (gel and camera pipeline settle)
+    dwell: float = 0.25  # seconds after AT_DEPTH while frames are taken
+    tap_speed: float = 0.010  # m/s for approach, press and retract
+    travel_speed: float = 0.020  # m/s for moves at clearance height
 
     def __post_init__(self):
         for name in ('clearance', 'max_depth', 'settle', 'dwell', 'tap_speed', 'travel_speed'):
@@ -70,10 +71,19 @@ class TapOutcome:
 class RobotBridge:
     """One controller connection plus the rules for using it. Thread-safe."""
 
-    def __init__(self, client: rc.RapidClient, limits: Limits, default_speed: float = 0.020,
-                 angular_speed: float = 1.0, motion_timeout_margin: float = 1.5,
-                 reconnect_initial_s: float = 0.5, reconnect_max_s: float = 5.0,
-                 tool: Frame | None = None, work_object: Frame | None = None, clock=time.monotonic):
+    def __init__(
+        self,
+        client: rc.RapidClient,
+        limits: Limits,
+        default_speed: float = 0.020,
+        angular_speed: float = 1.0,
+        motion_timeout_margin: float = 1.5,
+        reconnect_initial_s: float = 0.5,
+        reconnect_max_s: float = 5.0,
+        tool: Frame | None = None,
+        work_object: Frame | None = None,
+        clock=time.monotonic,
+    ):
         limits.check_speed(default_speed, angular_speed)
         if motion_timeout_margin < 1.0:
             raise ValueError(f'motion_timeout_margin must be >= 1, got {motion_timeout_margin}')
@@ -123,10 +133,15 @@ class RobotBridge:
                 self.client.set_zone(True)
                 self._set_speed(self.default_speed)
                 if self.tool is not None:
-                    self.client.set_tcp(protocol.pose_to_wire(self.tool.position, self.tool.quaternion))
+                    self.client.set_tcp(
+                        protocol.pose_to_wire(self.tool.position, self.tool.quaternion)
+                    )
                 if self.work_object is not None:
-                    self.client.set_work_object(protocol.pose_to_wire(self.work_object.position,
-                                                                      self.work_object.quaternion))
+                    self.client.set_work_object(
+                        protocol.pose_to_wire(
+                            self.work_object.position, self.work_object.quaternion
+                        )
+                    )
                 self._read_pose()
             except rc.RapidError as error:
                 self.client.close(send_close=False)
@@ -199,11 +214,15 @@ class RobotBridge:
         self.limits.check_speed(speed, self.angular_speed)
         current = self._pose
         if current is None:
-            raise MotionFailed('current pose unknown (not connected, or the last move did not finish); not moving')
+            raise MotionFailed(
+                'current pose unknown (not connected, or the last move did not finish); not moving'
+            )
         try:
             self.limits.check_pose(current.position, current.quaternion, 'current pose')
         except LimitViolation as error:
-            raise LimitViolation(f'{error}; bring the arm into the workspace by hand first') from None
+            raise LimitViolation(
+                f'{error}; bring the arm into the workspace by hand first'
+            ) from None
 
     def move_to(self, target: Frame, speed: float | None = None, what: str = 'target') -> Frame:
         """One checked linear move to target (work frame); returns the pose read back at the fine point."""
@@ -234,8 +253,10 @@ class RobotBridge:
             raise MotionFailed(self.last_error) from None
         except rc.RapidError as error:
             self._lost(error)
-            raise MotionFailed(f'connection lost during the move to {what} ({error}); the move is not retried, '
-                               f'the pose is re-read after reconnecting') from None
+            raise MotionFailed(
+                f'connection lost during the move to {what} ({error}); the move is not retried, '
+                f'the pose is re-read after reconnecting'
+            ) from None
 
     # ---- tapping ----
 
@@ -245,26 +266,34 @@ class RobotBridge:
             if not math.isfinite(getattr(goal, name)):
                 raise LimitViolation(f'tap goal {name} is not finite')
         if not 0 <= goal.depth <= settings.max_depth + 1e-9:
-            raise LimitViolation(f'tap depth {goal.depth * 1000:.2f} mm outside [0, {settings.max_depth * 1000:.2f}] mm')
+            raise LimitViolation(
+                f'tap depth {goal.depth * 1000:.2f} mm outside [0, {settings.max_depth * 1000:.2f}] mm'
+            )
         if goal.approach_height < 0:
-            raise LimitViolation(f'approach height {goal.approach_height * 1000:.2f} mm must be >= 0')
+            raise LimitViolation(
+                f'approach height {goal.approach_height * 1000:.2f} mm must be >= 0'
+            )
         q = transforms.from_yaw(goal.theta)
         z_travel = settings.surface_z + max(settings.clearance, goal.approach_height)
 
         def at(z):
             return Frame([goal.x, goal.y, z], q)
 
-        plan = [('travel', at(z_travel), settings.travel_speed),
-                ('approach', at(settings.surface_z + goal.approach_height), settings.tap_speed),
-                ('depth', at(settings.surface_z - goal.depth), settings.tap_speed),
-                ('retract', at(settings.surface_z + goal.approach_height), settings.tap_speed),
-                ('clear', at(z_travel), settings.tap_speed)]
+        plan = [
+            ('travel', at(z_travel), settings.travel_speed),
+            ('approach', at(settings.surface_z + goal.approach_height), settings.tap_speed),
+            ('depth', at(settings.surface_z - goal.depth), settings.tap_speed),
+            ('retract', at(settings.surface_z + goal.approach_height), settings.tap_speed),
+            ('clear', at(z_travel), settings.tap_speed),
+        ]
         for name, frame, speed in plan:
             self.limits.check_pose(frame.position, frame.quaternion, f'tap {name} pose')
             self.limits.check_speed(speed, self.angular_speed)
         return plan
 
-    def tap(self, goal: TapGoal, settings: TapSettings, on_phase, cancel: threading.Event) -> TapOutcome:
+    def tap(
+        self, goal: TapGoal, settings: TapSettings, on_phase, cancel: threading.Event
+    ) -> TapOutcome:
         """Approach, press, dwell (AT_DEPTH), retract. on_phase(phase, message) reports progress.
 
         Cancelling stops after the current move and retracts to clearance height.

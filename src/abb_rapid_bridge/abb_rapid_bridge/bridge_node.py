@@ -10,6 +10,7 @@ Logic lives in bridge_core (ROS-free). Blocking socket work runs in the
 "motion" callback group while the pose, reconnect and status timers run in
 their own groups of a MultiThreadedExecutor, so a tap never stalls them.
 """
+
 from __future__ import annotations
 
 import math
@@ -21,14 +22,14 @@ from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
 from rclpy.executors import MultiThreadedExecutor
 from rclpy.node import Node
-from tactile_msgs.action import Tap
-from tactile_msgs.msg import TapEvent
-from tactile_msgs.srv import MoveTo
-
-from tactile_common import topics
 from tactile_common.health import HealthCounters
 from tactile_common.node_support import declare, spin_node, status_message
 from tactile_common.qos import EVENT_QOS, STATUS_QOS
+
+from tactile_common import topics
+from tactile_msgs.action import Tap
+from tactile_msgs.msg import TapEvent
+from tactile_msgs.srv import MoveTo
 
 from . import bridge_core as bc
 from . import client as rc
@@ -39,37 +40,94 @@ from .safety import Limits
 class BridgeNode(Node):
     def __init__(self, **kwargs):
         super().__init__('bridge', **kwargs)
-        host = declare(self, 'controller_ip', '127.0.0.1', 'IP of the RAPID server (IRC5 or sim_controller)')
+        host = declare(
+            self, 'controller_ip', '127.0.0.1', 'IP of the RAPID server (IRC5 or sim_controller)'
+        )
         port = declare(self, 'port', 5000, 'TCP port of the RAPID server')
         connect_timeout = declare(self, 'connect_timeout', 2.0, 'TCP connect timeout (s)')
-        reply_timeout = declare(self, 'reply_timeout', 2.0,
-                                'timeout of a non-motion reply (s); moves get expected duration x margin + this')
-        margin = declare(self, 'motion_timeout_margin', 1.5, 'factor on the expected duration of a move (>= 1)')
-        backoff = declare(self, 'reconnect_backoff', [0.5, 5.0],
-                          'reconnect delay [first, longest] (s), doubling after each failed attempt')
-        box = declare(self, 'workspace', [-0.33, 0.33, -0.10, 0.10, 0.005, 0.10],
-                      'allowed TCP box in the work frame [xmin, xmax, ymin, ymax, zmin, zmax] (m)')
-        max_tilt = declare(self, 'max_tilt', math.radians(2.0), 'largest tool tilt from vertical (rad)')
-        yaw_limits = declare(self, 'yaw_limits', [-1.75, 1.75], 'allowed tool yaw [min, max] (rad)')
-        max_speed = declare(self, 'max_speed', 0.050, 'largest linear speed any move may use (m/s)')
+        reply_timeout = declare(
+            self,
+            'reply_timeout',
+            2.0,
+            'timeout of a non-motion reply (s); moves get expected duration x margin + this',
+        )
+        margin = declare(
+            self, 'motion_timeout_margin', 1.5, 'factor on the expected duration of a move (>= 1)'
+        )
+        backoff = declare(
+            self,
+            'reconnect_backoff',
+            [0.5, 5.0],
+            'reconnect delay [first, longest] (s), doubling after each failed attempt',
+        )
+        box = declare(
+            self,
+            'workspace',
+            [-0.33, 0.33, -0.10, 0.10, 0.005, 0.10],
+            'allowed TCP box in the work frame [xmin, xmax, ymin, ymax, zmin, zmax] (m)',
+        )
+        max_tilt = declare(
+            self, 'max_tilt', math.radians(2.0), 'largest tool tilt from vertical (rad)'
+        )
+        yaw_limits = declare(
+            self, 'yaw_limits', [-1.75, 1.75], 'allowed tool yaw [min, max] (rad)'
+        )
+        max_speed = declare(
+            self, 'max_speed', 0.050, 'largest linear speed any move may use (m/s)'
+        )
         max_angular = declare(self, 'max_angular_speed', 1.5, 'largest angular speed (rad/s)')
-        default_speed = declare(self, 'default_speed', 0.020, 'linear speed of MoveTo requests with speed 0 (m/s)')
+        default_speed = declare(
+            self, 'default_speed', 0.020, 'linear speed of MoveTo requests with speed 0 (m/s)'
+        )
         angular_speed = declare(self, 'angular_speed', 1.0, 'angular speed of every move (rad/s)')
         tap = bc.TapSettings(
-            surface_z=declare(self, 'surface_z', 0.010, 'stimulus crest height in the work frame (m)'),
-            clearance=declare(self, 'clearance', 0.005, 'height above the crest for moves between taps (m)'),
-            max_depth=declare(self, 'max_depth', 0.005, 'deepest indentation below the crest a tap may ask (m)'),
-            settle=declare(self, 'settle', 0.1, 'time at depth before AT_DEPTH is published (s): the gel and '
-                           'the camera pipeline settle'),
-            dwell=declare(self, 'dwell', 0.25, 'time after AT_DEPTH while frames are taken (s; 5 frames at 30 Hz)'),
-            tap_speed=declare(self, 'tap_speed', 0.010, 'speed of approach, press and retract (m/s)'),
-            travel_speed=declare(self, 'travel_speed', 0.020, 'speed between taps at clearance height (m/s)'))
-        set_frames = declare(self, 'set_frames_on_connect', False,
-                             'send tool and work_object to the controller at every connect')
-        tool = declare(self, 'tool', [0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0],
-                       'TCP in the flange frame [x, y, z (m), qw, qx, qy, qz] (with set_frames_on_connect)')
-        work_object = declare(self, 'work_object', [0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0],
-                              'work frame in the robot frame [x, y, z (m), qw, qx, qy, qz] (with set_frames_on_connect)')
+            surface_z=declare(
+                self, 'surface_z', 0.010, 'stimulus crest height in the work frame (m)'
+            ),
+            clearance=declare(
+                self, 'clearance', 0.005, 'height above the crest for moves between taps (m)'
+            ),
+            max_depth=declare(
+                self, 'max_depth', 0.005, 'deepest indentation below the crest a tap may ask (m)'
+            ),
+            settle=declare(
+                self,
+                'settle',
+                0.1,
+                'time at depth before AT_DEPTH is published (s): the gel and '
+                'the camera pipeline settle',
+            ),
+            dwell=declare(
+                self,
+                'dwell',
+                0.25,
+                'time after AT_DEPTH while frames are taken (s; 5 frames at 30 Hz)',
+            ),
+            tap_speed=declare(
+                self, 'tap_speed', 0.010, 'speed of approach, press and retract (m/s)'
+            ),
+            travel_speed=declare(
+                self, 'travel_speed', 0.020, 'speed between taps at clearance height (m/s)'
+            ),
+        )
+        set_frames = declare(
+            self,
+            'set_frames_on_connect',
+            False,
+            'send tool and work_object to the controller at every connect',
+        )
+        tool = declare(
+            self,
+            'tool',
+            [0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0],
+            'TCP in the flange frame [x, y, z (m), qw, qx, qy, qz] (with set_frames_on_connect)',
+        )
+        work_object = declare(
+            self,
+            'work_object',
+            [0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0],
+            'work frame in the robot frame [x, y, z (m), qw, qx, qy, qz] (with set_frames_on_connect)',
+        )
         self.frame_id = declare(self, 'frame_id', 'work', 'frame_id of /robot/pose and tap events')
         pose_rate = declare(self, 'pose_rate', 10.0, 'rate of /robot/pose polls while idle (Hz)')
 
@@ -77,17 +135,31 @@ class BridgeNode(Node):
             raise ValueError('reconnect_backoff and yaw_limits need two numbers each')
         if pose_rate <= 0:
             raise ValueError(f'pose_rate must be > 0, got {pose_rate}')
-        limits = Limits(box=tuple(box), max_tilt=max_tilt, yaw_min=yaw_limits[0], yaw_max=yaw_limits[1],
-                        max_speed=max_speed, max_angular_speed=max_angular)
+        limits = Limits(
+            box=tuple(box),
+            max_tilt=max_tilt,
+            yaw_min=yaw_limits[0],
+            yaw_max=yaw_limits[1],
+            max_speed=max_speed,
+            max_angular_speed=max_angular,
+        )
         for name in ('tap_speed', 'travel_speed'):
             limits.check_speed(getattr(tap, name), angular_speed)
         self.tap_settings = tap
-        client = rc.RapidClient(host, port, connect_timeout=connect_timeout, reply_timeout=reply_timeout)
+        client = rc.RapidClient(
+            host, port, connect_timeout=connect_timeout, reply_timeout=reply_timeout
+        )
         self.core = bc.RobotBridge(
-            client, limits, default_speed=default_speed, angular_speed=angular_speed,
-            motion_timeout_margin=margin, reconnect_initial_s=backoff[0], reconnect_max_s=backoff[1],
+            client,
+            limits,
+            default_speed=default_speed,
+            angular_speed=angular_speed,
+            motion_timeout_margin=margin,
+            reconnect_initial_s=backoff[0],
+            reconnect_max_s=backoff[1],
             tool=frame_from_list(tool, 'tool') if set_frames else None,
-            work_object=frame_from_list(work_object, 'work_object') if set_frames else None)
+            work_object=frame_from_list(work_object, 'work_object') if set_frames else None,
+        )
 
         self.health = HealthCounters()
         self._busy_lock = threading.Lock()
@@ -101,12 +173,23 @@ class BridgeNode(Node):
         self._pose_pub = self.create_publisher(PoseStamped, topics.ROBOT_POSE, EVENT_QOS)
         self._status_pub = self.create_publisher(DiagnosticStatus, '~/status', STATUS_QOS)
         self._action = ActionServer(
-            self, Tap, topics.ROBOT_TAP_ACTION, execute_callback=self._execute_tap,
-            goal_callback=self._on_goal, cancel_callback=lambda _goal: CancelResponse.ACCEPT,
-            callback_group=ReentrantCallbackGroup())
-        self.create_service(MoveTo, topics.ROBOT_MOVE_SERVICE, self._on_move_to, callback_group=motion)
-        self.create_timer(1.0 / pose_rate, self._poll, callback_group=MutuallyExclusiveCallbackGroup())
-        self.create_timer(1.0, self._publish_status, callback_group=MutuallyExclusiveCallbackGroup())
+            self,
+            Tap,
+            topics.ROBOT_TAP_ACTION,
+            execute_callback=self._execute_tap,
+            goal_callback=self._on_goal,
+            cancel_callback=lambda _goal: CancelResponse.ACCEPT,
+            callback_group=ReentrantCallbackGroup(),
+        )
+        self.create_service(
+            MoveTo, topics.ROBOT_MOVE_SERVICE, self._on_move_to, callback_group=motion
+        )
+        self.create_timer(
+            1.0 / pose_rate, self._poll, callback_group=MutuallyExclusiveCallbackGroup()
+        )
+        self.create_timer(
+            1.0, self._publish_status, callback_group=MutuallyExclusiveCallbackGroup()
+        )
         self.get_logger().info(f'bridge to {host}:{port}; workspace {list(box)} m')
 
     # ---- busy: one motion request at a time ----
@@ -167,8 +250,12 @@ class BridgeNode(Node):
 
         g = goal_handle.request
         try:
-            outcome = self.core.tap(bc.TapGoal(g.x, g.y, g.theta, g.depth, g.approach_height),
-                                    self.tap_settings, on_phase, cancel)
+            outcome = self.core.tap(
+                bc.TapGoal(g.x, g.y, g.theta, g.depth, g.approach_height),
+                self.tap_settings,
+                on_phase,
+                cancel,
+            )
         finally:
             done.set()
             watcher.join()
@@ -215,7 +302,9 @@ class BridgeNode(Node):
     def _publish_current_pose(self):
         pose = self.core.pose
         if pose is not None:
-            self._pose_pub.publish(pose_stamped(pose, self.get_clock().now().to_msg(), self.frame_id))
+            self._pose_pub.publish(
+                pose_stamped(pose, self.get_clock().now().to_msg(), self.frame_id)
+            )
 
     def _poll(self):
         if not self.core.connected:
@@ -237,11 +326,19 @@ class BridgeNode(Node):
 
     def _publish_status(self):
         core = self.core
-        values = {'connected': core.connected, 'controller': f'{core.client.host}:{core.client.port}',
-                  'info': core.info, 'busy_with': self._busy_with, 'connects': core.connects,
-                  'connection_losses': core.connection_losses, 'moves': core.moves,
-                  'commands': core.client.commands, 'bytes_sent': core.client.bytes_sent,
-                  'last_error': core.last_error, 'last_refusal': self._last_refusal}
+        values = {
+            'connected': core.connected,
+            'controller': f'{core.client.host}:{core.client.port}',
+            'info': core.info,
+            'busy_with': self._busy_with,
+            'connects': core.connects,
+            'connection_losses': core.connection_losses,
+            'moves': core.moves,
+            'commands': core.client.commands,
+            'bytes_sent': core.client.bytes_sent,
+            'last_error': core.last_error,
+            'last_refusal': self._last_refusal,
+        }
         values.update(self.health.snapshot())
         if core.connected:
             level, message = 'ok', f'connected to {core.info}'
@@ -256,7 +353,9 @@ class BridgeNode(Node):
 
 def main(args=None) -> int:
     # Multi-threaded: the tap action blocks on motions while pose, reconnect and status timers run.
-    return spin_node(BridgeNode, args, executor_factory=lambda: MultiThreadedExecutor(num_threads=4))
+    return spin_node(
+        BridgeNode, args, executor_factory=lambda: MultiThreadedExecutor(num_threads=4)
+    )
 
 
 if __name__ == '__main__':

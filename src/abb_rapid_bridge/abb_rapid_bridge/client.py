@@ -17,6 +17,7 @@ After any of these except ``Nack`` the client closes its socket: the stream
 position is unknown, and a late reply must never be taken for the next one.
 Callers reconnect explicitly; nothing is retried here.
 """
+
 from __future__ import annotations
 
 import socket
@@ -69,8 +70,16 @@ class RapidClient:
     connected socket; tests pass one that counts bytes.
     """
 
-    def __init__(self, host: str, port: int, connect_timeout: float = 2.0, reply_timeout: float = 2.0,
-                 info_idle_s: float = 0.2, socket_factory=_tcp_connect, clock=time.monotonic):
+    def __init__(
+        self,
+        host: str,
+        port: int,
+        connect_timeout: float = 2.0,
+        reply_timeout: float = 2.0,
+        info_idle_s: float = 0.2,
+        socket_factory=_tcp_connect,
+        clock=time.monotonic,
+    ):
         if connect_timeout <= 0 or reply_timeout <= 0 or info_idle_s <= 0:
             raise ValueError('connect_timeout, reply_timeout and info_idle_s must be > 0')
         self.host, self.port = host, int(port)
@@ -97,11 +106,15 @@ class RapidClient:
             self._drop()
             try:
                 self._sock = self._socket_factory(self.host, self.port, self.connect_timeout)
-            except (socket.timeout, TimeoutError):
-                raise ConnectFailed(f'connect to {self.host}:{self.port} timed out after '
-                                    f'{self.connect_timeout:g} s') from None
+            except TimeoutError:
+                raise ConnectFailed(
+                    f'connect to {self.host}:{self.port} timed out after '
+                    f'{self.connect_timeout:g} s'
+                ) from None
             except OSError as error:
-                raise ConnectFailed(f'connect to {self.host}:{self.port} failed: {error}') from None
+                raise ConnectFailed(
+                    f'connect to {self.host}:{self.port} failed: {error}'
+                ) from None
 
     def close(self, send_close: bool = True) -> None:
         """Say goodbye (code 99, no reply) when possible, then close the socket."""
@@ -147,7 +160,9 @@ class RapidClient:
     def set_speed(self, linear_mm_s: float, angular_deg_s: float) -> None:
         self._transact(Command.SET_SPEED, (linear_mm_s, angular_deg_s), None)
 
-    def set_zone(self, fine: bool, pzone_tcp: float = 0.0, pzone_ori: float = 0.0, zone_ori: float = 0.0) -> None:
+    def set_zone(
+        self, fine: bool, pzone_tcp: float = 0.0, pzone_ori: float = 0.0, zone_ori: float = 0.0
+    ) -> None:
         self._transact(Command.SET_ZONE, (1 if fine else 0, pzone_tcp, pzone_ori, zone_ori), None)
 
     def get_joints(self) -> tuple:
@@ -199,17 +214,23 @@ class RapidClient:
         while len(data) < size:
             remaining = deadline - self._clock()
             if remaining <= 0:
-                raise Timeout(f'{code.name}: reply incomplete after the deadline '
-                              f'({len(data)} of {size} bytes)')
+                raise Timeout(
+                    f'{code.name}: reply incomplete after the deadline '
+                    f'({len(data)} of {size} bytes)'
+                )
             self._sock.settimeout(remaining)
             try:
                 chunk = self._sock.recv(size - len(data))
-            except (socket.timeout, TimeoutError):
-                raise Timeout(f'{code.name}: no complete reply within the timeout '
-                              f'({len(data)} of {size} bytes)') from None
+            except TimeoutError:
+                raise Timeout(
+                    f'{code.name}: no complete reply within the timeout '
+                    f'({len(data)} of {size} bytes)'
+                ) from None
             if not chunk:
                 if data:
-                    raise ShortReply(f'{code.name}: connection closed after {len(data)} of {size} bytes')
+                    raise ShortReply(
+                        f'{code.name}: connection closed after {len(data)} of {size} bytes'
+                    )
                 raise ConnectionClosed(f'{code.name}: connection closed by the controller')
             data += chunk
             self.bytes_received += len(chunk)
@@ -232,7 +253,7 @@ class RapidClient:
             self._sock.settimeout(wait)
             try:
                 chunk = self._sock.recv(protocol.MAX_INFO_BYTES - len(data))
-            except (socket.timeout, TimeoutError):
+            except TimeoutError:
                 if data:
                     break
                 raise Timeout('INFO: no text within the timeout') from None

@@ -10,6 +10,7 @@ copes with servers that do not (see client.RapidClient.info).
 Units on the wire: millimetres, degrees, quaternions (qw, qx, qy, qz).
 ROS side: metres, radians. The conversions below are the only place they meet.
 """
+
 from __future__ import annotations
 
 import math
@@ -39,13 +40,13 @@ ACK_OK = 1
 #: struct format of each request's parameters (after the uint16 code).
 REQUEST_FORMATS = {
     Command.INFO: '',
-    Command.MOVE_JOINTS: '6f',       # j1..j6, deg
-    Command.MOVE_LINEAR: '7f',       # x, y, z mm, qw, qx, qy, qz
-    Command.MOVE_CIRCULAR: '14f',    # via pose, end pose
-    Command.SET_TCP: '7f',           # tool frame in the flange frame
-    Command.SET_WORK_OBJECT: '7f',   # object frame in the user frame
-    Command.SET_SPEED: '2f',         # linear mm/s, angular deg/s
-    Command.SET_ZONE: 'H3f',         # fine flag, pzone_tcp mm, pzone_ori mm, zone_ori deg
+    Command.MOVE_JOINTS: '6f',  # j1..j6, deg
+    Command.MOVE_LINEAR: '7f',  # x, y, z mm, qw, qx, qy, qz
+    Command.MOVE_CIRCULAR: '14f',  # via pose, end pose
+    Command.SET_TCP: '7f',  # tool frame in the flange frame
+    Command.SET_WORK_OBJECT: '7f',  # object frame in the user frame
+    Command.SET_SPEED: '2f',  # linear mm/s, angular deg/s
+    Command.SET_ZONE: 'H3f',  # fine flag, pzone_tcp mm, pzone_ori mm, zone_ori deg
     Command.GET_JOINTS: '',
     Command.GET_POSE: '',
     Command.CLOSE: '',
@@ -125,7 +126,9 @@ def decode_request(frame: bytes) -> tuple[Command, tuple]:
     size = request_body_size(raw)
     code = Command(raw)
     if len(frame) != ACK_SIZE + size:
-        raise ProtocolError(f'{code.name} request is {len(frame)} bytes, expected {ACK_SIZE + size}')
+        raise ProtocolError(
+            f'{code.name} request is {len(frame)} bytes, expected {ACK_SIZE + size}'
+        )
     return code, struct.unpack_from('>' + REQUEST_FORMATS[code], frame, ACK_SIZE)
 
 
@@ -161,7 +164,9 @@ def decode_payload(code, data: bytes) -> tuple:
     code = Command(code)
     fmt = REPLY_FORMATS[code]
     if len(data) != struct.calcsize('>' + fmt):
-        raise ProtocolError(f'{code.name} payload is {len(data)} bytes, expected {struct.calcsize(">" + fmt)}')
+        raise ProtocolError(
+            f'{code.name} payload is {len(data)} bytes, expected {struct.calcsize(">" + fmt)}'
+        )
     values = struct.unpack('>' + fmt, data)
     if not all(math.isfinite(v) for v in values):
         raise ProtocolError(f'{code.name} reply has non-finite values {values}')

@@ -1,4 +1,5 @@
 """geometry_msgs <-> Frame (quaternion order x, y, z, w in ROS; w, x, y, z in the core)."""
+
 from __future__ import annotations
 
 import math
@@ -38,7 +39,9 @@ def frame_from_list(values, name: str) -> Frame:
     """A parameter [x, y, z, qw, qx, qy, qz] (metres) -> Frame; ValueError naming the parameter."""
     values = list(values)
     if len(values) != 7:
-        raise ValueError(f'{name} needs 7 numbers [x, y, z (m), qw, qx, qy, qz], got {len(values)}')
+        raise ValueError(
+            f'{name} needs 7 numbers [x, y, z (m), qw, qx, qy, qz], got {len(values)}'
+        )
     try:
         return Frame(values[:3], values[3:])
     except ValueError as error:

@@ -1,4 +1,5 @@
 """Limits every commanded pose and speed is checked against before a byte is sent. ROS-free, SI units."""
+
 from __future__ import annotations
 
 import math
@@ -20,8 +21,8 @@ class LimitViolation(ValueError):
 class Limits:
     """Workspace box (work frame, m), tool orientation limits (rad), speed limits (m/s, rad/s)."""
 
-    box: tuple            # xmin, xmax, ymin, ymax, zmin, zmax
-    max_tilt: float       # largest angle between the tool z axis and the work z axis
+    box: tuple  # xmin, xmax, ymin, ymax, zmin, zmax
+    max_tilt: float  # largest angle between the tool z axis and the work z axis
     yaw_min: float
     yaw_max: float
     max_speed: float
@@ -30,14 +31,18 @@ class Limits:
     def __post_init__(self):
         box = tuple(float(v) for v in self.box)
         if len(box) != 6 or not all(math.isfinite(v) for v in box):
-            raise ValueError(f'workspace box needs 6 finite numbers (xmin, xmax, ymin, ymax, zmin, zmax), got {self.box}')
+            raise ValueError(
+                f'workspace box needs 6 finite numbers (xmin, xmax, ymin, ymax, zmin, zmax), got {self.box}'
+            )
         if not (box[0] < box[1] and box[2] < box[3] and box[4] < box[5]):
             raise ValueError(f'workspace box needs xmin<xmax, ymin<ymax, zmin<zmax, got {box}')
         object.__setattr__(self, 'box', box)
         if not 0 <= self.max_tilt < math.pi / 2:
             raise ValueError(f'max_tilt must be in [0, pi/2) rad, got {self.max_tilt}')
         if not (-math.pi <= self.yaw_min < self.yaw_max <= math.pi):
-            raise ValueError(f'yaw limits need -pi <= yaw_min < yaw_max <= pi, got [{self.yaw_min}, {self.yaw_max}]')
+            raise ValueError(
+                f'yaw limits need -pi <= yaw_min < yaw_max <= pi, got [{self.yaw_min}, {self.yaw_max}]'
+            )
         if not (self.max_speed > 0 and self.max_angular_speed > 0):
             raise ValueError('max_speed and max_angular_speed must be > 0')
 
@@ -51,25 +56,37 @@ class Limits:
         except ValueError as error:
             raise LimitViolation(f'{what}: {error}') from None
         if abs(float(np.linalg.norm(np.asarray(quaternion, dtype=float))) - 1.0) > 1e-3:
-            raise LimitViolation(f'{what}: quaternion is not unit length (norm {np.linalg.norm(quaternion):.4f})')
+            raise LimitViolation(
+                f'{what}: quaternion is not unit length (norm {np.linalg.norm(quaternion):.4f})'
+            )
         for axis, value, lo, hi in zip('xyz', p, self.box[0::2], self.box[1::2]):
             if not lo - EPS <= value <= hi + EPS:
-                raise LimitViolation(f'{what}: {axis} = {value * 1000:.1f} mm is outside the workspace '
-                                     f'[{lo * 1000:.1f}, {hi * 1000:.1f}] mm')
+                raise LimitViolation(
+                    f'{what}: {axis} = {value * 1000:.1f} mm is outside the workspace '
+                    f'[{lo * 1000:.1f}, {hi * 1000:.1f}] mm'
+                )
         tilt = transforms.tilt_of(q)
         if tilt > self.max_tilt + EPS:
-            raise LimitViolation(f'{what}: tool tilt {math.degrees(tilt):.2f} deg exceeds the limit '
-                                 f'{math.degrees(self.max_tilt):.2f} deg')
+            raise LimitViolation(
+                f'{what}: tool tilt {math.degrees(tilt):.2f} deg exceeds the limit '
+                f'{math.degrees(self.max_tilt):.2f} deg'
+            )
         yaw = transforms.yaw_of(q)
         if not self.yaw_min - EPS <= yaw <= self.yaw_max + EPS:
-            raise LimitViolation(f'{what}: yaw {math.degrees(yaw):.1f} deg is outside '
-                                 f'[{math.degrees(self.yaw_min):.1f}, {math.degrees(self.yaw_max):.1f}] deg')
+            raise LimitViolation(
+                f'{what}: yaw {math.degrees(yaw):.1f} deg is outside '
+                f'[{math.degrees(self.yaw_min):.1f}, {math.degrees(self.yaw_max):.1f}] deg'
+            )
 
     def check_speed(self, linear: float, angular: float) -> None:
         if not (math.isfinite(linear) and linear > 0):
             raise LimitViolation(f'speed {linear} m/s must be > 0')
         if linear > self.max_speed + EPS:
-            raise LimitViolation(f'speed {linear * 1000:.1f} mm/s exceeds the limit {self.max_speed * 1000:.1f} mm/s')
+            raise LimitViolation(
+                f'speed {linear * 1000:.1f} mm/s exceeds the limit {self.max_speed * 1000:.1f} mm/s'
+            )
         if not (math.isfinite(angular) and 0 < angular <= self.max_angular_speed + EPS):
-            raise LimitViolation(f'angular speed {math.degrees(angular):.1f} deg/s outside '
-                                 f'(0, {math.degrees(self.max_angular_speed):.1f}] deg/s')
+            raise LimitViolation(
+                f'angular speed {math.degrees(angular):.1f} deg/s outside '
+                f'(0, {math.degrees(self.max_angular_speed):.1f}] deg/s'
+            )

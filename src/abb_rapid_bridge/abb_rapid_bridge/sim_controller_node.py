@@ -4,17 +4,18 @@ The protocol server and the arm live in sim_core (ROS-free); this node only
 reads parameters, publishes the simulated sensor pose on /sim/sensor_pose
 (~50 Hz while moving, ~5 Hz idle) for sim_tactip's camera, and ~/status.
 """
+
 from __future__ import annotations
 
 import math
 
-from geometry_msgs.msg import PoseStamped
 from diagnostic_msgs.msg import DiagnosticStatus
+from geometry_msgs.msg import PoseStamped
 from rclpy.node import Node
-
-from tactile_common import topics
 from tactile_common.node_support import declare, spin_node, status_message
 from tactile_common.qos import EVENT_QOS, STATUS_QOS
+
+from tactile_common import topics
 
 from . import transforms
 from .ros_mapping import frame_from_list, pose_stamped
@@ -25,32 +26,67 @@ from .transforms import Frame
 class SimControllerNode(Node):
     def __init__(self, **kwargs):
         super().__init__('sim_controller', **kwargs)
-        port = declare(self, 'port', 5000, 'TCP port on 127.0.0.1 (0: any free port, reported in ~/status)')
-        initial = declare(self, 'initial_pose', [0.0, 0.0, 0.030, 0.0],
-                          'initial sensor pose [x, y, z (m), theta (rad)] in the work frame '
-                          '(default 20 mm above stimulus 5, as sim_camera)')
-        workspace = declare(self, 'workspace', [-0.38, 0.38, -0.20, 0.20, 0.003, 0.30],
-                            'controller-side limits for the sensor [xmin, xmax, ymin, ymax, zmin, zmax] (m): '
-                            'moves leaving it are NACKed, as the RAPID module does')
-        sensor_tool = declare(self, 'sensor_tool', [0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0],
-                              'sensor apex in the flange frame [x, y, z (m), qw, qx, qy, qz]')
+        port = declare(
+            self, 'port', 5000, 'TCP port on 127.0.0.1 (0: any free port, reported in ~/status)'
+        )
+        initial = declare(
+            self,
+            'initial_pose',
+            [0.0, 0.0, 0.030, 0.0],
+            'initial sensor pose [x, y, z (m), theta (rad)] in the work frame '
+            '(default 20 mm above stimulus 5, as sim_camera)',
+        )
+        workspace = declare(
+            self,
+            'workspace',
+            [-0.38, 0.38, -0.20, 0.20, 0.003, 0.30],
+            'controller-side limits for the sensor [xmin, xmax, ymin, ymax, zmin, zmax] (m): '
+            'moves leaving it are NACKed, as the RAPID module does',
+        )
+        sensor_tool = declare(
+            self,
+            'sensor_tool',
+            [0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0],
+            'sensor apex in the flange frame [x, y, z (m), qw, qx, qy, qz]',
+        )
         linear_speed = declare(self, 'linear_speed', 0.020, 'speed before any SET_SPEED (m/s)')
-        angular_speed = declare(self, 'angular_speed', math.radians(30.0), 'angular speed before any SET_SPEED (rad/s)')
+        angular_speed = declare(
+            self, 'angular_speed', math.radians(30.0), 'angular speed before any SET_SPEED (rad/s)'
+        )
         self.frame_id = declare(self, 'frame_id', 'work', 'frame_id of the published sensor pose')
         moving_rate = declare(self, 'moving_rate', 50.0, 'sensor pose rate while moving (Hz)')
         idle_rate = declare(self, 'idle_rate', 5.0, 'sensor pose rate while still (Hz)')
-        info_text = declare(self, 'info_text', 'ABB IRB 120 simulated controller, abb_rapid_bridge',
-                            'reply to the INFO command (ASCII)')
+        info_text = declare(
+            self,
+            'info_text',
+            'ABB IRB 120 simulated controller, abb_rapid_bridge',
+            'reply to the INFO command (ASCII)',
+        )
         faults = dict(
-            refuse_connections=declare(self, 'fault.refuse_connections', 0,
-                                       'fault: reset the first N connections at once'),
-            drop_on_command=declare(self, 'fault.drop_on_command', 0,
-                                    'fault: drop the connection during the N-th command (moves: half-way); 0 off'),
-            reply_delay_s=declare(self, 'fault.reply_delay', 0.0, 'fault: delay every reply by this (s)'),
-            nack_codes=declare(self, 'fault.nack_codes', '', 'fault: command codes to NACK, e.g. "2,9"'),
-            garbage_codes=declare(self, 'fault.garbage_codes', '', 'fault: command codes answered with garbage'),
-            short_reply_codes=declare(self, 'fault.short_reply_codes', '',
-                                      'fault: command codes answered with half a reply, then closed'),
+            refuse_connections=declare(
+                self, 'fault.refuse_connections', 0, 'fault: reset the first N connections at once'
+            ),
+            drop_on_command=declare(
+                self,
+                'fault.drop_on_command',
+                0,
+                'fault: drop the connection during the N-th command (moves: half-way); 0 off',
+            ),
+            reply_delay_s=declare(
+                self, 'fault.reply_delay', 0.0, 'fault: delay every reply by this (s)'
+            ),
+            nack_codes=declare(
+                self, 'fault.nack_codes', '', 'fault: command codes to NACK, e.g. "2,9"'
+            ),
+            garbage_codes=declare(
+                self, 'fault.garbage_codes', '', 'fault: command codes answered with garbage'
+            ),
+            short_reply_codes=declare(
+                self,
+                'fault.short_reply_codes',
+                '',
+                'fault: command codes answered with half a reply, then closed',
+            ),
         )
         if len(initial) != 4:
             raise ValueError(f'initial_pose needs [x, y, z, theta], got {list(initial)}')
@@ -65,12 +101,22 @@ class SimControllerNode(Node):
         except UnicodeEncodeError:
             raise ValueError('info_text must be ASCII') from None
         start = Frame(initial[:3], transforms.from_yaw(initial[3]))
-        arm = KinematicArm(start, workspace, frame_from_list(sensor_tool, 'sensor_tool'),
-                           linear_speed=linear_speed, angular_speed=angular_speed)
+        arm = KinematicArm(
+            start,
+            workspace,
+            frame_from_list(sensor_tool, 'sensor_tool'),
+            linear_speed=linear_speed,
+            angular_speed=angular_speed,
+        )
         self._pose_pub = self.create_publisher(PoseStamped, topics.SIM_SENSOR_POSE, EVENT_QOS)
         # the final pose of every move goes out at once, not at the next idle tick
-        self.server = SimController(arm, port=port, faults=Faults(**faults), info_text=info_text,
-                                    on_motion_end=self._publish_now).start()
+        self.server = SimController(
+            arm,
+            port=port,
+            faults=Faults(**faults),
+            info_text=info_text,
+            on_motion_end=self._publish_now,
+        ).start()
         self.get_logger().info(f'simulated controller listening on 127.0.0.1:{self.server.port}')
 
         self._status_pub = self.create_publisher(DiagnosticStatus, '~/status', STATUS_QOS)
@@ -81,22 +127,37 @@ class SimControllerNode(Node):
 
     def _publish_pose(self):
         now = self.get_clock().now()
-        if self.server.arm.moving() or now.nanoseconds - self._last_publish_ns >= self._idle_period_ns:
+        if (
+            self.server.arm.moving()
+            or now.nanoseconds - self._last_publish_ns >= self._idle_period_ns
+        ):
             self._publish_now()
 
     def _publish_now(self):
         now = self.get_clock().now()
         self._last_publish_ns = now.nanoseconds
-        self._pose_pub.publish(pose_stamped(self.server.arm.sensor_pose(), now.to_msg(), self.frame_id))
+        self._pose_pub.publish(
+            pose_stamped(self.server.arm.sensor_pose(), now.to_msg(), self.frame_id)
+        )
 
     def _publish_status(self):
         s = self.server.stats
-        values = {'port': self.server.port, 'connections': s.connections, 'refused': s.refused,
-                  'commands': s.commands, 'nacks': s.nacks, 'faults_injected': s.faults_injected,
-                  'bytes_received': s.bytes_received, 'bytes_sent': s.bytes_sent,
-                  'moving': self.server.arm.moving(), 'last_error': s.last_error}
+        values = {
+            'port': self.server.port,
+            'connections': s.connections,
+            'refused': s.refused,
+            'commands': s.commands,
+            'nacks': s.nacks,
+            'faults_injected': s.faults_injected,
+            'bytes_received': s.bytes_received,
+            'bytes_sent': s.bytes_sent,
+            'moving': self.server.arm.moving(),
+            'last_error': s.last_error,
+        }
         level = 'warn' if s.last_error else 'ok'
-        message = f'listening on 127.0.0.1:{self.server.port}' + (f'; {s.last_error}' if s.last_error else '')
+        message = f'listening on 127.0.0.1:{self.server.port}' + (
+            f'; {s.last_error}' if s.last_error else ''
+        )
         self._status_pub.publish(status_message(self.get_name(), level, message, values))
 
     def destroy_node(self):

@@ -16,6 +16,7 @@ tool, work object and sensor tool) all three coincide.
 Not modelled: arm kinematics (joints are bookkeeping; MoveAbsJ does not move
 the TCP), zones other than fine, acceleration, singularities, reach.
 """
+
 from __future__ import annotations
 
 import math
@@ -32,7 +33,14 @@ from .protocol import Command
 from .transforms import Frame
 
 #: IRB 120 joint limits, degrees (product specification).
-IRB120_JOINT_LIMITS_DEG = ((-165, 165), (-110, 110), (-110, 70), (-160, 160), (-120, 120), (-400, 400))
+IRB120_JOINT_LIMITS_DEG = (
+    (-165, 165),
+    (-110, 110),
+    (-110, 70),
+    (-160, 160),
+    (-120, 120),
+    (-400, 400),
+)
 
 
 def parse_codes(text: str) -> frozenset:
@@ -44,8 +52,10 @@ def parse_codes(text: str) -> frozenset:
         try:
             codes.add(int(Command(int(item))))
         except ValueError:
-            raise ValueError(f'{item!r} is not a command code of the protocol '
-                             f'({", ".join(str(int(c)) for c in Command)})') from None
+            raise ValueError(
+                f'{item!r} is not a command code of the protocol '
+                f'({", ".join(str(int(c)) for c in Command)})'
+            ) from None
     return frozenset(codes)
 
 
@@ -53,12 +63,16 @@ def parse_codes(text: str) -> frozenset:
 class Faults:
     """What the simulated controller does wrong, on purpose (all off by default)."""
 
-    refuse_connections: int = 0        # reset the first N connections at once
-    drop_on_command: int = 0           # drop the connection during the N-th command (moves: half-way)
-    reply_delay_s: float = 0.0         # wait this long before every reply
-    nack_codes: frozenset = field(default_factory=frozenset)        # answer these codes with ack 0
-    garbage_codes: frozenset = field(default_factory=frozenset)     # answer with an invalid ack and junk
-    short_reply_codes: frozenset = field(default_factory=frozenset)  # send half the reply, then close
+    refuse_connections: int = 0  # reset the first N connections at once
+    drop_on_command: int = 0  # drop the connection during the N-th command (moves: half-way)
+    reply_delay_s: float = 0.0  # wait this long before every reply
+    nack_codes: frozenset = field(default_factory=frozenset)  # answer these codes with ack 0
+    garbage_codes: frozenset = field(
+        default_factory=frozenset
+    )  # answer with an invalid ack and junk
+    short_reply_codes: frozenset = field(
+        default_factory=frozenset
+    )  # send half the reply, then close
 
     def __post_init__(self):
         if self.refuse_connections < 0 or self.drop_on_command < 0:
@@ -86,7 +100,9 @@ def _circle_through(a, b, c):
     n2 = float(np.dot(normal, normal))
     if n2 < 1e-18:
         raise ValueError('MoveC points are collinear')
-    centre = a + (np.dot(ac, ac) * np.cross(normal, ab) + np.dot(ab, ab) * np.cross(ac, normal)) / (2 * n2)
+    centre = a + (
+        np.dot(ac, ac) * np.cross(normal, ab) + np.dot(ab, ab) * np.cross(ac, normal)
+    ) / (2 * n2)
     u = (a - centre) / np.linalg.norm(a - centre)
     w = normal / math.sqrt(n2)
     v = np.cross(w, u)
@@ -101,14 +117,22 @@ def _circle_through(a, b, c):
 class KinematicArm:
     """Pose, speed and limits of the simulated arm; time-based, thread-safe. SI units inside."""
 
-    def __init__(self, initial_sensor_pose: Frame, workspace, sensor_tool: Frame | None = None,
-                 linear_speed: float = 0.020, angular_speed: float = math.radians(30.0),
-                 clock=time.monotonic):
+    def __init__(
+        self,
+        initial_sensor_pose: Frame,
+        workspace,
+        sensor_tool: Frame | None = None,
+        linear_speed: float = 0.020,
+        angular_speed: float = math.radians(30.0),
+        clock=time.monotonic,
+    ):
         self._clock = clock
         self._lock = threading.Lock()
         self.workspace = np.asarray(workspace, dtype=float).reshape(6)
         if np.any(self.workspace[0::2] >= self.workspace[1::2]):
-            raise ValueError(f'workspace needs xmin<xmax, ymin<ymax, zmin<zmax, got {self.workspace.tolist()}')
+            raise ValueError(
+                f'workspace needs xmin<xmax, ymin<ymax, zmin<zmax, got {self.workspace.tolist()}'
+            )
         self.sensor_tool = sensor_tool or Frame()
         self.tcp = Frame()
         self.wobj = Frame()
@@ -119,7 +143,9 @@ class KinematicArm:
         self._flange = initial_sensor_pose * self.sensor_tool.inverse()
         self._motion: _Motion | None = None
         if not self.inside(initial_sensor_pose.position):
-            raise ValueError(f'initial pose {initial_sensor_pose.position.tolist()} is outside the workspace')
+            raise ValueError(
+                f'initial pose {initial_sensor_pose.position.tolist()} is outside the workspace'
+            )
         self.visited_min = initial_sensor_pose.position.copy()
         self.visited_max = initial_sensor_pose.position.copy()
 
@@ -160,7 +186,9 @@ class KinematicArm:
     def _begin(self, path, duration: float) -> float:
         """Check the sensor's path against the workspace (sampled), then start it."""
         samples = [path(s) for s in np.linspace(0.0, 1.0, 41)]
-        sensor = [(tcp_world * self.tcp.inverse() * self.sensor_tool).position for tcp_world in samples]
+        sensor = [
+            (tcp_world * self.tcp.inverse() * self.sensor_tool).position for tcp_world in samples
+        ]
         for p in sensor:
             if not self.inside(p):
                 raise ValueError(f'path leaves the workspace at {np.round(p, 4).tolist()} m')
@@ -181,8 +209,10 @@ class KinematicArm:
         target = self._tcp_world(wire_pose)
 
         def path(s):
-            return Frame(start.position + s * (target.position - start.position),
-                         transforms.slerp(start.quaternion, target.quaternion, s))
+            return Frame(
+                start.position + s * (target.position - start.position),
+                transforms.slerp(start.quaternion, target.quaternion, s),
+            )
 
         distance = float(np.linalg.norm(target.position - start.position))
         rotation = transforms.angle_between(start.quaternion, target.quaternion)
@@ -191,13 +221,17 @@ class KinematicArm:
     def move_circular(self, wire_via, wire_end) -> float:
         start = self.flange() * self.tcp
         via, end = self._tcp_world(wire_via), self._tcp_world(wire_end)
-        centre, radius, u, v, via_angle, end_angle = _circle_through(start.position, via.position, end.position)
+        centre, radius, u, v, via_angle, end_angle = _circle_through(
+            start.position, via.position, end.position
+        )
         sweep = end_angle if via_angle < end_angle else end_angle - 2 * math.pi
 
         def path(s):
             a = s * sweep
-            return Frame(centre + radius * (math.cos(a) * u + math.sin(a) * v),
-                         transforms.slerp(start.quaternion, end.quaternion, s))
+            return Frame(
+                centre + radius * (math.cos(a) * u + math.sin(a) * v),
+                transforms.slerp(start.quaternion, end.quaternion, s),
+            )
 
         rotation = transforms.angle_between(start.quaternion, end.quaternion)
         return self._begin(path, self._duration(abs(sweep) * radius, rotation))
@@ -206,8 +240,12 @@ class KinematicArm:
         joints = np.asarray(joints_deg, dtype=float)
         for i, (j, (lo, hi)) in enumerate(zip(joints, IRB120_JOINT_LIMITS_DEG)):
             if not lo <= j <= hi:
-                raise ValueError(f'joint {i + 1} = {j:.1f} deg outside the IRB 120 range [{lo}, {hi}]')
-        duration = float(np.max(np.abs(joints - self.joints_deg))) / math.degrees(self.angular_speed)
+                raise ValueError(
+                    f'joint {i + 1} = {j:.1f} deg outside the IRB 120 range [{lo}, {hi}]'
+                )
+        duration = float(np.max(np.abs(joints - self.joints_deg))) / math.degrees(
+            self.angular_speed
+        )
         self.joints_deg = joints
         return duration
 
@@ -254,11 +292,21 @@ class _Dropped(Exception):
 class SimController:
     """TCP server on loopback speaking the RAPID protocol for a KinematicArm."""
 
-    def __init__(self, arm: KinematicArm, port: int = 5000, host: str = '127.0.0.1',
-                 faults: Faults | None = None, info_text: str = 'ABB IRB 120 simulated controller, abb_rapid_bridge',
-                 seed: int = 0, poll_s: float = 0.1, on_motion_end=None):
+    def __init__(
+        self,
+        arm: KinematicArm,
+        port: int = 5000,
+        host: str = '127.0.0.1',
+        faults: Faults | None = None,
+        info_text: str = 'ABB IRB 120 simulated controller, abb_rapid_bridge',
+        seed: int = 0,
+        poll_s: float = 0.1,
+        on_motion_end=None,
+    ):
         if host not in ('127.0.0.1', 'localhost'):
-            raise ValueError(f'the simulated controller listens on loopback only (127.0.0.1), not {host!r}')
+            raise ValueError(
+                f'the simulated controller listens on loopback only (127.0.0.1), not {host!r}'
+            )
         self.arm = arm
         self.faults = faults or Faults()
         self.info_text = info_text
@@ -277,9 +325,11 @@ class SimController:
         self._listener.listen(1)
         self._listener.settimeout(poll_s)
         self.port = self._listener.getsockname()[1]
-        self._thread = threading.Thread(target=self._serve_forever, name='sim-controller', daemon=True)
+        self._thread = threading.Thread(
+            target=self._serve_forever, name='sim-controller', daemon=True
+        )
 
-    def start(self) -> 'SimController':
+    def start(self) -> SimController:
         """Serve in a background thread (idempotent)."""
         if not self._thread.is_alive():
             self._thread.start()
@@ -302,7 +352,7 @@ class SimController:
         while not self._stop.is_set():
             try:
                 conn, _ = self._listener.accept()
-            except (socket.timeout, TimeoutError):
+            except TimeoutError:
                 continue
             except OSError:
                 break
@@ -311,7 +361,9 @@ class SimController:
                 self.stats.refused += 1
                 self.stats.faults_injected += 1
                 # linger 0: the close sends RST, as a controller that is not serving would
-                conn.setsockopt(socket.SOL_SOCKET, socket.SO_LINGER, b'\x01\x00\x00\x00\x00\x00\x00\x00')
+                conn.setsockopt(
+                    socket.SOL_SOCKET, socket.SO_LINGER, b'\x01\x00\x00\x00\x00\x00\x00\x00'
+                )
                 conn.close()
                 continue
             conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
@@ -332,7 +384,7 @@ class SimController:
                 raise _Dropped()
             try:
                 chunk = conn.recv(size - len(data))
-            except (socket.timeout, TimeoutError):
+            except TimeoutError:
                 continue
             if not chunk:
                 raise _Dropped()
@@ -437,6 +489,6 @@ class SimController:
             return
         if code in self.faults.short_reply_codes:
             self.stats.faults_injected += 1
-            self._send(conn, reply[:max(1, len(reply) // 2)])
+            self._send(conn, reply[: max(1, len(reply) // 2)])
             raise _Dropped()
         self._send(conn, reply)

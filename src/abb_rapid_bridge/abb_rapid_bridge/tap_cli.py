@@ -5,6 +5,7 @@ in degrees; the goal sent is in the work frame in metres/radians (stimulus k's
 crest at x = (k - 5) * spacing, as tactile_ws/params/sim_scene.yaml).
 Exit code 0 when the tap succeeded, 1 when it failed or was rejected, 2 on bad arguments.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -14,10 +15,10 @@ import sys
 import rclpy
 from rclpy.action import ActionClient
 from rclpy.node import Node
-from tactile_msgs.action import Tap
+from tactile_common.node_support import stop_signal_thread
 
 from tactile_common import topics
-from tactile_common.node_support import stop_signal_thread
+from tactile_msgs.action import Tap
 
 PHASES = {0: 'STARTED', 1: 'AT_DEPTH', 2: 'DONE', 3: 'FAILED'}
 
@@ -25,24 +26,44 @@ PHASES = {0: 'STARTED', 1: 'AT_DEPTH', 2: 'DONE', 3: 'FAILED'}
 def goal_from_args(args) -> Tap.Goal:
     if not 1 <= args.stimulus <= 9:
         raise ValueError(f'--stimulus must be 1..9, got {args.stimulus}')
-    return Tap.Goal(x=(args.stimulus - 5) * args.spacing_mm / 1000.0 + args.position_mm / 1000.0,
-                    y=args.y_mm / 1000.0, theta=math.radians(args.orientation_deg),
-                    depth=args.depth_mm / 1000.0, approach_height=args.approach_mm / 1000.0)
+    return Tap.Goal(
+        x=(args.stimulus - 5) * args.spacing_mm / 1000.0 + args.position_mm / 1000.0,
+        y=args.y_mm / 1000.0,
+        theta=math.radians(args.orientation_deg),
+        depth=args.depth_mm / 1000.0,
+        approach_height=args.approach_mm / 1000.0,
+    )
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(prog='tap', description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        prog='tap', description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     parser.add_argument('--stimulus', type=int, default=5, help='stimulus 1..9 (default 5)')
-    parser.add_argument('--position-mm', type=float, default=0.0, help='position across the ridge (mm)')
+    parser.add_argument(
+        '--position-mm', type=float, default=0.0, help='position across the ridge (mm)'
+    )
     parser.add_argument('--orientation-deg', type=float, default=0.0, help='sensor yaw (deg)')
     parser.add_argument('--y-mm', type=float, default=0.0, help='position along the ridge (mm)')
-    parser.add_argument('--depth-mm', type=float, default=4.0, help='indentation below the crest (mm, paper: 4)')
-    parser.add_argument('--approach-mm', type=float, default=1.0, help='start height above the crest (mm, paper: 1)')
-    parser.add_argument('--spacing-mm', type=float, default=70.0,
-                        help='stimulus spacing on the plate (mm; tactile_ws/params/sim_scene.yaml)')
+    parser.add_argument(
+        '--depth-mm', type=float, default=4.0, help='indentation below the crest (mm, paper: 4)'
+    )
+    parser.add_argument(
+        '--approach-mm',
+        type=float,
+        default=1.0,
+        help='start height above the crest (mm, paper: 1)',
+    )
+    parser.add_argument(
+        '--spacing-mm',
+        type=float,
+        default=70.0,
+        help='stimulus spacing on the plate (mm; tactile_ws/params/sim_scene.yaml)',
+    )
     parser.add_argument('--action', default=topics.ROBOT_TAP_ACTION, help='Tap action name')
-    parser.add_argument('--timeout', type=float, default=60.0, help='seconds to wait for server and result')
+    parser.add_argument(
+        '--timeout', type=float, default=60.0, help='seconds to wait for server and result'
+    )
     args, ros_args = parser.parse_known_args(argv)
     try:
         goal = goal_from_args(args)
@@ -55,10 +76,15 @@ def main(argv=None) -> int:
     try:
         client = ActionClient(node, Tap, args.action)
         if not client.wait_for_server(timeout_sec=args.timeout):
-            print(f'tap: no Tap action server on {args.action} within {args.timeout:g} s', file=sys.stderr)
+            print(
+                f'tap: no Tap action server on {args.action} within {args.timeout:g} s',
+                file=sys.stderr,
+            )
             return 1
-        print(f'tap: goal x={goal.x * 1000:.1f} mm y={goal.y * 1000:.1f} mm theta={args.orientation_deg:.1f} deg '
-              f'depth={args.depth_mm:.1f} mm approach={args.approach_mm:.1f} mm')
+        print(
+            f'tap: goal x={goal.x * 1000:.1f} mm y={goal.y * 1000:.1f} mm theta={args.orientation_deg:.1f} deg '
+            f'depth={args.depth_mm:.1f} mm approach={args.approach_mm:.1f} mm'
+        )
 
         def feedback(msg):
             print(f'tap: phase {PHASES.get(msg.feedback.phase, msg.feedback.phase)}', flush=True)
@@ -67,7 +93,10 @@ def main(argv=None) -> int:
         rclpy.spin_until_future_complete(node, future, timeout_sec=args.timeout)
         handle = future.result()
         if handle is None or not handle.accepted:
-            print('tap: goal rejected (bridge busy or not ready; see /bridge/status)', file=sys.stderr)
+            print(
+                'tap: goal rejected (bridge busy or not ready; see /bridge/status)',
+                file=sys.stderr,
+            )
             return 1
         result_future = handle.get_result_async()
         rclpy.spin_until_future_complete(node, result_future, timeout_sec=args.timeout)
@@ -75,7 +104,10 @@ def main(argv=None) -> int:
             print(f'tap: no result within {args.timeout:g} s', file=sys.stderr)
             return 1
         result = result_future.result().result
-        print(f'tap: tap_id {result.tap_id} ' + ('succeeded' if result.success else f'failed: {result.message}'))
+        print(
+            f'tap: tap_id {result.tap_id} '
+            + ('succeeded' if result.success else f'failed: {result.message}')
+        )
         return 0 if result.success else 1
     except KeyboardInterrupt:
         return 1

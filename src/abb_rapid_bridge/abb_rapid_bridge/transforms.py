@@ -6,6 +6,7 @@ Orientation convention of the sensor (docs/abb_rapid_bridge.md): a sensor
 standing vertically over the plate has a pure yaw quaternion about the work
 frame's z axis (tool z points from the tip back into the sensor, i.e. up).
 """
+
 from __future__ import annotations
 
 import math
@@ -29,12 +30,14 @@ def multiply(a, b) -> np.ndarray:
     """Hamilton product a*b (apply b, then a)."""
     aw, ax, ay, az = a
     bw, bx, by, bz = b
-    return np.array([
-        aw * bw - ax * bx - ay * by - az * bz,
-        aw * bx + ax * bw + ay * bz - az * by,
-        aw * by - ax * bz + ay * bw + az * bx,
-        aw * bz + ax * by - ay * bx + az * bw,
-    ])
+    return np.array(
+        [
+            aw * bw - ax * bx - ay * by - az * bz,
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw,
+        ]
+    )
 
 
 def conjugate(q) -> np.ndarray:
@@ -90,11 +93,13 @@ class Frame:
         self.position = np.asarray(position, dtype=float).reshape(3)
         self.quaternion = normalize(quaternion)
 
-    def __mul__(self, other: 'Frame') -> 'Frame':
-        return Frame(self.position + rotate(self.quaternion, other.position),
-                     multiply(self.quaternion, other.quaternion))
+    def __mul__(self, other: Frame) -> Frame:
+        return Frame(
+            self.position + rotate(self.quaternion, other.position),
+            multiply(self.quaternion, other.quaternion),
+        )
 
-    def inverse(self) -> 'Frame':
+    def inverse(self) -> Frame:
         inv_q = conjugate(self.quaternion)
         return Frame(-rotate(inv_q, self.position), inv_q)
 

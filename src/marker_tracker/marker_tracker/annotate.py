@@ -1,15 +1,21 @@
 """Debug rendering: markers coloured by displacement, lost markers crossed out."""
+
 from __future__ import annotations
 
 import cv2
 import numpy as np
 
-LOST_COLOUR = (0, 0, 255)       # red (BGR)
+LOST_COLOUR = (0, 0, 255)  # red (BGR)
 DETECTION_COLOUR = (0, 255, 0)  # green
 
 
-def annotate(gray: np.ndarray, positions: np.ndarray, tracked: np.ndarray | None = None,
-             displacement: np.ndarray | None = None, full_scale_px: float = 10.0) -> np.ndarray:
+def annotate(
+    gray: np.ndarray,
+    positions: np.ndarray,
+    tracked: np.ndarray | None = None,
+    displacement: np.ndarray | None = None,
+    full_scale_px: float = 10.0,
+) -> np.ndarray:
     """A bgr8 copy of ``gray`` with each marker drawn.
 
     Tracked markers are circles coloured blue (still) to red (``full_scale_px``
@@ -33,7 +39,9 @@ def annotate(gray: np.ndarray, positions: np.ndarray, tracked: np.ndarray | None
         centre = (int(round(x)), int(round(y)))
         if ok:
             colour = tuple(int(c) for c in colour)
-            cv2.line(image, (int(round(x - dx)), int(round(y - dy))), centre, colour, 1, cv2.LINE_AA)
+            cv2.line(
+                image, (int(round(x - dx)), int(round(y - dy))), centre, colour, 1, cv2.LINE_AA
+            )
             cv2.circle(image, centre, 4, colour, -1, cv2.LINE_AA)
         else:
             cv2.drawMarker(image, centre, LOST_COLOUR, cv2.MARKER_TILTED_CROSS, 10, 2)

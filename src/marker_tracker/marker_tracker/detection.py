@@ -11,6 +11,7 @@ above the local mean (sub-pixel, unbiased for a symmetric blob).
 The detector never assumes a marker count: it returns every blob that passes
 the filters. Choosing the reference set of ``n_markers`` is ``ordering``'s job.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass, fields, replace
@@ -54,7 +55,7 @@ class DetectorConfig:
     #: areas, crop, mask) are always in full-resolution px.
     downscale: int = 2
 
-    def validated(self) -> 'DetectorConfig':
+    def validated(self) -> DetectorConfig:
         """Return self, or raise ValueError saying which parameter is invalid and why."""
         if not (0.0 <= self.blur_sigma <= 10.0):
             raise ValueError(f'blur_sigma must be in [0, 10] px, got {self.blur_sigma}')
@@ -63,23 +64,35 @@ class DetectorConfig:
         if not (0.0 < self.threshold < 255.0):
             raise ValueError(f'threshold must be in (0, 255) gray levels, got {self.threshold}')
         if self.min_area < 1 or self.max_area < self.min_area:
-            raise ValueError(f'need 1 <= min_area <= max_area, got {self.min_area}, {self.max_area}')
+            raise ValueError(
+                f'need 1 <= min_area <= max_area, got {self.min_area}, {self.max_area}'
+            )
         if not (0.0 <= self.min_fill <= 1.0):
             raise ValueError(f'min_fill must be in [0, 1], got {self.min_fill}')
         if self.max_aspect < 1.0:
             raise ValueError(f'max_aspect must be >= 1, got {self.max_aspect}')
         if self.crop is not None:
-            if len(self.crop) != 4 or self.crop[0] < 0 or self.crop[1] < 0 or self.crop[2] < 1 or self.crop[3] < 1:
-                raise ValueError(f'crop must be (x >= 0, y >= 0, width >= 1, height >= 1), got {self.crop}')
+            if (
+                len(self.crop) != 4
+                or self.crop[0] < 0
+                or self.crop[1] < 0
+                or self.crop[2] < 1
+                or self.crop[3] < 1
+            ):
+                raise ValueError(
+                    f'crop must be (x >= 0, y >= 0, width >= 1, height >= 1), got {self.crop}'
+                )
         if not (0.0 <= self.mask_radius <= 2.0):
-            raise ValueError(f'mask_radius must be in [0, 2] (fraction of half the ROI), got {self.mask_radius}')
+            raise ValueError(
+                f'mask_radius must be in [0, 2] (fraction of half the ROI), got {self.mask_radius}'
+            )
         if self.mask_center is not None and len(self.mask_center) != 2:
             raise ValueError(f'mask_center must be (x, y), got {self.mask_center}')
         if self.downscale not in (1, 2):
             raise ValueError(f'downscale must be 1 or 2, got {self.downscale}')
         return self
 
-    def updated(self, **changes) -> 'DetectorConfig':
+    def updated(self, **changes) -> DetectorConfig:
         """A validated copy with some fields changed (unknown names raise ValueError)."""
         names = {f.name for f in fields(self)}
         unknown = set(changes) - names
@@ -107,8 +120,9 @@ class MarkerDetector:
         x, y, w, h = crop
         if x + w > gray.shape[1] or y + h > gray.shape[0]:
             raise DetectionError(
-                f'crop {crop} does not fit in a {gray.shape[1]}x{gray.shape[0]} frame')
-        return gray[y:y + h, x:x + w], x, y
+                f'crop {crop} does not fit in a {gray.shape[1]}x{gray.shape[0]} frame'
+            )
+        return gray[y : y + h, x : x + w], x, y
 
     def _circular_mask(self, shape, roi_shape) -> np.ndarray | None:
         """The mask for the (possibly downscaled) working image ``shape`` of an ROI ``roi_shape``."""
@@ -118,13 +132,22 @@ class MarkerDetector:
         key = (shape, roi_shape, cfg.mask_radius, cfg.mask_center)
         if key != self._mask_key:
             h, w = roi_shape
-            cx, cy = cfg.mask_center if cfg.mask_center is not None else ((w - 1) / 2.0, (h - 1) / 2.0)
+            cx, cy = (
+                cfg.mask_center if cfg.mask_center is not None else ((w - 1) / 2.0, (h - 1) / 2.0)
+            )
             scale = cfg.downscale
             cx, cy = (cx + 0.5) / scale - 0.5, (cy + 0.5) / scale - 0.5
             radius = cfg.mask_radius * min(w, h) / 2.0 / scale
             mask = np.zeros(shape, np.uint8)
-            cv2.circle(mask, (int(round(cx * 16)), int(round(cy * 16))), int(round(radius * 16)), 255, -1,
-                       lineType=cv2.LINE_8, shift=4)
+            cv2.circle(
+                mask,
+                (int(round(cx * 16)), int(round(cy * 16))),
+                int(round(radius * 16)),
+                255,
+                -1,
+                lineType=cv2.LINE_8,
+                shift=4,
+            )
             self._mask_key, self._mask = key, mask
         return self._mask
 
@@ -137,7 +160,8 @@ class MarkerDetector:
         if not isinstance(gray, np.ndarray) or gray.dtype != np.uint8 or gray.ndim != 2:
             raise DetectionError(
                 f'expected a 2-D uint8 (mono8) image, got {getattr(gray, "dtype", type(gray))} '
-                f'with shape {getattr(gray, "shape", None)}')
+                f'with shape {getattr(gray, "shape", None)}'
+            )
         if gray.shape[0] < 3 or gray.shape[1] < 3:
             raise DetectionError(f'image too small: {gray.shape[1]}x{gray.shape[0]}')
         cfg = self.config
@@ -145,7 +169,9 @@ class MarkerDetector:
         roi_shape = roi.shape
         scale = cfg.downscale
         if scale > 1:
-            roi = cv2.resize(roi, (roi.shape[1] // scale, roi.shape[0] // scale), interpolation=cv2.INTER_AREA)
+            roi = cv2.resize(
+                roi, (roi.shape[1] // scale, roi.shape[0] // scale), interpolation=cv2.INTER_AREA
+            )
         if cfg.invert:
             roi = cv2.bitwise_not(roi)
         sigma = cfg.blur_sigma / scale
@@ -156,7 +182,9 @@ class MarkerDetector:
             smooth = roi
         block = max(3, (cfg.block_size // scale) | 1)
         background = cv2.blur(smooth, (block, block), borderType=cv2.BORDER_REPLICATE)
-        height = cv2.subtract(smooth, background)  # saturates at 0: only bright-above-background remains
+        height = cv2.subtract(
+            smooth, background
+        )  # saturates at 0: only bright-above-background remains
         _, binary = cv2.threshold(height, cfg.threshold, 255, cv2.THRESH_BINARY)
         mask = self._circular_mask(roi.shape, roi_shape)
         if mask is not None:
@@ -170,7 +198,9 @@ class MarkerDetector:
         xs = points[:, 0].astype(np.float64)
         ys = points[:, 1].astype(np.float64)
         flat = points[:, 1] * binary.shape[1] + points[:, 0]
-        label = labels.ravel()[flat].astype(np.intp)  # bincount's index type: cast once, not per call
+        label = labels.ravel()[flat].astype(
+            np.intp
+        )  # bincount's index type: cast once, not per call
         weight = height.ravel()[flat].astype(np.float64)
 
         def per_blob(values=None):
@@ -186,15 +216,19 @@ class MarkerDetector:
         syy = per_blob(wy * ys) / total - cy * cy + 1.0 / 12.0
         sxy = per_blob(wx * ys) / total - cx * cy
         half_trace, det = (sxx + syy) / 2.0, np.maximum(sxx * syy - sxy * sxy, 1e-12)
-        root = np.sqrt(np.maximum(half_trace ** 2 - det, 0.0))
+        root = np.sqrt(np.maximum(half_trace**2 - det, 0.0))
         major, minor = half_trace + root, np.maximum(half_trace - root, 1e-12)
         elongation = np.sqrt(major / minor)
         # A uniformly filled ellipse has area = 4 pi sqrt(det); a marker, brighter at its centre,
         # scores above 1, while arcs and ragged glare have far less area than their spread.
         # Area and moments both in working pixels, so the ratio does not depend on downscale.
         compactness = working_area / (4.0 * np.pi * np.sqrt(det))
-        keep = ((area >= cfg.min_area) & (area <= cfg.max_area) & (compactness >= cfg.min_fill)
-                & (elongation <= cfg.max_aspect))
+        keep = (
+            (area >= cfg.min_area)
+            & (area <= cfg.max_area)
+            & (compactness >= cfg.min_fill)
+            & (elongation <= cfg.max_aspect)
+        )
         if not keep.any():
             return np.empty((0, 2)), np.empty(0)
         # A working pixel i covers full-resolution pixels scale*i ... scale*i + scale - 1.

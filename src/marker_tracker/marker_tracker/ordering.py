@@ -24,6 +24,7 @@ When there are more detections than ``n_markers`` (glare, dust), the reference
 keeps the ``n_markers`` with the fewest hops, ties broken by distance from the
 centre pin; detections not connected to the centre pin come last.
 """
+
 from __future__ import annotations
 
 from collections import deque
@@ -86,15 +87,23 @@ def lattice_direction(points: np.ndarray, hops: np.ndarray, start: float) -> flo
     return float(axis + turns * np.pi / 3.0)
 
 
-def canonical_order(points: np.ndarray, n_markers: int, start_angle_deg: float = 0.0,
-                    centre_hint: tuple[float, float] | None = None) -> np.ndarray:
+def canonical_order(
+    points: np.ndarray,
+    n_markers: int,
+    start_angle_deg: float = 0.0,
+    centre_hint: tuple[float, float] | None = None,
+) -> np.ndarray:
     """Indices into ``points`` of the ``n_markers`` reference pins, in canonical order."""
     points = np.asarray(points, dtype=np.float64)
     if n_markers < 2:
         raise OrderingError(f'n_markers must be >= 2, got {n_markers}')
     if len(points) < n_markers:
         raise OrderingError(f'found {len(points)} markers, the reference needs {n_markers}')
-    hint = np.median(points, axis=0) if centre_hint is None else np.asarray(centre_hint, dtype=np.float64)
+    hint = (
+        np.median(points, axis=0)
+        if centre_hint is None
+        else np.asarray(centre_hint, dtype=np.float64)
+    )
     centre = int(np.argmin(np.hypot(*(points - hint).T)))
     hops = ring_indices(points, centre)
     radius = np.hypot(*(points - points[centre]).T)

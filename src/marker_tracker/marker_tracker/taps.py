@@ -13,6 +13,7 @@ or one that includes the retract, is never passed off as a full one.
 
 Stamps (capture times) and ``now`` (a monotonic clock) are float seconds; ROS-free.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -29,9 +30,9 @@ class TapObservationData:
 
     tap_id: int
     displacement: np.ndarray  # (2n,) float32, px
-    n_tracked: int            # markers tracked in every averaged frame
+    n_tracked: int  # markers tracked in every averaged frame
     frames_averaged: int
-    stamp: float              # capture time of the last averaged frame, s
+    stamp: float  # capture time of the last averaged frame, s
 
 
 @dataclass
@@ -39,7 +40,7 @@ class TapFailure:
     """A tap that produced no observation, and why."""
 
     tap_id: int
-    reason: str   # 'timeout', 'ended', 'superseded' or 'window'
+    reason: str  # 'timeout', 'ended', 'superseded' or 'window'
     frames_collected: int
     message: str
 
@@ -47,8 +48,13 @@ class TapFailure:
 class TapAggregator:
     """Collects the frames after AT_DEPTH; at most one tap pending at a time."""
 
-    def __init__(self, n_frames: int = 5, timeout_s: float = 2.0, min_tracked: int = 1,
-                 window_s: float = 0.0):
+    def __init__(
+        self,
+        n_frames: int = 5,
+        timeout_s: float = 2.0,
+        min_tracked: int = 1,
+        window_s: float = 0.0,
+    ):
         if n_frames < 1:
             raise ValueError(f'tap n_frames must be >= 1, got {n_frames}')
         if timeout_s <= 0:
@@ -71,18 +77,32 @@ class TapAggregator:
         if phase == AT_DEPTH:
             failure = None
             if pending is not None:
-                failure = self._fail('superseded', f'tap {tap_id} reached depth before tap '
-                                                   f'{pending["tap_id"]} collected its frames')
-            self._pending = {'tap_id': tap_id, 'stamp': stamp, 'deadline': now + self.timeout_s,
-                             'sum': None, 'frames': 0, 'tracked': None, 'last_stamp': stamp}
+                failure = self._fail(
+                    'superseded',
+                    f'tap {tap_id} reached depth before tap '
+                    f'{pending["tap_id"]} collected its frames',
+                )
+            self._pending = {
+                'tap_id': tap_id,
+                'stamp': stamp,
+                'deadline': now + self.timeout_s,
+                'sum': None,
+                'frames': 0,
+                'tracked': None,
+                'last_stamp': stamp,
+            }
             return failure
         if phase in (DONE, FAILED) and pending is not None and pending['tap_id'] == tap_id:
-            return self._fail('ended', f'tap {tap_id} {"finished" if phase == DONE else "failed"} after '
-                                       f'{pending["frames"]} of {self.n_frames} frames at depth')
+            return self._fail(
+                'ended',
+                f'tap {tap_id} {"finished" if phase == DONE else "failed"} after '
+                f'{pending["frames"]} of {self.n_frames} frames at depth',
+            )
         return None
 
-    def on_frame(self, displacement: np.ndarray, tracked: np.ndarray, stamp: float,
-                 now: float) -> TapObservationData | TapFailure | None:
+    def on_frame(
+        self, displacement: np.ndarray, tracked: np.ndarray, stamp: float, now: float
+    ) -> TapObservationData | TapFailure | None:
         """Offer one tracked frame; returns an observation when the tap's frames are complete."""
         pending = self._pending
         if pending is None:
@@ -90,8 +110,11 @@ class TapAggregator:
         if now > pending['deadline']:
             return self.check_timeout(now)
         if self.window_s and stamp > pending['stamp'] + self.window_s:
-            return self._fail('window', f'tap {pending["tap_id"]}: only {pending["frames"]} of {self.n_frames} '
-                                        f'frames captured within {self.window_s:g} s of AT_DEPTH')
+            return self._fail(
+                'window',
+                f'tap {pending["tap_id"]}: only {pending["frames"]} of {self.n_frames} '
+                f'frames captured within {self.window_s:g} s of AT_DEPTH',
+            )
         if stamp < pending['stamp'] or int(np.sum(tracked)) < self.min_tracked:
             return None
         displacement = np.asarray(displacement, dtype=np.float64)
@@ -108,16 +131,21 @@ class TapAggregator:
         return TapObservationData(
             tap_id=pending['tap_id'],
             displacement=(pending['sum'] / pending['frames']).astype(np.float32),
-            n_tracked=int(pending['tracked'].sum()), frames_averaged=pending['frames'],
-            stamp=pending['last_stamp'])
+            n_tracked=int(pending['tracked'].sum()),
+            frames_averaged=pending['frames'],
+            stamp=pending['last_stamp'],
+        )
 
     def check_timeout(self, now: float) -> TapFailure | None:
         """Fail the pending tap if its deadline passed (call periodically)."""
         pending = self._pending
         if pending is None or now <= pending['deadline']:
             return None
-        return self._fail('timeout', f'tap {pending["tap_id"]}: only {pending["frames"]} of '
-                                     f'{self.n_frames} frames within {self.timeout_s:g} s of AT_DEPTH')
+        return self._fail(
+            'timeout',
+            f'tap {pending["tap_id"]}: only {pending["frames"]} of '
+            f'{self.n_frames} frames within {self.timeout_s:g} s of AT_DEPTH',
+        )
 
     def cancel(self) -> TapFailure | None:
         """Drop the pending tap (e.g. the reference was reset under it)."""

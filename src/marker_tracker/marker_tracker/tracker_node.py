@@ -9,6 +9,7 @@ Service: ~/reset_reference (std_srvs/Trigger): rebuild the reference from the ne
 frames (the sensor must be out of contact).
 The logic lives in the ROS-free modules detection, ordering, tracking and taps.
 """
+
 from __future__ import annotations
 
 import array
@@ -23,11 +24,17 @@ from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from sensor_msgs.msg import Image
 from std_srvs.srv import Trigger
-from tactile_common import topics
 from tactile_common.health import HealthCounters
-from tactile_common.image_conversion import ImageConversionError, image_to_numpy, numpy_to_image, to_mono8
+from tactile_common.image_conversion import (
+    ImageConversionError,
+    image_to_numpy,
+    numpy_to_image,
+    to_mono8,
+)
 from tactile_common.node_support import declare, spin_node, status_message
 from tactile_common.qos import EVENT_QOS, SENSOR_QOS, STATUS_QOS
+
+from tactile_common import topics
 from tactile_msgs.msg import MarkerFrame, TapEvent, TapObservation
 
 from .annotate import annotate
@@ -46,7 +53,7 @@ _DETECTOR_DOC = {
     'mask_radius': 'circular mask radius as a fraction of half the shorter ROI side (0 = no mask)',
     'invert': 'true for dark markers on a bright background',
     'downscale': 'detect on 2x2-averaged pixels (2, ~3x faster) or at full resolution (1, for markers '
-                 'under ~5 px across)',
+    'under ~5 px across)',
 }
 _TRACKER_PARAMS = ('n_markers', 'reference_frames', 'max_jump', 'start_angle_deg')
 _TAP_PARAMS = ('tap_frames', 'tap_timeout_s', 'tap_window_s', 'min_tracked_fraction')
@@ -70,50 +77,101 @@ class TrackerNode(Node):
         super().__init__('marker_tracker', **kwargs)
         defaults = DetectorConfig()
         self._values = {
-            'n_markers': declare(self, 'n_markers', 127,
-                                 'markers in the reference set (127 for this TacTip, 331 for others); '
-                                 'changing it rebuilds the reference'),
-            'reference_frames': declare(self, 'reference_frames', 5,
-                                        'no-contact frames averaged into the reference positions'),
-            'max_jump': declare(self, 'max_jump', 0.5,
-                                'largest frame-to-frame marker move that still keeps its identity, '
-                                'in reference marker spacings'),
-            'start_angle_deg': declare(self, 'start_angle_deg', 0.0,
-                                       'canonical order: rings start at the ring-1 direction nearest this '
-                                       'image angle, deg (0 = image +x, 90 = image up; rings run counter-clockwise on screen)'),
+            'n_markers': declare(
+                self,
+                'n_markers',
+                127,
+                'markers in the reference set (127 for this TacTip, 331 for others); '
+                'changing it rebuilds the reference',
+            ),
+            'reference_frames': declare(
+                self,
+                'reference_frames',
+                5,
+                'no-contact frames averaged into the reference positions',
+            ),
+            'max_jump': declare(
+                self,
+                'max_jump',
+                0.5,
+                'largest frame-to-frame marker move that still keeps its identity, '
+                'in reference marker spacings',
+            ),
+            'start_angle_deg': declare(
+                self,
+                'start_angle_deg',
+                0.0,
+                'canonical order: rings start at the ring-1 direction nearest this '
+                'image angle, deg (0 = image +x, 90 = image up; rings run counter-clockwise on screen)',
+            ),
             'tap_frames': declare(self, 'tap_frames', 5, 'frames averaged per tap after AT_DEPTH'),
-            'tap_timeout_s': declare(self, 'tap_timeout_s', 2.0,
-                                     'seconds after AT_DEPTH within which tap_frames must arrive; '
-                                     'else no observation and a timeout is reported'),
-            'tap_window_s': declare(self, 'tap_window_s', 0.25,
-                                    'only frames captured within this many seconds after the AT_DEPTH stamp '
-                                    'count (the robot\'s dwell at depth; 0 = no limit); keep it <= the '
-                                    'bridge\'s dwell'),
-            'min_tracked_fraction': declare(self, 'min_tracked_fraction', 0.8,
-                                            'frames with fewer tracked markers than this fraction are '
-                                            'not averaged into taps'),
-            'expected_width': declare(self, 'expected_width', 0, 'reject frames of another width, px (0 = any)'),
-            'expected_height': declare(self, 'expected_height', 0,
-                                       'reject frames of another height, px (0 = any)'),
-            'debug_every_n': declare(self, 'debug_every_n', 3,
-                                     'publish the annotated debug image every n-th frame (0 = never)'),
-            'debug_full_scale_px': declare(self, 'debug_full_scale_px', 10.0,
-                                           'displacement shown in the hottest debug colour, px'),
-            'crop': declare(self, 'crop', [0, 0, 0, 0],
-                            'region of interest [x, y, width, height], px; all zero = whole frame'),
-            'mask_center': declare(self, 'mask_center', [-1.0, -1.0],
-                                   'circular mask centre [x, y] in ROI px; negative = ROI centre'),
+            'tap_timeout_s': declare(
+                self,
+                'tap_timeout_s',
+                2.0,
+                'seconds after AT_DEPTH within which tap_frames must arrive; '
+                'else no observation and a timeout is reported',
+            ),
+            'tap_window_s': declare(
+                self,
+                'tap_window_s',
+                0.25,
+                'only frames captured within this many seconds after the AT_DEPTH stamp '
+                'count (the robot\'s dwell at depth; 0 = no limit); keep it <= the '
+                'bridge\'s dwell',
+            ),
+            'min_tracked_fraction': declare(
+                self,
+                'min_tracked_fraction',
+                0.8,
+                'frames with fewer tracked markers than this fraction are not averaged into taps',
+            ),
+            'expected_width': declare(
+                self, 'expected_width', 0, 'reject frames of another width, px (0 = any)'
+            ),
+            'expected_height': declare(
+                self, 'expected_height', 0, 'reject frames of another height, px (0 = any)'
+            ),
+            'debug_every_n': declare(
+                self,
+                'debug_every_n',
+                3,
+                'publish the annotated debug image every n-th frame (0 = never)',
+            ),
+            'debug_full_scale_px': declare(
+                self,
+                'debug_full_scale_px',
+                10.0,
+                'displacement shown in the hottest debug colour, px',
+            ),
+            'crop': declare(
+                self,
+                'crop',
+                [0, 0, 0, 0],
+                'region of interest [x, y, width, height], px; all zero = whole frame',
+            ),
+            'mask_center': declare(
+                self,
+                'mask_center',
+                [-1.0, -1.0],
+                'circular mask centre [x, y] in ROI px; negative = ROI centre',
+            ),
         }
         for name, doc in _DETECTOR_DOC.items():
             self._values[name] = declare(self, name, getattr(defaults, name), doc)
-        self._status_period = declare(self, 'status_period_s', 1.0, 'seconds between ~/status messages',
-                                      read_only=True)
+        self._status_period = declare(
+            self, 'status_period_s', 1.0, 'seconds between ~/status messages', read_only=True
+        )
         if self._status_period <= 0:
             raise ValueError(f'status_period_s must be > 0, got {self._status_period}')
-        threads = declare(self, 'opencv_threads', 1,
-                          'OpenCV worker threads for this process (0 = OpenCV default). One core does '
-                          '300+ frames/s; more threads only add hand-off latency on a busy machine',
-                          read_only=True)
+        threads = declare(
+            self,
+            'opencv_threads',
+            1,
+            'OpenCV worker threads for this process (0 = OpenCV default). One core does '
+            '300+ frames/s; more threads only add hand-off latency on a busy machine',
+            read_only=True,
+        )
         if threads < 0:
             raise ValueError(f'opencv_threads must be >= 0, got {threads}')
         cv2.setNumThreads(threads if threads > 0 else -1)
@@ -154,19 +212,31 @@ class TrackerNode(Node):
         config = DetectorConfig(
             **{name: values[name] for name in _DETECTOR_DOC},
             crop=None if not any(crop) else tuple(crop),
-            mask_center=None if min(centre) < 0 else tuple(centre)).validated()
+            mask_center=None if min(centre) < 0 else tuple(centre),
+        ).validated()
         for name in ('expected_width', 'expected_height', 'debug_every_n'):
             if values[name] < 0:
                 raise ValueError(f'{name} must be >= 0, got {values[name]}')
         if values['debug_full_scale_px'] <= 0:
-            raise ValueError(f'debug_full_scale_px must be > 0, got {values["debug_full_scale_px"]}')
+            raise ValueError(
+                f'debug_full_scale_px must be > 0, got {values["debug_full_scale_px"]}'
+            )
         if not (0.0 <= values['min_tracked_fraction'] <= 1.0):
-            raise ValueError(f'min_tracked_fraction must be in [0, 1], got {values["min_tracked_fraction"]}')
-        tracker = MarkerTracker(values['n_markers'], values['reference_frames'], values['max_jump'],
-                                values['start_angle_deg'])
-        taps = TapAggregator(values['tap_frames'], values['tap_timeout_s'],
-                             min_tracked=int(np.ceil(values['min_tracked_fraction'] * values['n_markers'])),
-                             window_s=values['tap_window_s'])
+            raise ValueError(
+                f'min_tracked_fraction must be in [0, 1], got {values["min_tracked_fraction"]}'
+            )
+        tracker = MarkerTracker(
+            values['n_markers'],
+            values['reference_frames'],
+            values['max_jump'],
+            values['start_angle_deg'],
+        )
+        taps = TapAggregator(
+            values['tap_frames'],
+            values['tap_timeout_s'],
+            min_tracked=int(np.ceil(values['min_tracked_fraction'] * values['n_markers'])),
+            window_s=values['tap_window_s'],
+        )
         return MarkerDetector(config), tracker, taps
 
     def _on_set_parameters(self, params) -> SetParametersResult:
@@ -185,8 +255,10 @@ class TrackerNode(Node):
             self._frame_shape = None
             self._report_failure(self._taps.cancel())
             self._taps = taps
-            self.get_logger().info(f'tracker parameters changed ({", ".join(sorted(changes))}): '
-                                   'rebuilding the reference from the next frames')
+            self.get_logger().info(
+                f'tracker parameters changed ({", ".join(sorted(changes))}): '
+                'rebuilding the reference from the next frames'
+            )
         elif set(changes) & set(_TAP_PARAMS):
             self._report_failure(self._taps.cancel())
             self._taps = taps
@@ -196,9 +268,11 @@ class TrackerNode(Node):
 
     def _reject(self, reason: str, detail: str) -> None:
         if self._health.reject(reason):
-            self.get_logger().warning(f'frame rejected ({reason}): {detail} '
-                                      f'[{self._health.rejected[reason]} so far; repeats silenced for '
-                                      f'{self._health.warn_period_s:g} s]')
+            self.get_logger().warning(
+                f'frame rejected ({reason}): {detail} '
+                f'[{self._health.rejected[reason]} so far; repeats silenced for '
+                f'{self._health.warn_period_s:g} s]'
+            )
 
     def _on_image(self, msg: Image) -> None:
         start = time.perf_counter()
@@ -206,18 +280,28 @@ class TrackerNode(Node):
             gray = to_mono8(image_to_numpy(msg), msg.encoding)
         except ImageConversionError as error:
             text = str(error)
-            reason = ('wrong_encoding' if text.startswith('unsupported encoding')
-                      else 'empty' if text.startswith('empty') else 'corrupt')
+            reason = (
+                'wrong_encoding'
+                if text.startswith('unsupported encoding')
+                else 'empty'
+                if text.startswith('empty')
+                else 'corrupt'
+            )
             self._reject(reason, text)
             return
         width, height = self._values['expected_width'], self._values['expected_height']
         if (width and gray.shape[1] != width) or (height and gray.shape[0] != height):
-            self._reject('wrong_size', f'{gray.shape[1]}x{gray.shape[0]}, expected '
-                                       f'{width or "any"}x{height or "any"}')
+            self._reject(
+                'wrong_size',
+                f'{gray.shape[1]}x{gray.shape[0]}, expected {width or "any"}x{height or "any"}',
+            )
             return
         if self._frame_shape is not None and gray.shape != self._frame_shape:
-            self._reject('wrong_size', f'{gray.shape[1]}x{gray.shape[0]} differs from the reference frames\' '
-                                       f'{self._frame_shape[1]}x{self._frame_shape[0]}')
+            self._reject(
+                'wrong_size',
+                f'{gray.shape[1]}x{gray.shape[0]} differs from the reference frames\' '
+                f'{self._frame_shape[1]}x{self._frame_shape[0]}',
+            )
             return
         try:
             detections = self._detector.detect(gray)
@@ -234,10 +318,14 @@ class TrackerNode(Node):
         self._last_result = result
         if result.state != 'tracking':
             return
-        frame = MarkerFrame(header=msg.header, n_markers=self._tracker.n_markers, n_tracked=result.n_tracked,
-                            positions=_float32_array(result.positions),
-                            displacement=_float32_array(result.displacement),
-                            tracked=result.tracked.tolist())
+        frame = MarkerFrame(
+            header=msg.header,
+            n_markers=self._tracker.n_markers,
+            n_tracked=result.n_tracked,
+            positions=_float32_array(result.positions),
+            displacement=_float32_array(result.displacement),
+            tracked=result.tracked.tolist(),
+        )
         self._pub_frame.publish(frame)
         stamp = _stamp_s(msg.header.stamp) or self.get_clock().now().nanoseconds * 1e-9
         outcome = self._taps.on_frame(result.displacement, result.tracked, stamp, time.monotonic())
@@ -247,15 +335,27 @@ class TrackerNode(Node):
             self._publish_tap(outcome, msg.header)
         every = self._values['debug_every_n']
         if every and self._frame_count % every == 0 and self._pub_debug.get_subscription_count():
-            image = annotate(gray, result.positions, result.tracked, result.displacement,
-                             self._values['debug_full_scale_px'])
-            self._pub_debug.publish(numpy_to_image(image, 'bgr8', msg.header.stamp, msg.header.frame_id))
+            image = annotate(
+                gray,
+                result.positions,
+                result.tracked,
+                result.displacement,
+                self._values['debug_full_scale_px'],
+            )
+            self._pub_debug.publish(
+                numpy_to_image(image, 'bgr8', msg.header.stamp, msg.header.frame_id)
+            )
 
     def _publish_tap(self, observation, header) -> None:
-        msg = TapObservation(header=header, tap_id=observation.tap_id, n_markers=self._tracker.n_markers,
-                             n_tracked=observation.n_tracked, frames_averaged=observation.frames_averaged,
-                             displacement=_float32_array(observation.displacement),
-                             sensor_pose=self._pose if self._pose is not None else Pose())
+        msg = TapObservation(
+            header=header,
+            tap_id=observation.tap_id,
+            n_markers=self._tracker.n_markers,
+            n_tracked=observation.n_tracked,
+            frames_averaged=observation.frames_averaged,
+            displacement=_float32_array(observation.displacement),
+            sensor_pose=self._pose if self._pose is not None else Pose(),
+        )
         self._pub_tap.publish(msg)
         self._taps_emitted += 1
 
@@ -263,13 +363,16 @@ class TrackerNode(Node):
         if failure is None:
             return
         self._tap_failures[failure.reason] = self._tap_failures.get(failure.reason, 0) + 1
-        self.get_logger().warning(f'no observation for tap {failure.tap_id} ({failure.reason}): {failure.message}')
+        self.get_logger().warning(
+            f'no observation for tap {failure.tap_id} ({failure.reason}): {failure.message}'
+        )
 
     def _on_tap_event(self, msg: TapEvent) -> None:
         if msg.phase == TapEvent.AT_DEPTH and not self._tracker.reference_ready:
             self._tap_failures['no_reference'] = self._tap_failures.get('no_reference', 0) + 1
-            self.get_logger().warning(f'tap {msg.tap_id} at depth but the reference is not fixed yet: '
-                                      'no observation')
+            self.get_logger().warning(
+                f'tap {msg.tap_id} at depth but the reference is not fixed yet: no observation'
+            )
             return
         stamp = _stamp_s(msg.header.stamp) or self.get_clock().now().nanoseconds * 1e-9
         self._report_failure(self._taps.on_event(msg.tap_id, msg.phase, stamp, time.monotonic()))
@@ -282,8 +385,10 @@ class TrackerNode(Node):
         self._frame_shape = None
         self._report_failure(self._taps.cancel())
         response.success = True
-        response.message = (f'reference cleared; the next {self._tracker.reference_frames} frames with '
-                            f'{self._tracker.n_markers} markers become the new reference')
+        response.message = (
+            f'reference cleared; the next {self._tracker.reference_frames} frames with '
+            f'{self._tracker.n_markers} markers become the new reference'
+        )
         self.get_logger().info(response.message)
         return response
 
@@ -316,7 +421,10 @@ class TrackerNode(Node):
         elif result.state != 'tracking':
             level, text = 'warn', result.message
         elif result.n_tracked < min_tracked:
-            level, text = 'warn', f'only {result.n_tracked} of {self._tracker.n_markers} markers tracked'
+            level, text = (
+                'warn',
+                f'only {result.n_tracked} of {self._tracker.n_markers} markers tracked',
+            )
         else:
             level, text = 'ok', f'tracking {result.n_tracked} of {self._tracker.n_markers} markers'
         self._pub_status.publish(status_message(self.get_name(), level, text, values))

@@ -28,6 +28,7 @@ must not touch anything then). From then on every frame is matched one-to-one:
 
 Displacement = position - reference, flattened x0, y0, x1, y1, ... in pixels.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -47,7 +48,9 @@ CONSISTENCY = 0.35
 _FORBIDDEN = 1e9
 
 
-def assign(predicted: np.ndarray, detections: np.ndarray, gate: float) -> tuple[np.ndarray, np.ndarray]:
+def assign(
+    predicted: np.ndarray, detections: np.ndarray, gate: float
+) -> tuple[np.ndarray, np.ndarray]:
     """One-to-one gated matching: (marker indices, detection indices), every pair within ``gate``."""
     if len(predicted) == 0 or len(detections) == 0:
         return np.empty(0, np.int64), np.empty(0, np.int64)
@@ -81,8 +84,14 @@ class TrackResult:
 class MarkerTracker:
     """Keeps marker identities frame to frame; see the module docstring."""
 
-    def __init__(self, n_markers: int = 127, reference_frames: int = 5, max_jump: float = 0.5,
-                 start_angle_deg: float = 0.0, centre_hint: tuple[float, float] | None = None):
+    def __init__(
+        self,
+        n_markers: int = 127,
+        reference_frames: int = 5,
+        max_jump: float = 0.5,
+        start_angle_deg: float = 0.0,
+        centre_hint: tuple[float, float] | None = None,
+    ):
         if n_markers < 2:
             raise ValueError(f'n_markers must be >= 2, got {n_markers}')
         if reference_frames < 1:
@@ -196,12 +205,15 @@ class MarkerTracker:
         motion = np.full((self.n_markers, 2), np.nan)
         motion[rows[judged]] = detections[cols[judged]] - self.positions[rows[judged]]
         mine = motion[rows[judged]]
-        around = motion[self._neighbours[rows[judged]]]        # (m, k, 2), NaN = not a judged neighbour
+        around = motion[self._neighbours[rows[judged]]]  # (m, k, 2), NaN = not a judged neighbour
         count = (~np.isnan(around[..., 0])).sum(axis=1)
-        ordered = np.sort(around, axis=1)                      # NaN sorts last
+        ordered = np.sort(around, axis=1)  # NaN sorts last
         low = np.maximum((count - 1) // 2, 0)[:, None, None]
         high = np.maximum(count // 2, 0)[:, None, None]
-        median = 0.5 * (np.take_along_axis(ordered, low, 1) + np.take_along_axis(ordered, high, 1))[:, 0]
+        median = (
+            0.5
+            * (np.take_along_axis(ordered, low, 1) + np.take_along_axis(ordered, high, 1))[:, 0]
+        )
         deviation = np.hypot(*(mine - median).T)
         keep = np.ones(len(rows), bool)
         keep[np.flatnonzero(judged)] = (count == 0) | (deviation <= CONSISTENCY * self.spacing)
@@ -213,9 +225,12 @@ class MarkerTracker:
         detections = detections[np.isfinite(detections).all(axis=1)]
         if self.reference is None:
             if len(detections) < self.n_markers:
-                return TrackResult('waiting', len(detections),
-                                   message=f'waiting for a reference: found {len(detections)} of '
-                                           f'{self.n_markers} markers')
+                return TrackResult(
+                    'waiting',
+                    len(detections),
+                    message=f'waiting for a reference: found {len(detections)} of '
+                    f'{self.n_markers} markers',
+                )
             self._start_reference(detections)
             return self._result(len(detections))
         rows, cols = self._match(detections)
@@ -233,8 +248,15 @@ class MarkerTracker:
 
     def _result(self, n_detected: int) -> TrackResult:
         if not self.reference_ready:
-            return TrackResult('building', n_detected, self.positions.copy(), self.tracked.copy(),
-                               message=f'building the reference: frame {self._frames_in_reference} '
-                                       f'of {self.reference_frames}')
+            return TrackResult(
+                'building',
+                n_detected,
+                self.positions.copy(),
+                self.tracked.copy(),
+                message=f'building the reference: frame {self._frames_in_reference} '
+                f'of {self.reference_frames}',
+            )
         displacement = (self.positions - self.reference).reshape(-1)
-        return TrackResult('tracking', n_detected, self.positions.copy(), self.tracked.copy(), displacement)
+        return TrackResult(
+            'tracking', n_detected, self.positions.copy(), self.tracked.copy(), displacement
+        )

@@ -7,6 +7,7 @@ on /sim/sensor_pose, or the ``initial_pose`` parameter until one arrives) at
 positions of the same frame on /tactip/sim/markers (tactile_msgs/MarkerFrame,
 same header). Bad poses are rejected, counted and reported on ~/status.
 """
+
 from __future__ import annotations
 
 import math
@@ -17,13 +18,13 @@ from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
 from rclpy.node import Node
 from sensor_msgs.msg import Image
-from tactile_msgs.msg import MarkerFrame
-
-from tactile_common import topics
 from tactile_common.health import HealthCounters
 from tactile_common.image_conversion import numpy_to_image
 from tactile_common.node_support import declare, spin_node, status_message
 from tactile_common.qos import SENSOR_QOS, STATUS_QOS
+
+from tactile_common import topics
+from tactile_msgs.msg import MarkerFrame
 
 from .scene import SceneConfig, SceneError
 from .sim import NoiseModel, TacTipSim
@@ -53,10 +54,15 @@ class SimCameraNode(Node):
         self.rate_hz = declare(self, 'rate_hz', 30.0, 'Frame rate of the simulated camera (Hz)')
         seed = declare(self, 'seed', 0, 'Seed of the marker, pose and image noise')
         noise = declare(self, 'noise', True, 'Add eq. (1) marker noise per frame (false: exact)')
-        marker_sigma = declare(self, 'marker_noise_px', NoiseModel().marker_sigma_px,
-                               'Marker position noise per frame and coordinate (px)')
-        scene_file = declare(self, 'scene_file', '',
-                             'Scene YAML (empty: tactile_ws/params/sim_scene.yaml)')
+        marker_sigma = declare(
+            self,
+            'marker_noise_px',
+            NoiseModel().marker_sigma_px,
+            'Marker position noise per frame and coordinate (px)',
+        )
+        scene_file = declare(
+            self, 'scene_file', '', 'Scene YAML (empty: tactile_ws/params/sim_scene.yaml)'
+        )
         self.frame_id = declare(self, 'frame_id', FRAME_ID, 'frame_id of published images')
         if not (isinstance(self.rate_hz, (int, float)) and 0 < self.rate_hz <= 200):
             raise ValueError(f'rate_hz must be in (0, 200], got {self.rate_hz}')
@@ -67,10 +73,15 @@ class SimCameraNode(Node):
         except SceneError as error:
             raise ValueError(str(error)) from error
         p = config.initial_pose
-        initial = list(declare(
-            self, 'initial_pose', [float(p['x']), float(p['y']), float(p['z']), float(p['theta'])],
-            'Sensor pose [x, y, z, theta] (work frame, m, rad) used until /sim/sensor_pose '
-            'arrives (default from the scene file: 20 mm above stimulus 5)'))
+        initial = list(
+            declare(
+                self,
+                'initial_pose',
+                [float(p['x']), float(p['y']), float(p['z']), float(p['theta'])],
+                'Sensor pose [x, y, z, theta] (work frame, m, rad) used until /sim/sensor_pose '
+                'arrives (default from the scene file: 20 mm above stimulus 5)',
+            )
+        )
         if len(initial) != 4 or not all(math.isfinite(v) for v in initial):
             raise ValueError(f'initial_pose needs 4 finite values [x, y, z, theta], got {initial}')
         model = NoiseModel(marker_sigma_px=float(marker_sigma)) if noise else NoiseModel.none()
@@ -91,8 +102,9 @@ class SimCameraNode(Node):
         p = msg.pose.position
         try:
             if msg.header.frame_id not in (WORK_FRAME, ''):
-                raise ValueError(f"frame_id {msg.header.frame_id!r} is not '{WORK_FRAME}'",
-                                 'wrong_frame')
+                raise ValueError(
+                    f"frame_id {msg.header.frame_id!r} is not '{WORK_FRAME}'", 'wrong_frame'
+                )
             if not all(math.isfinite(v) for v in (p.x, p.y, p.z)):
                 raise ValueError('position is not finite', 'not_finite')
             try:
@@ -100,8 +112,10 @@ class SimCameraNode(Node):
             except ValueError as error:
                 raise ValueError(str(error), 'bad_quaternion') from error
             if tilt > MAX_TILT:
-                raise ValueError(f'tip tilted {math.degrees(tilt):.1f} deg: the simulation '
-                                 'only yaws the tip', 'tilted')
+                raise ValueError(
+                    f'tip tilted {math.degrees(tilt):.1f} deg: the simulation only yaws the tip',
+                    'tilted',
+                )
         except ValueError as error:
             message, reason = error.args if len(error.args) == 2 else (str(error), 'bad_pose')
             if self.health.reject(reason):
@@ -120,8 +134,9 @@ class SimCameraNode(Node):
         markers.header = msg.header
         markers.n_markers = markers.n_tracked = self.sim.n_markers
         markers.positions = positions.ravel().astype(np.float32).tolist()
-        markers.displacement = (positions - self.sim.reference_positions()).ravel().astype(
-            np.float32).tolist()
+        markers.displacement = (
+            (positions - self.sim.reference_positions()).ravel().astype(np.float32).tolist()
+        )
         markers.tracked = [True] * self.sim.n_markers
         self._image_pub.publish(msg)
         self._marker_pub.publish(markers)
@@ -131,9 +146,16 @@ class SimCameraNode(Node):
     def _publish_status(self) -> None:
         x, y, z, theta = self.sim.pose
         values = self.health.snapshot()
-        values.update({'pose_x_m': f'{x:.5f}', 'pose_y_m': f'{y:.5f}', 'pose_z_m': f'{z:.5f}',
-                       'pose_theta_rad': f'{theta:.4f}', 'contact': str(self.sim.contact()),
-                       'pose_source': 'controller' if self.last_pose_time else 'initial_pose'})
+        values.update(
+            {
+                'pose_x_m': f'{x:.5f}',
+                'pose_y_m': f'{y:.5f}',
+                'pose_z_m': f'{z:.5f}',
+                'pose_theta_rad': f'{theta:.4f}',
+                'contact': str(self.sim.contact()),
+                'pose_source': 'controller' if self.last_pose_time else 'initial_pose',
+            }
+        )
         level = 'warn' if self.health.total_rejected else 'ok'
         text = f'{self.frames} frames; {values["pose_source"]} pose'
         self._status_pub.publish(status_message(self.get_name(), level, text, values))

@@ -10,6 +10,7 @@ Writes into DIR (default FILE_plots/ beside the file):
 - tap_KK_pPP_oOO.png: camera frames rendered from a few taps' displacements
   (reference positions + displacement), and taps_montage.png of them.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -19,12 +20,17 @@ import tempfile
 
 import cv2
 import numpy as np
-
 from tactile_common.dataset import DatasetError, load_dataset
 
 #: (stimulus, position mm, orientation deg) of the taps whose frames are drawn.
-SHOWCASE = [(1, 0.0, 0.0), (1, 14.0, 0.0), (5, 0.0, 45.0), (5, 13.0, 0.0), (9, 0.0, 0.0),
-            (9, 13.0, 0.0)]
+SHOWCASE = [
+    (1, 0.0, 0.0),
+    (1, 14.0, 0.0),
+    (5, 0.0, 45.0),
+    (5, 13.0, 0.0),
+    (9, 0.0, 0.0),
+    (9, 13.0, 0.0),
+]
 
 
 def mean_magnitude(displacement: np.ndarray) -> np.ndarray:
@@ -48,6 +54,7 @@ def _save_atomically(path: str, write) -> None:
 
 def plot_position_curves(data, path: str) -> None:
     import matplotlib
+
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
 
@@ -57,8 +64,9 @@ def plot_position_curves(data, path: str) -> None:
     noise = float(np.percentile(free, 99)) if len(free) else None
     cols = 3
     rows = int(np.ceil(len(stimuli) / cols))
-    fig, axes = plt.subplots(rows, cols, figsize=(4.2 * cols, 3.2 * rows), squeeze=False,
-                             sharex=True, sharey=True)
+    fig, axes = plt.subplots(
+        rows, cols, figsize=(4.2 * cols, 3.2 * rows), squeeze=False, sharex=True, sharey=True
+    )
     bins = np.arange(-15.5, 16.0, 1.0)
     for ax, k in zip(axes.flat, stimuli):
         sel = data.stimulus == k
@@ -77,7 +85,7 @@ def plot_position_curves(data, path: str) -> None:
         ax.set_xlabel('position (mm)')
     for ax in axes[:, 0]:
         ax.set_ylabel('mean marker displacement (px)')
-    for ax in list(axes.flat)[len(stimuli):]:
+    for ax in list(axes.flat)[len(stimuli) :]:
         ax.set_visible(False)
     axes.flat[0].legend(loc='upper right', fontsize=7)
     fig.suptitle(f'{os.path.basename(path)}: displacement vs position, all orientations')
@@ -104,20 +112,26 @@ def render_taps(data, out_dir: str, count: int) -> list[str]:
             best = sel[np.argmin(np.hypot(data.position_mm[sel] - p, wrap / 6.0))]
             positions = reference + data.displacement[best].reshape(-1, 2)
             image = sim.render(positions)
-            label = (f'stim {k} p={data.position_mm[best]:+.1f} mm '
-                     f'o={data.orientation_deg[best]:+.0f} deg')
-            path = os.path.join(out_dir, f'tap_{k:02d}_p{data.position_mm[best]:+05.1f}'
-                                          f'_o{data.orientation_deg[best]:+04.0f}.png')
+            label = (
+                f'stim {k} p={data.position_mm[best]:+.1f} mm '
+                f'o={data.orientation_deg[best]:+.0f} deg'
+            )
+            path = os.path.join(
+                out_dir,
+                f'tap_{k:02d}_p{data.position_mm[best]:+05.1f}'
+                f'_o{data.orientation_deg[best]:+04.0f}.png',
+            )
             _save_atomically(path, lambda temp: cv2.imwrite(temp, image))
             written.append(path)
             tile = cv2.cvtColor(cv2.resize(image, (320, 240)), cv2.COLOR_GRAY2BGR)
-            cv2.putText(tile, label, (6, 18), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (0, 255, 255), 1,
-                        cv2.LINE_AA)
+            cv2.putText(
+                tile, label, (6, 18), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (0, 255, 255), 1, cv2.LINE_AA
+            )
             tiles.append(tile)
     if tiles:
         while len(tiles) % 3:
             tiles.append(np.zeros_like(tiles[0]))
-        montage = np.vstack([np.hstack(tiles[i:i + 3]) for i in range(0, len(tiles), 3)])
+        montage = np.vstack([np.hstack(tiles[i : i + 3]) for i in range(0, len(tiles), 3)])
         path = os.path.join(out_dir, 'taps_montage.png')
         _save_atomically(path, lambda temp: cv2.imwrite(temp, montage))
         written.append(path)
@@ -125,12 +139,17 @@ def render_taps(data, out_dir: str, count: int) -> list[str]:
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(prog='plot_dataset',
-                                     description='Plot a tap data set (PNG files).')
+    parser = argparse.ArgumentParser(
+        prog='plot_dataset', description='Plot a tap data set (PNG files).'
+    )
     parser.add_argument('file', help='data set (.h5)')
     parser.add_argument('--out-dir', default=None, help='output folder (default FILE_plots)')
-    parser.add_argument('--images', type=int, default=len(SHOWCASE),
-                        help=f'rendered tap frames (0..{len(SHOWCASE)}, default all)')
+    parser.add_argument(
+        '--images',
+        type=int,
+        default=len(SHOWCASE),
+        help=f'rendered tap frames (0..{len(SHOWCASE)}, default all)',
+    )
     args = parser.parse_args(argv)
     try:
         data = load_dataset(args.file)

@@ -10,6 +10,7 @@ queries against these meshes: batched vertical ray tests for the surface
 height, closest points between a kinematic tip sphere and the stimuli for
 contact.
 """
+
 from __future__ import annotations
 
 import math
@@ -54,8 +55,9 @@ class SceneConfig:
     tip_radius: float = 0.020
     marker_pitch: float = 0.003
     marker_rings: int = 6
-    initial_pose: dict = field(default_factory=lambda: {'x': 0.0, 'y': 0.0, 'z': 0.030,
-                                                        'theta': 0.0})
+    initial_pose: dict = field(
+        default_factory=lambda: {'x': 0.0, 'y': 0.0, 'z': 0.030, 'theta': 0.0}
+    )
 
     def __post_init__(self):
         if len(self.radii) != N_STIMULI:
@@ -70,7 +72,7 @@ class SceneConfig:
             raise SceneError('flank_angle must be in (0, 90) deg')
 
     @classmethod
-    def load(cls, path=None) -> 'SceneConfig':
+    def load(cls, path=None) -> SceneConfig:
         """Read the ``scene`` and ``sensor`` sections of a scene YAML file."""
         path = Path(path) if path is not None else default_scene_path()
         try:
@@ -87,7 +89,7 @@ class SceneConfig:
         return cls(**values)
 
     @classmethod
-    def resolve(cls, scene) -> 'SceneConfig':
+    def resolve(cls, scene) -> SceneConfig:
         """A SceneConfig from None (default file), a path, a dict or a SceneConfig."""
         if scene is None:
             return cls.load()
@@ -98,7 +100,11 @@ class SceneConfig:
         return cls.load(scene)
 
     def check_stimulus(self, stimulus: int) -> int:
-        if isinstance(stimulus, bool) or int(stimulus) != stimulus or not 1 <= stimulus <= N_STIMULI:
+        if (
+            isinstance(stimulus, bool)
+            or int(stimulus) != stimulus
+            or not 1 <= stimulus <= N_STIMULI
+        ):
             raise SceneError(f'unknown stimulus {stimulus!r}: stimuli are 1..{N_STIMULI}')
         return int(stimulus)
 
@@ -156,9 +162,12 @@ def extrude(section: np.ndarray, length: float) -> tuple[np.ndarray, np.ndarray]
     """Triangle mesh (vertices (V, 3), indices (T*3,)) of a convex section swept along y."""
     n = len(section)
     y0, y1 = -length / 2, length / 2
-    vertices = np.concatenate([
-        np.column_stack([section[:, 0], np.full(n, y0), section[:, 1]]),
-        np.column_stack([section[:, 0], np.full(n, y1), section[:, 1]])])
+    vertices = np.concatenate(
+        [
+            np.column_stack([section[:, 0], np.full(n, y0), section[:, 1]]),
+            np.column_stack([section[:, 0], np.full(n, y1), section[:, 1]]),
+        ]
+    )
     triangles = []
     for i in range(n):
         j = (i + 1) % n
@@ -177,22 +186,33 @@ class PyBulletScene:
         c = config
         self.stimulus_bodies = {}
         plate_half = [(N_STIMULI // 2 + 1) * c.stimulus_spacing, c.ridge_length / 2 + 0.02, 0.005]
-        plate = pybullet.createCollisionShape(pybullet.GEOM_BOX, halfExtents=plate_half,
-                                              physicsClientId=self.client)
+        plate = pybullet.createCollisionShape(
+            pybullet.GEOM_BOX, halfExtents=plate_half, physicsClientId=self.client
+        )
         self.plate_body = pybullet.createMultiBody(
-            0, plate, basePosition=[0, 0, c.plate_top_z - plate_half[2]],
-            physicsClientId=self.client)
+            0,
+            plate,
+            basePosition=[0, 0, c.plate_top_z - plate_half[2]],
+            physicsClientId=self.client,
+        )
         for k in range(1, N_STIMULI + 1):
             vertices, indices = extrude(ridge_section(c, k), c.ridge_length)
             shape = pybullet.createCollisionShape(
-                pybullet.GEOM_MESH, vertices=vertices.tolist(), indices=indices.tolist(),
-                flags=pybullet.GEOM_FORCE_CONCAVE_TRIMESH, physicsClientId=self.client)
+                pybullet.GEOM_MESH,
+                vertices=vertices.tolist(),
+                indices=indices.tolist(),
+                flags=pybullet.GEOM_FORCE_CONCAVE_TRIMESH,
+                physicsClientId=self.client,
+            )
             self.stimulus_bodies[k] = pybullet.createMultiBody(
-                0, shape, basePosition=[c.crest_x(k), 0, 0], physicsClientId=self.client)
-        tip = pybullet.createCollisionShape(pybullet.GEOM_SPHERE, radius=c.tip_radius,
-                                            physicsClientId=self.client)
-        self.tip_body = pybullet.createMultiBody(0, tip, basePosition=TIP_PARKING,
-                                                 physicsClientId=self.client)
+                0, shape, basePosition=[c.crest_x(k), 0, 0], physicsClientId=self.client
+            )
+        tip = pybullet.createCollisionShape(
+            pybullet.GEOM_SPHERE, radius=c.tip_radius, physicsClientId=self.client
+        )
+        self.tip_body = pybullet.createMultiBody(
+            0, tip, basePosition=TIP_PARKING, physicsClientId=self.client
+        )
 
     def surface_heights(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
         """Height (m) of the first surface hit by a vertical ray at each (x, y).
@@ -205,7 +225,7 @@ class PyBulletScene:
         bottom = self.config.plate_top_z - 0.02
         heights = np.full(x.shape, -np.inf)
         for start in range(0, len(x), RAY_BATCH):
-            xs, ys = x[start:start + RAY_BATCH], y[start:start + RAY_BATCH]
+            xs, ys = x[start : start + RAY_BATCH], y[start : start + RAY_BATCH]
             froms = np.column_stack([xs, ys, np.full(len(xs), top)]).tolist()
             tos = np.column_stack([xs, ys, np.full(len(xs), bottom)]).tolist()
             hits = pybullet.rayTestBatch(froms, tos, numThreads=1, physicsClientId=self.client)
@@ -216,16 +236,19 @@ class PyBulletScene:
 
     def tip_penetration(self, centre) -> float:
         """Deepest interpenetration (m, >= 0) of the undeformed tip sphere at ``centre``."""
-        pybullet.resetBasePositionAndOrientation(self.tip_body, list(centre), [0, 0, 0, 1],
-                                                 physicsClientId=self.client)
+        pybullet.resetBasePositionAndOrientation(
+            self.tip_body, list(centre), [0, 0, 0, 1], physicsClientId=self.client
+        )
         deepest = 0.0
         for body in [self.plate_body, *self.stimulus_bodies.values()]:
-            for point in pybullet.getClosestPoints(self.tip_body, body, distance=0.0,
-                                                   physicsClientId=self.client):
+            for point in pybullet.getClosestPoints(
+                self.tip_body, body, distance=0.0, physicsClientId=self.client
+            ):
                 deepest = max(deepest, -point[8])
         # Park the sphere out of the way of the height rays.
-        pybullet.resetBasePositionAndOrientation(self.tip_body, TIP_PARKING, [0, 0, 0, 1],
-                                                 physicsClientId=self.client)
+        pybullet.resetBasePositionAndOrientation(
+            self.tip_body, TIP_PARKING, [0, 0, 0, 1], physicsClientId=self.client
+        )
         return deepest
 
     def close(self) -> None:

@@ -14,6 +14,7 @@ Noise follows the paper's eq. (1): the tap pose gets robot-repeatability noise
 (eps_y) and every camera frame gets marker noise (eps_x); labels are the
 commanded pose.
 """
+
 from __future__ import annotations
 
 import math
@@ -38,13 +39,13 @@ CHUNK = 256
 class NoiseModel:
     """Eq. (1) noise: eps_y on the tap pose (per tap), eps_x on markers (per frame)."""
 
-    position_sigma: float = 1e-4            # m, x/y/z robot repeatability
+    position_sigma: float = 1e-4  # m, x/y/z robot repeatability
     theta_sigma: float = math.radians(0.1)  # rad
-    marker_sigma_px: float = 0.8            # px per coordinate per frame
-    frames: int = 5                         # frames averaged per tap (paper protocol)
+    marker_sigma_px: float = 0.8  # px per coordinate per frame
+    frames: int = 5  # frames averaged per tap (paper protocol)
 
     @classmethod
-    def none(cls) -> 'NoiseModel':
+    def none(cls) -> NoiseModel:
         return cls(position_sigma=0.0, theta_sigma=0.0, marker_sigma_px=0.0)
 
     def __post_init__(self):
@@ -57,13 +58,19 @@ class NoiseModel:
 class TacTipSim:
     """The simulated sensor: pose in, marker positions, displacements and images out."""
 
-    def __init__(self, seed: int = 0, scene=None, noise: NoiseModel = NoiseModel(),
-                 skin: SkinModel | None = None):
+    def __init__(
+        self,
+        seed: int = 0,
+        scene=None,
+        noise: NoiseModel = NoiseModel(),
+        skin: SkinModel | None = None,
+    ):
         self.config = SceneConfig.resolve(scene)
         c = self.config
         if skin is None:
-            skin = SkinModel(tip_radius=c.tip_radius, marker_pitch=c.marker_pitch,
-                             marker_rings=c.marker_rings)
+            skin = SkinModel(
+                tip_radius=c.tip_radius, marker_pitch=c.marker_pitch, marker_rings=c.marker_rings
+            )
         self.noise = noise
         self.seed = int(seed)
         self.rng = np.random.default_rng(self.seed)
@@ -140,30 +147,40 @@ class TacTipSim:
         """Commanded tap poses with eps_y noise: apex x, y, z and yaw arrays."""
         stimulus = self.config.check_stimulus(stimulus)
         position_mm = np.atleast_1d(np.asarray(position_mm, dtype=np.float64))
-        orientation_deg = np.broadcast_to(np.asarray(orientation_deg, dtype=np.float64),
-                                          position_mm.shape)
+        orientation_deg = np.broadcast_to(
+            np.asarray(orientation_deg, dtype=np.float64), position_mm.shape
+        )
         depth_mm = float(depth_mm)
         if not math.isfinite(depth_mm) or depth_mm < 0:
             raise ValueError(f'tap depth must be >= 0 mm, got {depth_mm}')
         if depth_mm > MAX_DEPTH_MM:
-            raise ValueError(f'tap depth {depth_mm} mm exceeds the skin travel '
-                             f'({MAX_DEPTH_MM} mm)')
+            raise ValueError(
+                f'tap depth {depth_mm} mm exceeds the skin travel ({MAX_DEPTH_MM} mm)'
+            )
         if not (np.all(np.isfinite(position_mm)) and np.all(np.isfinite(orientation_deg))):
             raise ValueError('tap positions and orientations must be finite')
         if np.any(np.abs(position_mm) > MAX_POSITION_MM):
             raise ValueError(f'tap position must be within +/-{MAX_POSITION_MM} mm of the crest')
         n = len(position_mm)
         eps = self.noise
-        x = (self.config.crest_x(stimulus) + position_mm * 1e-3
-             + self.rng.normal(0.0, eps.position_sigma, n))
+        x = (
+            self.config.crest_x(stimulus)
+            + position_mm * 1e-3
+            + self.rng.normal(0.0, eps.position_sigma, n)
+        )
         y = float(y_mm) * 1e-3 + self.rng.normal(0.0, eps.position_sigma, n)
-        z = (self.config.surface_z - depth_mm * 1e-3
-             + self.rng.normal(0.0, eps.position_sigma, n))
+        z = self.config.surface_z - depth_mm * 1e-3 + self.rng.normal(0.0, eps.position_sigma, n)
         theta = np.radians(orientation_deg) + self.rng.normal(0.0, eps.theta_sigma, n)
         return stimulus, x, y, z, theta
 
-    def tap(self, stimulus: int, position_mm: float, orientation_deg: float,
-            depth_mm: float = 4.0, y_mm: float = 0.0) -> np.ndarray:
+    def tap(
+        self,
+        stimulus: int,
+        position_mm: float,
+        orientation_deg: float,
+        depth_mm: float = 4.0,
+        y_mm: float = 0.0,
+    ) -> np.ndarray:
         """One tap by the paper's protocol on the pose path: (2M,) float32 displacement.
 
         The tip is brought to ``depth_mm`` below the crest at ``position_mm``
@@ -171,8 +188,9 @@ class TacTipSim:
         positions of ``frames`` camera frames at the bottom are averaged and
         the reference subtracted. ``last_contact`` tells whether it touched.
         """
-        _, x, y, z, theta = self._tap_pose(stimulus, [position_mm], [orientation_deg],
-                                           depth_mm, y_mm)
+        _, x, y, z, theta = self._tap_pose(
+            stimulus, [position_mm], [orientation_deg], depth_mm, y_mm
+        )
         self.set_pose(x[0], y[0], z[0], theta[0])
         frames = [self.marker_positions() for _ in range(self.noise.frames)]
         self.last_contact = self.contact()
@@ -184,11 +202,15 @@ class TacTipSim:
         """Ray-cast (and conformed) surface line across stimulus k at y = 0, cached."""
         if stimulus not in self._profiles:
             line = self.config.crest_x(stimulus) + np.arange(
-                -PROFILE_HALF, PROFILE_HALF + PROFILE_STEP / 2, PROFILE_STEP)
+                -PROFILE_HALF, PROFILE_HALF + PROFILE_STEP / 2, PROFILE_STEP
+            )
             raw = self.world.surface_heights(line, 0.0)
             raw = np.where(np.isfinite(raw), raw, self.config.plate_top_z - 1.0)
-            self._profiles[stimulus] = (line, raw,
-                                        conform(raw, PROFILE_STEP, self.skin.model.conform_radius))
+            self._profiles[stimulus] = (
+                line,
+                raw,
+                conform(raw, PROFILE_STEP, self.skin.model.conform_radius),
+            )
         return self._profiles[stimulus]
 
     def _sample(self, line, surface, x, theta) -> np.ndarray:
@@ -204,14 +226,13 @@ class TacTipSim:
         noise of ``frames`` averaged frames is drawn as one normal of
         sigma / sqrt(frames), which has the same distribution.
         """
-        stimulus, x, _, z, theta = self._tap_pose(stimulus, position_mm, orientation_deg,
-                                                  depth_mm)
+        stimulus, x, _, z, theta = self._tap_pose(stimulus, position_mm, orientation_deg, depth_mm)
         line, raw, surface = self._profile(stimulus)
         radius = self.skin.model.tip_radius
         out = np.empty((len(x), 2 * self.n_markers), np.float32)
         contact = np.empty(len(x), bool)
         window = np.arange(-radius, radius + PROFILE_STEP / 2, PROFILE_STEP)
-        sphere = radius - np.sqrt(np.maximum(radius ** 2 - window ** 2, 0.0))
+        sphere = radius - np.sqrt(np.maximum(radius**2 - window**2, 0.0))
         for start in range(0, len(x), CHUNK):
             sl = slice(start, start + CHUNK)
             under = self._sample(line, surface, x[sl], theta[sl])

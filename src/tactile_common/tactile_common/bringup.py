@@ -5,33 +5,39 @@ every node and topic is in the ROS graph (one discovery session, not a new
 process per poll). ``graph_probe rates --topics /x,/y --seconds 2`` prints
 the measured rate of each topic.
 """
+
 from __future__ import annotations
 
 import argparse
 import sys
 import time
 
-from tactile_common.cli import GraphClient, matching_qos, import_type
+from tactile_common.cli import GraphClient, import_type, matching_qos
 
 
 def _split(text: str) -> list[str]:
     return [item for item in (text or '').split(',') if item]
 
 
-def wait_for_graph(graph: GraphClient, nodes: list[str], topics: list[str], timeout: float) -> list[str]:
+def wait_for_graph(
+    graph: GraphClient, nodes: list[str], topics: list[str], timeout: float
+) -> list[str]:
     """Names of the nodes/topics still missing after at most ``timeout`` seconds."""
+
     def missing():
         present_nodes = {name.rsplit('/', 1)[-1] for name in graph.node_names()}
         present_topics = {name for name, _types in graph.node.get_topic_names_and_types()}
-        return ([f'node {n}' for n in nodes if n not in present_nodes]
-                + [f'topic {t}' for t in topics if t not in present_topics])
+        return [f'node {n}' for n in nodes if n not in present_nodes] + [
+            f'topic {t}' for t in topics if t not in present_topics
+        ]
 
     graph.spin_until(lambda: not missing(), timeout)
     return missing()
 
 
-def measure_rates(graph: GraphClient, topics: list[str], seconds: float,
-                  discovery_timeout: float = 3.0) -> dict[str, float | None]:
+def measure_rates(
+    graph: GraphClient, topics: list[str], seconds: float, discovery_timeout: float = 3.0
+) -> dict[str, float | None]:
     """Messages per second on each topic over ``seconds`` (None: topic not in the graph)."""
     graph.spin_until(lambda: all(graph.topic_types(t) for t in topics), discovery_timeout)
     counts: dict[str, int] = {}
@@ -43,7 +49,10 @@ def measure_rates(graph: GraphClient, topics: list[str], seconds: float,
 
         def count(_msg, topic=topic):
             counts[topic] += 1
-        graph.node.create_subscription(import_type(types[0]), topic, count, matching_qos(graph, topic))
+
+        graph.node.create_subscription(
+            import_type(types[0]), topic, count, matching_qos(graph, topic)
+        )
     # Matching a new subscription takes a moment; start counting once each
     # topic delivered (or the wait is over, for topics nobody publishes on).
     graph.spin_until(lambda: all(counts.values()), discovery_timeout)
@@ -56,8 +65,11 @@ def measure_rates(graph: GraphClient, topics: list[str], seconds: float,
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(prog='graph_probe', description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        prog='graph_probe',
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     sub = parser.add_subparsers(dest='command', required=True)
     wait = sub.add_parser('wait', help='wait until nodes and topics exist')
     wait.add_argument('--nodes', default='')
@@ -73,7 +85,10 @@ def main(argv=None) -> int:
         if args.command == 'wait':
             missing = wait_for_graph(graph, _split(args.nodes), _split(args.topics), args.timeout)
             if missing:
-                print('still missing after %.0f s: %s' % (args.timeout, ', '.join(missing)), file=sys.stderr)
+                print(
+                    'still missing after %.0f s: %s' % (args.timeout, ', '.join(missing)),
+                    file=sys.stderr,
+                )
                 return 1
             return 0
         for topic, rate in measure_rates(graph, _split(args.topics), args.seconds).items():

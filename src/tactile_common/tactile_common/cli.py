@@ -13,6 +13,7 @@ this graph rely on, with ros2cli's syntax and output shape:
   ros2 param list NODE | get NODE NAME | set NODE NAME VALUE
   ros2 interface show TYPE
 """
+
 from __future__ import annotations
 
 import argparse
@@ -36,14 +37,17 @@ class CliError(Exception):
 
 
 def _usage_text() -> str:
-    lines = ['This is the minimal built-in ros2 CLI of the tactile workspace (ros2cli is not installed).',
-             'Verbs it has:']
+    lines = [
+        'This is the minimal built-in ros2 CLI of the tactile workspace (ros2cli is not installed).',
+        'Verbs it has:',
+    ]
     lines += [f'  {verb:10s} {text}' for verb, text in VERBS.items()]
     lines.append('A full ROS 2 Jazzy install provides the real ros2 with every verb.')
     return '\n'.join(lines)
 
 
 # ----------------------------------------------------------------------------- types
+
 
 def import_type(type_name: str):
     """Class for 'pkg/msg/Name' or 'pkg/Name' (msg, srv or action)."""
@@ -90,8 +94,23 @@ def interface_text(type_name: str, indent: str = '') -> str:
     return '\n'.join(out)
 
 
-PRIMITIVES = {'bool', 'byte', 'char', 'float32', 'float64', 'int8', 'uint8', 'int16', 'uint16',
-              'int32', 'uint32', 'int64', 'uint64', 'string', 'wstring'}
+PRIMITIVES = {
+    'bool',
+    'byte',
+    'char',
+    'float32',
+    'float64',
+    'int8',
+    'uint8',
+    'int16',
+    'uint16',
+    'int32',
+    'uint32',
+    'int64',
+    'uint64',
+    'string',
+    'wstring',
+}
 
 
 def _nested_type(line: str, package: str) -> str | None:
@@ -111,6 +130,7 @@ def _nested_type(line: str, package: str) -> str | None:
 
 # ----------------------------------------------------------------------------- graph
 
+
 class GraphClient:
     """A short-lived node in its own context for graph queries and subscriptions."""
 
@@ -121,8 +141,9 @@ class GraphClient:
         self.rclpy = rclpy
         self.context = rclpy.Context()
         rclpy.init(context=self.context)
-        self.node = rclpy.create_node(f'_ros2cli_{os.getpid()}', context=self.context,
-                                      start_parameter_services=False)
+        self.node = rclpy.create_node(
+            f'_ros2cli_{os.getpid()}', context=self.context, start_parameter_services=False
+        )
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
 
@@ -146,8 +167,10 @@ class GraphClient:
     def wait_for_topic_type(self, topic: str, timeout: float = 5.0) -> str:
         types = self.spin_until(lambda: self.topic_types(topic), timeout)
         if not types:
-            raise CliError(f"Could not determine the type for the passed topic '{topic}' "
-                           f'(no publisher or subscriber seen within {timeout:.0f} s)')
+            raise CliError(
+                f"Could not determine the type for the passed topic '{topic}' "
+                f'(no publisher or subscriber seen within {timeout:.0f} s)'
+            )
         return types[0]
 
     def node_names(self) -> list[str]:
@@ -181,6 +204,7 @@ def _with_graph(function):
             return function(graph, args)
         finally:
             graph.close()
+
     return wrapper
 
 
@@ -197,6 +221,7 @@ def matching_qos(graph: GraphClient, topic: str):
 
 # ----------------------------------------------------------------------------- verbs
 
+
 def cmd_run(args) -> int:
     from ament_index_python.packages import PackageNotFoundError, get_package_prefix
 
@@ -208,8 +233,10 @@ def cmd_run(args) -> int:
     path = os.path.join(exe_dir, args.executable)
     if not (os.path.isfile(path) and os.access(path, os.X_OK)):
         available = sorted(os.listdir(exe_dir)) if os.path.isdir(exe_dir) else []
-        raise CliError(f"No executable '{args.executable}' in package '{args.package}'"
-                       + (f"; it has: {', '.join(available)}" if available else ''))
+        raise CliError(
+            f"No executable '{args.executable}' in package '{args.package}'"
+            + (f"; it has: {', '.join(available)}" if available else '')
+        )
     sys.stdout.flush()
     os.execv(path, [path, *args.argv])  # replaces this process, as ros2run does
 
@@ -227,8 +254,11 @@ def cmd_topic_info(graph, args) -> int:
     type_name = graph.wait_for_topic_type(args.topic, args.spin_time + 2.0)
     graph.spin_for(args.spin_time)
     publishers = graph.node.get_publishers_info_by_topic(args.topic)
-    subscriptions = [s for s in graph.node.get_subscriptions_info_by_topic(args.topic)
-                     if not s.node_name.startswith('_ros2cli_')]
+    subscriptions = [
+        s
+        for s in graph.node.get_subscriptions_info_by_topic(args.topic)
+        if not s.node_name.startswith('_ros2cli_')
+    ]
     print(f'Type: {type_name}')
     for label, infos in (('Publisher', publishers), ('Subscription', subscriptions)):
         print(f'{label} count: {len(infos)}')
@@ -238,7 +268,9 @@ def cmd_topic_info(graph, args) -> int:
                 print(f'  Node namespace: {info.node_namespace}')
                 print(f'  Endpoint type: {info.endpoint_type.name}')
                 print(f'  Reliability: {info.qos_profile.reliability.name}')
-                print(f'  History (Depth): {info.qos_profile.history.name} ({info.qos_profile.depth})')
+                print(
+                    f'  History (Depth): {info.qos_profile.history.name} ({info.qos_profile.depth})'
+                )
                 print(f'  Durability: {info.qos_profile.durability.name}')
     return 0
 
@@ -264,7 +296,9 @@ def cmd_topic_echo(graph, args) -> int:
         sys.stdout.flush()
         received[0] += 1
 
-    graph.node.create_subscription(msg_class, args.topic, on_message, matching_qos(graph, args.topic))
+    graph.node.create_subscription(
+        msg_class, args.topic, on_message, matching_qos(graph, args.topic)
+    )
     while graph.context.ok():
         graph.executor.spin_once(timeout_sec=0.1)
         if args.once and received[0]:
@@ -279,10 +313,11 @@ def cmd_topic_hz(graph, args) -> int:
 
     def on_message(_msg):
         arrivals.append(time.monotonic())
-        del arrivals[:-(args.window + 1)]
+        del arrivals[: -(args.window + 1)]
 
-    graph.node.create_subscription(import_type(type_name), args.topic, on_message,
-                                   matching_qos(graph, args.topic))
+    graph.node.create_subscription(
+        import_type(type_name), args.topic, on_message, matching_qos(graph, args.topic)
+    )
     next_report = time.monotonic() + 1.0
     while graph.context.ok():
         graph.executor.spin_once(timeout_sec=0.05)
@@ -294,8 +329,11 @@ def cmd_topic_hz(graph, args) -> int:
             continue
         gaps = [b - a for a, b in zip(arrivals, arrivals[1:])]
         mean = statistics.fmean(gaps)
-        print(f'average rate: {1.0 / mean:.3f}\n\tmin: {min(gaps):.3f}s max: {max(gaps):.3f}s '
-              f'std dev: {statistics.pstdev(gaps):.5f}s window: {len(gaps)}', flush=True)
+        print(
+            f'average rate: {1.0 / mean:.3f}\n\tmin: {min(gaps):.3f}s max: {max(gaps):.3f}s '
+            f'std dev: {statistics.pstdev(gaps):.5f}s window: {len(gaps)}',
+            flush=True,
+        )
     return 0
 
 
@@ -315,16 +353,25 @@ def _full_node_name(name: str) -> str:
 def cmd_param_list(graph, args) -> int:
     from rcl_interfaces.srv import ListParameters
 
-    result = graph.call(ListParameters, f'{_full_node_name(args.node)}/list_parameters',
-                        ListParameters.Request())
+    result = graph.call(
+        ListParameters, f'{_full_node_name(args.node)}/list_parameters', ListParameters.Request()
+    )
     for name in sorted(result.result.names):
         print(f'  {name}')
     return 0
 
 
-_TYPE_LABELS = {1: 'Boolean value is', 2: 'Integer value is', 3: 'Double value is', 4: 'String value is',
-                5: 'Byte values are', 6: 'Boolean values are', 7: 'Integer values are',
-                8: 'Double values are', 9: 'String values are'}
+_TYPE_LABELS = {
+    1: 'Boolean value is',
+    2: 'Integer value is',
+    3: 'Double value is',
+    4: 'String value is',
+    5: 'Byte values are',
+    6: 'Boolean values are',
+    7: 'Integer values are',
+    8: 'Double values are',
+    9: 'String values are',
+}
 
 
 @_with_graph
@@ -332,8 +379,11 @@ def cmd_param_get(graph, args) -> int:
     from rcl_interfaces.srv import GetParameters
     from rclpy.parameter import parameter_value_to_python
 
-    result = graph.call(GetParameters, f'{_full_node_name(args.node)}/get_parameters',
-                        GetParameters.Request(names=[args.name]))
+    result = graph.call(
+        GetParameters,
+        f'{_full_node_name(args.node)}/get_parameters',
+        GetParameters.Request(names=[args.name]),
+    )
     if not result.values or result.values[0].type == 0:
         print(f'Parameter not set: {args.name}')
         return 1
@@ -361,8 +411,11 @@ def cmd_param_set(graph, args) -> int:
         parameter = Parameter(args.name, value=value).to_parameter_msg()
     except (TypeError, ValueError) as error:
         raise CliError(f'Cannot set {args.name} to {args.value!r}: {error}') from None
-    result = graph.call(SetParameters, f'{_full_node_name(args.node)}/set_parameters',
-                        SetParameters.Request(parameters=[parameter]))
+    result = graph.call(
+        SetParameters,
+        f'{_full_node_name(args.node)}/set_parameters',
+        SetParameters.Request(parameters=[parameter]),
+    )
     outcome = result.results[0]
     if outcome.successful:
         print('Set parameter successful')
@@ -378,9 +431,13 @@ def cmd_interface_show(args) -> int:
 
 # ----------------------------------------------------------------------------- parser
 
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog='ros2', description=_usage_text(),
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        prog='ros2',
+        description=_usage_text(),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     verbs = parser.add_subparsers(dest='verb', metavar='VERB')
 
     run = verbs.add_parser('run', help=VERBS['run'])
@@ -389,43 +446,66 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument('argv', nargs=argparse.REMAINDER)
     run.set_defaults(handler=cmd_run)
 
-    topic = verbs.add_parser('topic', help=VERBS['topic']).add_subparsers(dest='topic_verb', metavar='SUBVERB',
-                                                                           required=True)
+    topic = verbs.add_parser('topic', help=VERBS['topic']).add_subparsers(
+        dest='topic_verb', metavar='SUBVERB', required=True
+    )
     listing = topic.add_parser('list', help='list the topics of the graph')
-    listing.add_argument('-t', '--show-types', action='store_true', help='also print each topic type')
-    listing.add_argument('--spin-time', type=float, default=1.0, help='seconds to wait for discovery')
+    listing.add_argument(
+        '-t', '--show-types', action='store_true', help='also print each topic type'
+    )
+    listing.add_argument(
+        '--spin-time', type=float, default=1.0, help='seconds to wait for discovery'
+    )
     listing.set_defaults(handler=cmd_topic_list)
 
     echo = topic.add_parser('echo', help='print the messages of a topic')
     echo.add_argument('topic')
     echo.add_argument('--once', action='store_true', help='print the first message and exit')
-    echo.add_argument('--field', help='print only this (dotted) field, e.g. estimates or header.stamp')
-    echo.add_argument('--no-arr', action='store_true', help='print sequence lengths instead of values')
-    echo.add_argument('--truncate-length', type=int, default=128, help='longest array or string printed')
+    echo.add_argument(
+        '--field', help='print only this (dotted) field, e.g. estimates or header.stamp'
+    )
+    echo.add_argument(
+        '--no-arr', action='store_true', help='print sequence lengths instead of values'
+    )
+    echo.add_argument(
+        '--truncate-length', type=int, default=128, help='longest array or string printed'
+    )
     echo.add_argument('--full-length', '-f', action='store_true', help='never truncate')
-    echo.add_argument('--timeout', type=float, default=5.0, help='seconds to wait for the topic to appear')
+    echo.add_argument(
+        '--timeout', type=float, default=5.0, help='seconds to wait for the topic to appear'
+    )
     echo.set_defaults(handler=cmd_topic_echo)
 
     hz = topic.add_parser('hz', help='print the publishing rate of a topic')
     hz.add_argument('topic')
     hz.add_argument('--window', '-w', type=int, default=10000, help='messages in the rate window')
-    hz.add_argument('--timeout', type=float, default=5.0, help='seconds to wait for the topic to appear')
+    hz.add_argument(
+        '--timeout', type=float, default=5.0, help='seconds to wait for the topic to appear'
+    )
     hz.set_defaults(handler=cmd_topic_hz)
 
-    info = topic.add_parser('info', help='print type, publisher and subscription counts of a topic')
+    info = topic.add_parser(
+        'info', help='print type, publisher and subscription counts of a topic'
+    )
     info.add_argument('topic')
-    info.add_argument('-v', '--verbose', action='store_true', help='also list endpoints with their QoS')
+    info.add_argument(
+        '-v', '--verbose', action='store_true', help='also list endpoints with their QoS'
+    )
     info.add_argument('--spin-time', type=float, default=1.0, help='seconds to wait for discovery')
     info.set_defaults(handler=cmd_topic_info)
 
-    node = verbs.add_parser('node', help=VERBS['node']).add_subparsers(dest='node_verb', metavar='SUBVERB',
-                                                                        required=True)
+    node = verbs.add_parser('node', help=VERBS['node']).add_subparsers(
+        dest='node_verb', metavar='SUBVERB', required=True
+    )
     node_list = node.add_parser('list', help='list the running nodes')
-    node_list.add_argument('--spin-time', type=float, default=1.5, help='seconds to wait for discovery')
+    node_list.add_argument(
+        '--spin-time', type=float, default=1.5, help='seconds to wait for discovery'
+    )
     node_list.set_defaults(handler=cmd_node_list)
 
-    param = verbs.add_parser('param', help=VERBS['param']).add_subparsers(dest='param_verb', metavar='SUBVERB',
-                                                                           required=True)
+    param = verbs.add_parser('param', help=VERBS['param']).add_subparsers(
+        dest='param_verb', metavar='SUBVERB', required=True
+    )
     param_list = param.add_parser('list', help='list the parameters of a node')
     param_list.add_argument('node')
     param_list.set_defaults(handler=cmd_param_list)
@@ -440,8 +520,11 @@ def build_parser() -> argparse.ArgumentParser:
     param_set.set_defaults(handler=cmd_param_set)
 
     interface = verbs.add_parser('interface', help=VERBS['interface']).add_subparsers(
-        dest='interface_verb', metavar='SUBVERB', required=True)
-    show = interface.add_parser('show', help='print the definition of a message, service or action')
+        dest='interface_verb', metavar='SUBVERB', required=True
+    )
+    show = interface.add_parser(
+        'show', help='print the definition of a message, service or action'
+    )
     show.add_argument('type', help='e.g. tactile_msgs/msg/TactilePrediction')
     show.set_defaults(handler=cmd_interface_show)
     return parser

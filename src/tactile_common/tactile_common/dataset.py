@@ -12,6 +12,7 @@ interrupted run leaves a ``.partial`` that ``resume=True`` continues. The
 ``n_rows`` attribute is updated after every appended batch, so rows of a
 batch that was being written when the process died are dropped on resume.
 """
+
 from __future__ import annotations
 
 import json
@@ -23,9 +24,14 @@ import numpy as np
 
 FORMAT_VERSION = 1
 LABELS = ('position_mm', 'orientation_deg', 'lroc', 'stimulus', 'contact')
-DTYPES = {'displacement': np.float32, 'position_mm': np.float32,
-          'orientation_deg': np.float32, 'lroc': np.float32,
-          'stimulus': np.int16, 'contact': np.bool_}
+DTYPES = {
+    'displacement': np.float32,
+    'position_mm': np.float32,
+    'orientation_deg': np.float32,
+    'lroc': np.float32,
+    'stimulus': np.int16,
+    'contact': np.bool_,
+}
 SOURCES = ('sim', 'recording')
 
 
@@ -39,8 +45,15 @@ def partial_path(path: str) -> str:
 
 
 def _default_attrs(n_markers: int) -> dict:
-    return {'format_version': FORMAT_VERSION, 'n_markers': n_markers, 'source': 'sim',
-            'params_json': '{}', 'seed': -1, 'complete': False, 'n_rows': 0}
+    return {
+        'format_version': FORMAT_VERSION,
+        'n_markers': n_markers,
+        'source': 'sim',
+        'params_json': '{}',
+        'seed': -1,
+        'complete': False,
+        'n_rows': 0,
+    }
 
 
 def _plain(value):
@@ -62,8 +75,9 @@ class DatasetWriter:
     Leaving the ``with`` block without ``finish()`` keeps the ``.partial``.
     """
 
-    def __init__(self, path, n_markers: int = 127, attrs: dict | None = None,
-                 resume: bool = False):
+    def __init__(
+        self, path, n_markers: int = 127, attrs: dict | None = None, resume: bool = False
+    ):
         if n_markers <= 0:
             raise DatasetError(f'n_markers must be positive, got {n_markers}')
         self.path = os.fspath(path)
@@ -94,11 +108,17 @@ class DatasetWriter:
         for key, value in {**_default_attrs(self.n_markers), **wanted}.items():
             handle.attrs[key] = value
         width = 2 * self.n_markers
-        handle.create_dataset('displacement', shape=(0, width), maxshape=(None, width),
-                              dtype=np.float32, chunks=(256, width))
+        handle.create_dataset(
+            'displacement',
+            shape=(0, width),
+            maxshape=(None, width),
+            dtype=np.float32,
+            chunks=(256, width),
+        )
         for name in LABELS:
-            handle.create_dataset(name, shape=(0,), maxshape=(None,), dtype=DTYPES[name],
-                                  chunks=(4096,))
+            handle.create_dataset(
+                name, shape=(0,), maxshape=(None,), dtype=DTYPES[name], chunks=(4096,)
+            )
         handle.flush()
         return handle
 
@@ -106,19 +126,24 @@ class DatasetWriter:
         try:
             handle = h5py.File(self.partial, 'r+')
         except OSError as error:
-            raise DatasetError(f'cannot resume {self.partial}: not a readable HDF5 file '
-                               f'({error}); delete it to start again') from error
+            raise DatasetError(
+                f'cannot resume {self.partial}: not a readable HDF5 file '
+                f'({error}); delete it to start again'
+            ) from error
         try:
             _check_layout(handle, self.partial)
             stored = {key: _plain(value) for key, value in handle.attrs.items()}
             if stored['n_markers'] != self.n_markers:
-                raise DatasetError(f'cannot resume {self.partial}: it has {stored["n_markers"]} '
-                                   f'markers, this run {self.n_markers}')
+                raise DatasetError(
+                    f'cannot resume {self.partial}: it has {stored["n_markers"]} '
+                    f'markers, this run {self.n_markers}'
+                )
             for key, value in wanted.items():
                 if key in stored and stored[key] != _plain(value):
                     raise DatasetError(
                         f'cannot resume {self.partial}: attribute {key!r} is {stored[key]!r} '
-                        f'in the file but {value!r} in this run; delete it to start again')
+                        f'in the file but {value!r} in this run; delete it to start again'
+                    )
             rows = int(stored.get('n_rows', 0))
             for name in ('displacement',) + LABELS:
                 handle[name].resize(rows, axis=0)
@@ -141,18 +166,19 @@ class DatasetWriter:
         if batch.ndim == 1:
             batch = columns['displacement'] = batch[None, :]
         if batch.ndim != 2 or batch.shape[1] != 2 * self.n_markers:
-            raise DatasetError(f'displacement must be (N, {2 * self.n_markers}), '
-                               f'got {tuple(np.shape(displacement))}')
+            raise DatasetError(
+                f'displacement must be (N, {2 * self.n_markers}), '
+                f'got {tuple(np.shape(displacement))}'
+            )
         rows = batch.shape[0]
         for name in LABELS:
             if columns[name].shape != (rows,):
-                raise DatasetError(f'{name} must have shape ({rows},), '
-                                   f'got {columns[name].shape}')
+                raise DatasetError(f'{name} must have shape ({rows},), got {columns[name].shape}')
         start = self.n_written
         for name, values in columns.items():
             dataset = self._file[name]
             dataset.resize(start + rows, axis=0)
-            dataset[start:start + rows] = values
+            dataset[start : start + rows] = values
         self._file.flush()
         self._file.attrs['n_rows'] = start + rows
         self._file.flush()
@@ -216,8 +242,9 @@ def _check_layout(handle: h5py.File, path: str) -> None:
             raise DatasetError(f'{path} is not a tap data set: attribute {key!r} missing')
     version = _plain(handle.attrs['format_version'])
     if version != FORMAT_VERSION:
-        raise DatasetError(f'{path} has format_version {version}, this code reads '
-                           f'{FORMAT_VERSION}')
+        raise DatasetError(
+            f'{path} has format_version {version}, this code reads {FORMAT_VERSION}'
+        )
     for name in ('displacement',) + LABELS:
         if name not in handle:
             raise DatasetError(f'{path} is not a tap data set: dataset {name!r} missing')
@@ -236,8 +263,11 @@ def load_dataset(path, allow_incomplete: bool = False) -> Dataset:
     """
     path = os.fspath(path)
     if not os.path.exists(path):
-        hint = ' (an unfinished run left a .partial: resume it)' \
-            if os.path.exists(partial_path(path)) else ''
+        hint = (
+            ' (an unfinished run left a .partial: resume it)'
+            if os.path.exists(partial_path(path))
+            else ''
+        )
         raise DatasetError(f'data set {path} does not exist{hint}')
     try:
         handle = h5py.File(path, 'r')
@@ -254,7 +284,8 @@ def load_dataset(path, allow_incomplete: bool = False) -> Dataset:
         rows = min(rows, int(attrs['n_rows']))
     for name, values in columns.items():
         if values.shape[0] < rows:
-            raise DatasetError(f'{path}: column {name} has {values.shape[0]} rows, '
-                               f'displacement has {rows}')
+            raise DatasetError(
+                f'{path}: column {name} has {values.shape[0]} rows, displacement has {rows}'
+            )
         columns[name] = values[:rows]
     return Dataset(attrs=attrs, **columns)

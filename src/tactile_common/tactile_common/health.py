@@ -4,6 +4,7 @@ ROS-free: nodes feed it and publish ``snapshot()`` on their ``~/status``
 topic (see ``tactile_common.node_support.status_message``). Warnings are
 rate-limited per reason so a flood of bad frames cannot flood the log.
 """
+
 from __future__ import annotations
 
 import time

@@ -6,6 +6,7 @@ mono16, bgr8, rgb8, bgra8, rgba8), row padding (``step`` larger than
 Errors are ``ImageConversionError`` with a message that says what is wrong,
 so nodes can reject a bad frame, count it and keep running.
 """
+
 from __future__ import annotations
 
 import sys
@@ -37,7 +38,8 @@ def image_to_numpy(msg) -> np.ndarray:
     """
     if msg.encoding not in ENCODINGS:
         raise ImageConversionError(
-            f'unsupported encoding {msg.encoding!r}; supported: {", ".join(sorted(ENCODINGS))}')
+            f'unsupported encoding {msg.encoding!r}; supported: {", ".join(sorted(ENCODINGS))}'
+        )
     dtype, channels = ENCODINGS[msg.encoding]
     height, width, step = int(msg.height), int(msg.width), int(msg.step)
     if height <= 0 or width <= 0:
@@ -46,17 +48,25 @@ def image_to_numpy(msg) -> np.ndarray:
     row_bytes = width * channels * itemsize
     if step < row_bytes:
         raise ImageConversionError(
-            f'step {step} is smaller than one row ({width} px x {channels} ch x {itemsize} B = {row_bytes} B)')
+            f'step {step} is smaller than one row ({width} px x {channels} ch x {itemsize} B = {row_bytes} B)'
+        )
     data = msg.data
-    buffer = data if isinstance(data, (bytes, bytearray, memoryview)) else np.asarray(data, dtype=np.uint8)
+    buffer = (
+        data
+        if isinstance(data, (bytes, bytearray, memoryview))
+        else np.asarray(data, dtype=np.uint8)
+    )
     raw = np.frombuffer(buffer, dtype=np.uint8)
     if raw.size < step * height:
         raise ImageConversionError(
-            f'data has {raw.size} B, expected step {step} x height {height} = {step * height} B')
-    rows = raw[:step * height].reshape(height, step)[:, :row_bytes]
+            f'data has {raw.size} B, expected step {step} x height {height} = {step * height} B'
+        )
+    rows = raw[: step * height].reshape(height, step)[:, :row_bytes]
     wire_dtype = np.dtype(dtype).newbyteorder('>' if msg.is_bigendian else '<')
     pixels = np.ascontiguousarray(rows).view(wire_dtype).astype(dtype, copy=False)
-    pixels = pixels.reshape(height, width, channels) if channels > 1 else pixels.reshape(height, width)
+    pixels = (
+        pixels.reshape(height, width, channels) if channels > 1 else pixels.reshape(height, width)
+    )
     return np.array(pixels, copy=True)
 
 
@@ -66,15 +76,19 @@ def numpy_to_image(array: np.ndarray, encoding: str, stamp=None, frame_id: str =
 
     if encoding not in ENCODINGS:
         raise ImageConversionError(
-            f'unsupported encoding {encoding!r}; supported: {", ".join(sorted(ENCODINGS))}')
+            f'unsupported encoding {encoding!r}; supported: {", ".join(sorted(ENCODINGS))}'
+        )
     dtype, channels = ENCODINGS[encoding]
     array = np.asarray(array)
     expected_ndim = 2 if channels == 1 else 3
     if array.ndim != expected_ndim or (channels > 1 and array.shape[2] != channels):
         raise ImageConversionError(
-            f'{encoding} needs shape (H, W{", %d" % channels if channels > 1 else ""}), got {array.shape}')
+            f'{encoding} needs shape (H, W{", %d" % channels if channels > 1 else ""}), got {array.shape}'
+        )
     if array.dtype != dtype:
-        raise ImageConversionError(f'{encoding} needs dtype {np.dtype(dtype).name}, got {array.dtype}')
+        raise ImageConversionError(
+            f'{encoding} needs dtype {np.dtype(dtype).name}, got {array.dtype}'
+        )
     if array.shape[0] == 0 or array.shape[1] == 0:
         raise ImageConversionError(f'empty image: shape {array.shape}')
     msg = Image()

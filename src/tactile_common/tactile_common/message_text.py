@@ -4,6 +4,7 @@ ROS-free: works on any generated rosidl message instance through
 ``get_fields_and_field_types()``, so nested messages and arrays of any type
 print without per-type code.
 """
+
 from __future__ import annotations
 
 import array
@@ -18,7 +19,9 @@ def message_to_dict(msg, truncate_length: int | None = None, no_arr: bool = Fals
     for name, field_type in msg.get_fields_and_field_types().items():
         value = getattr(msg, name)
         if field_type in ('octet', 'byte') and isinstance(value, bytes) and len(value) == 1:
-            value = value[0]  # a single byte field (e.g. DiagnosticStatus.level) prints as a number
+            value = value[
+                0
+            ]  # a single byte field (e.g. DiagnosticStatus.level) prints as a number
         fields[name] = _value(value, truncate_length, no_arr)
     return fields
 
@@ -46,15 +49,23 @@ def _value(value, truncate_length, no_arr):
 
 def message_to_yaml(msg, truncate_length: int | None = 128, no_arr: bool = False) -> str:
     """The block `ros2 topic echo` prints for one message (without the '---')."""
-    return yaml.safe_dump(message_to_dict(msg, truncate_length, no_arr),
-                          default_flow_style=False, sort_keys=False, width=10_000, allow_unicode=True)
+    return yaml.safe_dump(
+        message_to_dict(msg, truncate_length, no_arr),
+        default_flow_style=False,
+        sort_keys=False,
+        width=10_000,
+        allow_unicode=True,
+    )
 
 
 def field_value(msg, dotted: str):
     """Follow ``a.b.c`` into a message; KeyError names the missing part."""
     value = msg
     for part in dotted.split('.'):
-        if not hasattr(value, 'get_fields_and_field_types') or part not in value.get_fields_and_field_types():
+        if (
+            not hasattr(value, 'get_fields_and_field_types')
+            or part not in value.get_fields_and_field_types()
+        ):
             raise KeyError(f"'{part}' is not a field of {type(value).__name__}")
         value = getattr(value, part)
     return value

@@ -1,4 +1,5 @@
 """Helpers every node uses: the entry point, parameter declaration, status messages."""
+
 from __future__ import annotations
 
 import sys
@@ -9,8 +10,12 @@ from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.signals import uninstall_signal_handlers
 
-LEVELS = {'ok': DiagnosticStatus.OK, 'warn': DiagnosticStatus.WARN,
-          'error': DiagnosticStatus.ERROR, 'stale': DiagnosticStatus.STALE}
+LEVELS = {
+    'ok': DiagnosticStatus.OK,
+    'warn': DiagnosticStatus.WARN,
+    'error': DiagnosticStatus.ERROR,
+    'stale': DiagnosticStatus.STALE,
+}
 
 
 def spin_node(node_factory, args=None, executor_factory=None) -> int:
@@ -74,5 +79,9 @@ def declare(node, name: str, default, description: str, read_only: bool = False)
 def status_message(name: str, level: str, message: str, values: dict) -> DiagnosticStatus:
     """A diagnostic_msgs/DiagnosticStatus for a node's ~/status topic."""
     return DiagnosticStatus(
-        level=LEVELS[level], name=name, message=message, hardware_id='',
-        values=[KeyValue(key=str(k), value=str(v)) for k, v in values.items()])
+        level=LEVELS[level],
+        name=name,
+        message=message,
+        hardware_id='',
+        values=[KeyValue(key=str(k), value=str(v)) for k, v in values.items()],
+    )

@@ -5,6 +5,7 @@ size, to ``on_frame`` and keeps the counts a status topic reports. A live
 camera that fails is closed and reopened with exponential backoff until it
 comes back; a file that ends stops or starts again.
 """
+
 from __future__ import annotations
 
 import threading
@@ -14,21 +15,32 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
-
 from tactile_common.image_conversion import to_mono8
 
 from .sources import BadFrame, Frame, Passthrough, ReadError, SourceError
 
 OUTPUT_ENCODINGS = ('mono8', 'bgr8')
 AT_END = ('stop', 'loop')
-_TO_BGR = {'bgr8': None, '8UC3': None, 'rgb8': cv2.COLOR_RGB2BGR, 'bgra8': cv2.COLOR_BGRA2BGR,
-           'rgba8': cv2.COLOR_RGBA2BGR}
-_TO_GRAY = {'bgr8': cv2.COLOR_BGR2GRAY, '8UC3': cv2.COLOR_BGR2GRAY, 'rgb8': cv2.COLOR_RGB2GRAY,
-            'bgra8': cv2.COLOR_BGRA2GRAY, 'rgba8': cv2.COLOR_RGBA2GRAY}
+_TO_BGR = {
+    'bgr8': None,
+    '8UC3': None,
+    'rgb8': cv2.COLOR_RGB2BGR,
+    'bgra8': cv2.COLOR_BGRA2BGR,
+    'rgba8': cv2.COLOR_RGBA2BGR,
+}
+_TO_GRAY = {
+    'bgr8': cv2.COLOR_BGR2GRAY,
+    '8UC3': cv2.COLOR_BGR2GRAY,
+    'rgb8': cv2.COLOR_RGB2GRAY,
+    'bgra8': cv2.COLOR_BGRA2GRAY,
+    'rgba8': cv2.COLOR_RGBA2GRAY,
+}
 _MONO = ('mono8', 'mono16', '8UC1', '16UC1')
 
 
-def to_output(pixels: np.ndarray, encoding: str, out_encoding: str, width: int = 0, height: int = 0) -> np.ndarray:
+def to_output(
+    pixels: np.ndarray, encoding: str, out_encoding: str, width: int = 0, height: int = 0
+) -> np.ndarray:
     """Pixels of any source encoding as ``out_encoding`` (mono8 or bgr8), resized when a size is set."""
     if encoding in _MONO:
         image = to_mono8(pixels, encoding)
@@ -49,33 +61,39 @@ def to_output(pixels: np.ndarray, encoding: str, out_encoding: str, width: int =
 
 @dataclass
 class CaptureSettings:
-    encoding: str = 'mono8'        # output encoding: mono8 or bgr8
-    width: int = 0                 # output size; 0 keeps the source's
+    encoding: str = 'mono8'  # output encoding: mono8 or bgr8
+    width: int = 0  # output size; 0 keeps the source's
     height: int = 0
-    drop_frames: int = 0           # frames discarded after a live source (re)opens, while exposure settles
-    at_end: str = 'stop'           # a file that ends: 'stop' or 'loop'
-    rate: float = 1.0              # replay speed of files relative to their recorded rate
-    retry_initial_s: float = 0.5   # first wait before reopening a failed live source
-    retry_max_s: float = 5.0       # the wait doubles up to this
-    fps_window_s: float = 2.0      # frames/s is measured over this window
-    max_lag_s: float = 1.0         # a file this far behind its schedule is re-anchored rather than rushed
-    stall_after_s: float = 1.0     # a live camera with no frame for this long is reported 'stalled'
+    drop_frames: int = 0  # frames discarded after a live source (re)opens, while exposure settles
+    at_end: str = 'stop'  # a file that ends: 'stop' or 'loop'
+    rate: float = 1.0  # replay speed of files relative to their recorded rate
+    retry_initial_s: float = 0.5  # first wait before reopening a failed live source
+    retry_max_s: float = 5.0  # the wait doubles up to this
+    fps_window_s: float = 2.0  # frames/s is measured over this window
+    max_lag_s: float = 1.0  # a file this far behind its schedule is re-anchored rather than rushed
+    stall_after_s: float = 1.0  # a live camera with no frame for this long is reported 'stalled'
 
     def validate(self) -> None:
         if self.encoding not in OUTPUT_ENCODINGS:
-            raise ValueError(f'encoding must be one of {", ".join(OUTPUT_ENCODINGS)}, got {self.encoding!r}')
+            raise ValueError(
+                f'encoding must be one of {", ".join(OUTPUT_ENCODINGS)}, got {self.encoding!r}'
+            )
         if self.at_end not in AT_END:
             raise ValueError(f'at_end must be one of {", ".join(AT_END)}, got {self.at_end!r}')
         if self.width < 0 or self.height < 0 or (self.width == 0) != (self.height == 0):
-            raise ValueError(f'width and height must both be positive (resize) or both 0 (keep the '
-                             f'source size), got {self.width}x{self.height}')
+            raise ValueError(
+                f'width and height must both be positive (resize) or both 0 (keep the '
+                f'source size), got {self.width}x{self.height}'
+            )
         if self.drop_frames < 0:
             raise ValueError(f'drop_frames must be >= 0, got {self.drop_frames}')
         if not self.rate > 0:
             raise ValueError(f'rate must be > 0, got {self.rate}')
         if not 0 < self.retry_initial_s <= self.retry_max_s:
-            raise ValueError(f'need 0 < retry_initial_s <= retry_max_s, got {self.retry_initial_s}, '
-                             f'{self.retry_max_s}')
+            raise ValueError(
+                f'need 0 < retry_initial_s <= retry_max_s, got {self.retry_initial_s}, '
+                f'{self.retry_max_s}'
+            )
         if not self.stall_after_s > 0:
             raise ValueError(f'stall_after_s must be > 0, got {self.stall_after_s}')
 
@@ -90,8 +108,16 @@ class Capture:
     stamps its own at capture).
     """
 
-    def __init__(self, source, settings: CaptureSettings, on_frame, on_passthrough=None, on_event=None,
-                 monotonic=time.monotonic, clock=time.time_ns):
+    def __init__(
+        self,
+        source,
+        settings: CaptureSettings,
+        on_frame,
+        on_passthrough=None,
+        on_event=None,
+        monotonic=time.monotonic,
+        clock=time.time_ns,
+    ):
         settings.validate()
         self.source = source
         self.settings = settings
@@ -110,9 +136,19 @@ class Capture:
         self._last_read = None  # monotonic time of the last frame read from the source
         self.state = 'running'
         self.last_error = ''
-        self.counts = {'frames': 0, 'dropped': 0, 'discarded_at_start': 0, 'bad_frames': 0,
-                       'read_failures': 0, 'reconnects': 0, 'loops': 0, 'passthrough': 0, 'late': 0,
-                       'publish_errors': 0, 'source_errors': 0}
+        self.counts = {
+            'frames': 0,
+            'dropped': 0,
+            'discarded_at_start': 0,
+            'bad_frames': 0,
+            'read_failures': 0,
+            'reconnects': 0,
+            'loops': 0,
+            'passthrough': 0,
+            'late': 0,
+            'publish_errors': 0,
+            'source_errors': 0,
+        }
 
     def start(self) -> None:
         self._last_read = self._monotonic()
@@ -155,7 +191,9 @@ class Capture:
         if self.source.live and values['state'] == 'running' and last_read is not None:
             silent = self._monotonic() - last_read
             if silent > self.settings.stall_after_s:
-                values.update(state='stalled', last_error=f'no frame from the camera for {silent:.1f} s')
+                values.update(
+                    state='stalled', last_error=f'no frame from the camera for {silent:.1f} s'
+                )
         values['fps'] = round(self.fps(), 2)
         values['source'] = self.source.description
         return values
@@ -181,9 +219,14 @@ class Capture:
             except (ReadError, cv2.error, OSError) as error:
                 self._recover(str(error))
                 continue
-            except Exception as error:  # the rest of the source cannot be read (e.g. a corrupt recording)
+            except (
+                Exception
+            ) as error:  # the rest of the source cannot be read (e.g. a corrupt recording)
                 self._count('source_errors')
-                self._set(state='error', last_error=f'{self.source.description}: cannot read on: {error!r}')
+                self._set(
+                    state='error',
+                    last_error=f'{self.source.description}: cannot read on: {error!r}',
+                )
                 self._on_event('error', self.last_error)
                 return
             with self._lock:
@@ -216,7 +259,9 @@ class Capture:
         self._count_missed(frame.capture_ns)
         settings = self.settings
         try:
-            image = to_output(frame.pixels, frame.encoding, settings.encoding, settings.width, settings.height)
+            image = to_output(
+                frame.pixels, frame.encoding, settings.encoding, settings.width, settings.height
+            )
         except BadFrame as error:
             self._count('bad_frames')
             self._set(last_error=str(error))

@@ -5,13 +5,14 @@ what ``rclpy.serialization.serialize_message`` produces); each type's schema is
 the ros2msg text ``ros2 bag`` writes: the type's .msg file, then every nested
 type's .msg file after a line of 80 '=' and a ``MSG: pkg/Type`` line.
 """
+
 from __future__ import annotations
 
 import os
 import re
 import struct
+from collections.abc import Iterator
 from dataclasses import dataclass
-from typing import Iterator
 
 from mcap.exceptions import McapError
 from mcap.reader import NonSeekingReader, SeekingReader
@@ -19,10 +20,29 @@ from mcap.well_known import MessageEncoding, SchemaEncoding
 from mcap.writer import CompressionType, Writer
 from mcap_ros2.decoder import DecoderFactory
 
-PRIMITIVES = {'bool', 'byte', 'char', 'float32', 'float64', 'int8', 'uint8', 'int16', 'uint16',
-              'int32', 'uint32', 'int64', 'uint64', 'string', 'wstring'}
+PRIMITIVES = {
+    'bool',
+    'byte',
+    'char',
+    'float32',
+    'float64',
+    'int8',
+    'uint8',
+    'int16',
+    'uint16',
+    'int32',
+    'uint32',
+    'int64',
+    'uint64',
+    'string',
+    'wstring',
+}
 SEPARATOR = '=' * 80
-COMPRESSION = {'zstd': CompressionType.ZSTD, 'lz4': CompressionType.LZ4, 'none': CompressionType.NONE}
+COMPRESSION = {
+    'zstd': CompressionType.ZSTD,
+    'lz4': CompressionType.LZ4,
+    'none': CompressionType.NONE,
+}
 
 
 class McapIoError(Exception):
@@ -41,11 +61,14 @@ def split_type(type_name: str) -> tuple[str, str]:
 
 def _msg_file(package: str, name: str) -> str:
     from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
+
     try:
         share = get_package_share_directory(package)
     except PackageNotFoundError as error:
-        raise McapIoError(f'no definition for {package}/msg/{name}: package {package!r} is not in the '
-                          f'ament index (AMENT_PREFIX_PATH)') from error
+        raise McapIoError(
+            f'no definition for {package}/msg/{name}: package {package!r} is not in the '
+            f'ament index (AMENT_PREFIX_PATH)'
+        ) from error
     path = os.path.join(share, 'msg', name + '.msg')
     if not os.path.isfile(path):
         raise McapIoError(f'no definition for {package}/msg/{name}: {path} does not exist')
@@ -102,22 +125,35 @@ class McapRecorder:
     (``McapRecording`` reads it and says it is incomplete).
     """
 
-    def __init__(self, path: str, compression: str = 'zstd', chunk_size: int = 4 * 1024 * 1024,
-                 overwrite: bool = False):
+    def __init__(
+        self,
+        path: str,
+        compression: str = 'zstd',
+        chunk_size: int = 4 * 1024 * 1024,
+        overwrite: bool = False,
+    ):
         self.path = os.path.abspath(os.fspath(path))
         self.partial = self.path + '.partial'
         if compression not in COMPRESSION:
-            raise McapIoError(f'unknown compression {compression!r}; choose one of {", ".join(COMPRESSION)}')
+            raise McapIoError(
+                f'unknown compression {compression!r}; choose one of {", ".join(COMPRESSION)}'
+            )
         directory = os.path.dirname(self.path)
         if not os.path.isdir(directory):
-            raise McapIoError(f'cannot record to {self.path}: directory {directory} does not exist')
+            raise McapIoError(
+                f'cannot record to {self.path}: directory {directory} does not exist'
+            )
         if os.path.exists(self.path) and not overwrite:
-            raise McapIoError(f'{self.path} already exists; choose another name or allow overwriting')
+            raise McapIoError(
+                f'{self.path} already exists; choose another name or allow overwriting'
+            )
         try:
             self._stream = open(self.partial, 'wb')
         except OSError as error:
             raise McapIoError(f'cannot create {self.partial}: {error}') from error
-        self._writer = Writer(self._stream, chunk_size=chunk_size, compression=COMPRESSION[compression])
+        self._writer = Writer(
+            self._stream, chunk_size=chunk_size, compression=COMPRESSION[compression]
+        )
         self._writer.start(profile='ros2', library='tactip_driver record')
         self._schemas: dict[str, int] = {}
         self._channels: dict[str, int] = {}
@@ -133,19 +169,27 @@ class McapRecorder:
         full_name = f'{package}/msg/{name}'
         if full_name not in self._schemas:
             self._schemas[full_name] = self._writer.register_schema(
-                full_name, SchemaEncoding.ROS2, message_definition(full_name).encode())
-        channel = self._writer.register_channel(topic, MessageEncoding.CDR, self._schemas[full_name],
-                                                metadata or {})
+                full_name, SchemaEncoding.ROS2, message_definition(full_name).encode()
+            )
+        channel = self._writer.register_channel(
+            topic, MessageEncoding.CDR, self._schemas[full_name], metadata or {}
+        )
         self._channels[topic] = channel
         self.counts[topic] = 0
         return channel
 
-    def write(self, topic: str, data: bytes, log_time_ns: int, publish_time_ns: int | None = None) -> None:
+    def write(
+        self, topic: str, data: bytes, log_time_ns: int, publish_time_ns: int | None = None
+    ) -> None:
         """Append one CDR-serialised message of a registered topic."""
         channel = self._channels[topic]
-        self._writer.add_message(channel, log_time=int(log_time_ns), data=bytes(data),
-                                 publish_time=int(publish_time_ns if publish_time_ns else log_time_ns),
-                                 sequence=self.counts[topic])
+        self._writer.add_message(
+            channel,
+            log_time=int(log_time_ns),
+            data=bytes(data),
+            publish_time=int(publish_time_ns if publish_time_ns else log_time_ns),
+            sequence=self.counts[topic],
+        )
         self.counts[topic] += 1
         self.bytes_written += len(data)
 
@@ -178,11 +222,11 @@ class McapRecorder:
 @dataclass
 class RecordedMessage:
     topic: str
-    type_name: str       # 'pkg/msg/Type'
-    data: bytes          # CDR
+    type_name: str  # 'pkg/msg/Type'
+    data: bytes  # CDR
     log_time_ns: int
     publish_time_ns: int
-    schema: object       # the mcap Schema record, for decode()
+    schema: object  # the mcap Schema record, for decode()
 
 
 class McapRecording:
@@ -238,8 +282,9 @@ class McapRecording:
         if self.complete:
             handle = open(self.path, 'rb')
             try:
-                source = SeekingReader(handle, validate_crcs=True).iter_messages(topics=topics,
-                                                                          log_time_order=True)
+                source = SeekingReader(handle, validate_crcs=True).iter_messages(
+                    topics=topics, log_time_order=True
+                )
                 for schema, channel, message in source:
                     yield self._record(schema, channel, message)
             finally:
@@ -253,12 +298,20 @@ class McapRecording:
     @staticmethod
     def _record(schema, channel, message) -> RecordedMessage:
         if channel.message_encoding != MessageEncoding.CDR:
-            raise McapIoError(f'topic {channel.topic}: message encoding {channel.message_encoding!r}, '
-                              f'only cdr (ROS 2) is supported')
+            raise McapIoError(
+                f'topic {channel.topic}: message encoding {channel.message_encoding!r}, '
+                f'only cdr (ROS 2) is supported'
+            )
         if schema is None or schema.encoding != SchemaEncoding.ROS2:
             raise McapIoError(f'topic {channel.topic}: no ros2msg schema in the file')
-        return RecordedMessage(channel.topic, schema.name, bytes(message.data),
-                               message.log_time, message.publish_time, schema)
+        return RecordedMessage(
+            channel.topic,
+            schema.name,
+            bytes(message.data),
+            message.log_time,
+            message.publish_time,
+            schema,
+        )
 
 
 _DECODERS: dict = {}
@@ -270,5 +323,7 @@ def decode(message: RecordedMessage):
     if key not in _DECODERS:
         _DECODERS[key] = DecoderFactory().decoder_for(MessageEncoding.CDR, message.schema)
         if _DECODERS[key] is None:
-            raise McapIoError(f'cannot decode {message.topic}: schema {message.schema.name!r} is not ros2msg')
+            raise McapIoError(
+                f'cannot decode {message.topic}: schema {message.schema.name!r} is not ros2msg'
+            )
     return _DECODERS[key](message.data)

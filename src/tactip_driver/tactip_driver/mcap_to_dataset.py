@@ -9,6 +9,7 @@ position, the yaw (folded into [-90, 90) deg, a ridge looks the same turned by
 180 deg) the orientation, and the stimulus's radius the LROC. ``contact`` is
 true where the largest marker displacement exceeds a threshold.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -20,10 +21,10 @@ import sys
 from dataclasses import dataclass, field
 
 import numpy as np
+from tactile_common.dataset import DatasetError, DatasetWriter
 from tqdm import tqdm
 
 from tactile_common import topics
-from tactile_common.dataset import DatasetError, DatasetWriter
 
 from .mcap_io import McapIoError, McapRecording, decode
 
@@ -41,7 +42,7 @@ class Observation:
     tap_id: int
     stamp_ns: int
     displacement: np.ndarray
-    pose: tuple | None      # (x, y, yaw) in the work frame, m and rad; None if unknown
+    pose: tuple | None  # (x, y, yaw) in the work frame, m and rad; None if unknown
 
 
 @dataclass
@@ -70,8 +71,13 @@ def _stamp(header) -> int:
     return int(header.stamp.sec) * 1_000_000_000 + int(header.stamp.nanosec)
 
 
-def read_observations(path: str, tap_topic: str = topics.TAP_OBSERVATION, pose_topic: str = topics.ROBOT_POSE,
-                      report: Report | None = None, progress: bool = True) -> list[Observation]:
+def read_observations(
+    path: str,
+    tap_topic: str = topics.TAP_OBSERVATION,
+    pose_topic: str = topics.ROBOT_POSE,
+    report: Report | None = None,
+    progress: bool = True,
+) -> list[Observation]:
     """The recording's tap observations, each with the sensor pose it carries or the last robot pose before it."""
     report = report or Report()
     try:
@@ -80,10 +86,14 @@ def read_observations(path: str, tap_topic: str = topics.TAP_OBSERVATION, pose_t
         raise ConversionError(str(error)) from error
     if recording.topics.get(tap_topic) != OBSERVATION_TYPE:
         listing = ', '.join(f'{t} ({k})' for t, k in sorted(recording.topics.items())) or 'none'
-        raise ConversionError(f'{path} has no {OBSERVATION_TYPE} topic {tap_topic!r} (topics: {listing})')
+        raise ConversionError(
+            f'{path} has no {OBSERVATION_TYPE} topic {tap_topic!r} (topics: {listing})'
+        )
     wanted = [tap_topic] + ([pose_topic] if recording.topics.get(pose_topic) == POSE_TYPE else [])
     observations, seen, last_pose = [], set(), None
-    for message in tqdm(recording.messages(wanted), desc='reading taps', unit='msg', disable=not progress):
+    for message in tqdm(
+        recording.messages(wanted), desc='reading taps', unit='msg', disable=not progress
+    ):
         decoded = decode(message)
         if message.topic == pose_topic:
             last_pose = _pose_of(decoded.pose)
@@ -97,11 +107,20 @@ def read_observations(path: str, tap_topic: str = topics.TAP_OBSERVATION, pose_t
         if decoded.n_markers == 0 or displacement.shape != (2 * decoded.n_markers,):
             report.skip('displacement length is not 2 * n_markers')
             continue
-        observations.append(Observation(int(decoded.tap_id), _stamp(decoded.header), displacement,
-                                        _pose_of(decoded.sensor_pose) or last_pose))
+        observations.append(
+            Observation(
+                int(decoded.tap_id),
+                _stamp(decoded.header),
+                displacement,
+                _pose_of(decoded.sensor_pose) or last_pose,
+            )
+        )
     if not recording.complete:
-        print(f'mcap_to_dataset: warning: {path} has no footer (recording interrupted); '
-              f'read up to its last complete chunk', file=sys.stderr)
+        print(
+            f'mcap_to_dataset: warning: {path} has no footer (recording interrupted); '
+            f'read up to its last complete chunk',
+            file=sys.stderr,
+        )
     return observations
 
 
@@ -116,11 +135,15 @@ def read_labels(path: str) -> dict[int, dict]:
         reader = csv.DictReader(handle)
         columns = set(reader.fieldnames or ())
         if 'tap_id' not in columns:
-            raise ConversionError(f'{path}: no tap_id column (columns: {", ".join(sorted(columns)) or "none"})')
+            raise ConversionError(
+                f'{path}: no tap_id column (columns: {", ".join(sorted(columns)) or "none"})'
+            )
         unknown = columns - {'tap_id', *LABEL_COLUMNS}
         if unknown:
-            raise ConversionError(f'{path}: unknown columns {", ".join(sorted(unknown))}; '
-                                  f'known: tap_id, {", ".join(LABEL_COLUMNS)}')
+            raise ConversionError(
+                f'{path}: unknown columns {", ".join(sorted(unknown))}; '
+                f'known: tap_id, {", ".join(LABEL_COLUMNS)}'
+            )
         for line, row in enumerate(reader, start=2):
             try:
                 tap_id = int(row['tap_id'])
@@ -157,13 +180,17 @@ def fold_tap_labels(position_mm: float, yaw_rad: float) -> tuple[float, float]:
     return (-position_mm if half_turns % 2 else position_mm), degrees - 180.0 * half_turns
 
 
-def label_row(observation: Observation, given: dict, scene, contact_threshold_px: float) -> dict | None:
+def label_row(
+    observation: Observation, given: dict, scene, contact_threshold_px: float
+) -> dict | None:
     """All five labels of one tap, or None when neither the CSV nor the pose supplies them."""
     row = dict(given)
     if 'contact' not in row:
         magnitudes = np.hypot(observation.displacement[0::2], observation.displacement[1::2])
         row['contact'] = bool(magnitudes.max() > contact_threshold_px)
-    missing = [name for name in ('position_mm', 'orientation_deg', 'lroc', 'stimulus') if name not in row]
+    missing = [
+        name for name in ('position_mm', 'orientation_deg', 'lroc', 'stimulus') if name not in row
+    ]
     if not missing:
         return row
     if observation.pose is None or scene is None:
@@ -183,15 +210,24 @@ def label_row(observation: Observation, given: dict, scene, contact_threshold_px
 def load_scene(path):
     """The stimulus plate (sim_tactip's scene file format; the rig's plate is laid out the same way)."""
     from sim_tactip.scene import SceneConfig, SceneError
+
     try:
         return SceneConfig.load(path)
     except SceneError as error:
         raise ConversionError(str(error)) from error
 
 
-def convert(recording: str, out: str, labels: str | None = None, scene_path: str | None = None,
-            tap_topic: str = topics.TAP_OBSERVATION, pose_topic: str = topics.ROBOT_POSE,
-            contact_threshold_px: float = 1.0, overwrite: bool = False, progress: bool = True) -> Report:
+def convert(
+    recording: str,
+    out: str,
+    labels: str | None = None,
+    scene_path: str | None = None,
+    tap_topic: str = topics.TAP_OBSERVATION,
+    pose_topic: str = topics.ROBOT_POSE,
+    contact_threshold_px: float = 1.0,
+    overwrite: bool = False,
+    progress: bool = True,
+) -> Report:
     """Write the data set ``out`` from ``recording``; returns what was written and skipped."""
     if os.path.exists(out) and not overwrite:
         raise ConversionError(f'{out} already exists; choose another name or allow overwriting')
@@ -200,8 +236,10 @@ def convert(recording: str, out: str, labels: str | None = None, scene_path: str
     if not observations:
         raise ConversionError(f'{recording}: no usable tap observations on {tap_topic}')
     given = read_labels(labels) if labels else {}
-    needs_scene = any(observation.tap_id not in given or set(LABEL_COLUMNS[:4]) - set(given[observation.tap_id])
-                      for observation in observations)
+    needs_scene = any(
+        observation.tap_id not in given or set(LABEL_COLUMNS[:4]) - set(given[observation.tap_id])
+        for observation in observations
+    )
     scene = load_scene(scene_path) if needs_scene else None
     n_markers = observations[0].displacement.shape[0] // 2
     columns = {name: [] for name in ('displacement',) + LABEL_COLUMNS}
@@ -209,7 +247,9 @@ def convert(recording: str, out: str, labels: str | None = None, scene_path: str
         if observation.displacement.shape[0] != 2 * n_markers:
             report.skip(f'not {n_markers} markers like the first tap')
             continue
-        row = label_row(observation, given.get(observation.tap_id, {}), scene, contact_threshold_px)
+        row = label_row(
+            observation, given.get(observation.tap_id, {}), scene, contact_threshold_px
+        )
         if row is None:
             report.skip('no labels in the CSV and no sensor pose')
             continue
@@ -218,13 +258,22 @@ def convert(recording: str, out: str, labels: str | None = None, scene_path: str
             columns[name].append(row[name])
     if not columns['displacement']:
         raise ConversionError(f'no tap of {recording} could be labelled: {report.skipped}')
-    params = {'recording': os.path.abspath(recording), 'labels': os.path.abspath(labels) if labels else None,
-              'scene': os.path.abspath(scene_path) if scene_path else ('default' if scene else None),
-              'tap_topic': tap_topic, 'pose_topic': pose_topic, 'contact_threshold_px': contact_threshold_px}
+    params = {
+        'recording': os.path.abspath(recording),
+        'labels': os.path.abspath(labels) if labels else None,
+        'scene': os.path.abspath(scene_path) if scene_path else ('default' if scene else None),
+        'tap_topic': tap_topic,
+        'pose_topic': pose_topic,
+        'contact_threshold_px': contact_threshold_px,
+    }
     try:
-        writer = DatasetWriter(out, n_markers=n_markers, attrs={'source': 'recording', 'params_json': params})
+        writer = DatasetWriter(
+            out, n_markers=n_markers, attrs={'source': 'recording', 'params_json': params}
+        )
         with writer:
-            writer.append(np.stack(columns['displacement']), *(columns[name] for name in LABEL_COLUMNS))
+            writer.append(
+                np.stack(columns['displacement']), *(columns[name] for name in LABEL_COLUMNS)
+            )
             report.written = writer.n_written
             writer.finish()
     except DatasetError as error:
@@ -234,29 +283,62 @@ def convert(recording: str, out: str, labels: str | None = None, scene_path: str
 
 def main(args=None) -> int:
     parser = argparse.ArgumentParser(
-        prog='mcap_to_dataset', description='Convert a recording\'s TapObservations into an HDF5 tap data set.')
+        prog='mcap_to_dataset',
+        description='Convert a recording\'s TapObservations into an HDF5 tap data set.',
+    )
     parser.add_argument('recording', help='the .mcap file (written by `record`)')
     parser.add_argument('--out', required=True, help='the .h5 data set to write')
-    parser.add_argument('--labels', help='CSV with a tap_id column and any of ' + ', '.join(LABEL_COLUMNS)
-                        + '; labels it leaves out come from the sensor pose')
-    parser.add_argument('--scene', help='stimulus plate for pose labels (default tactile_ws/params/sim_scene.yaml)')
+    parser.add_argument(
+        '--labels',
+        help='CSV with a tap_id column and any of '
+        + ', '.join(LABEL_COLUMNS)
+        + '; labels it leaves out come from the sensor pose',
+    )
+    parser.add_argument(
+        '--scene', help='stimulus plate for pose labels (default tactile_ws/params/sim_scene.yaml)'
+    )
     parser.add_argument('--tap-topic', default=topics.TAP_OBSERVATION)
-    parser.add_argument('--pose-topic', default=topics.ROBOT_POSE,
-                        help='robot pose topic used for taps whose observation carries no sensor pose')
-    parser.add_argument('--contact-threshold-px', type=float, default=1.0,
-                        help='contact = largest marker displacement above this, px (unless the CSV says)')
+    parser.add_argument(
+        '--pose-topic',
+        default=topics.ROBOT_POSE,
+        help='robot pose topic used for taps whose observation carries no sensor pose',
+    )
+    parser.add_argument(
+        '--contact-threshold-px',
+        type=float,
+        default=1.0,
+        help='contact = largest marker displacement above this, px (unless the CSV says)',
+    )
     parser.add_argument('--overwrite', action='store_true')
     options = parser.parse_args(args)
     try:
-        report = convert(options.recording, options.out, options.labels, options.scene, options.tap_topic,
-                         options.pose_topic, options.contact_threshold_px, options.overwrite)
+        report = convert(
+            options.recording,
+            options.out,
+            options.labels,
+            options.scene,
+            options.tap_topic,
+            options.pose_topic,
+            options.contact_threshold_px,
+            options.overwrite,
+        )
     except ConversionError as error:
         print(f'mcap_to_dataset: error: {error}', file=sys.stderr)
         return 2
     skipped = ', '.join(f'{count} {reason}' for reason, count in report.skipped.items()) or 'none'
-    print(f'mcap_to_dataset: {report.written} taps of {report.observations} written to {options.out}; '
-          f'skipped: {skipped}')
-    print(json.dumps({'written': report.written, 'observations': report.observations, 'skipped': report.skipped}))
+    print(
+        f'mcap_to_dataset: {report.written} taps of {report.observations} written to {options.out}; '
+        f'skipped: {skipped}'
+    )
+    print(
+        json.dumps(
+            {
+                'written': report.written,
+                'observations': report.observations,
+                'skipped': report.skipped,
+            }
+        )
+    )
     return 0
 
 

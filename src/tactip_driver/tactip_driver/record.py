@@ -6,6 +6,7 @@ and writes every message to ``RUN.mcap.partial``. The file is flushed to disk
 every ``--flush-period`` seconds; Ctrl-C or SIGTERM writes the footer and
 renames it to ``RUN.mcap``.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -16,32 +17,53 @@ from diagnostic_msgs.msg import DiagnosticStatus
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.utilities import remove_ros_args
-
-from tactile_common import topics
 from tactile_common.node_support import spin_node, status_message
 from tactile_common.qos import STATUS_QOS
+
+from tactile_common import topics
 
 from .camera_node import message_class
 from .mcap_io import COMPRESSION, McapIoError, McapRecorder
 
-DEFAULT_TOPICS = (topics.IMAGE_RAW, topics.TAP_OBSERVATION, topics.PREDICTION, topics.DECISION,
-                  topics.ROBOT_TAP_EVENT, topics.ROBOT_POSE)
+DEFAULT_TOPICS = (
+    topics.IMAGE_RAW,
+    topics.TAP_OBSERVATION,
+    topics.PREDICTION,
+    topics.DECISION,
+    topics.ROBOT_TAP_EVENT,
+    topics.ROBOT_POSE,
+)
 
 
 def subscription_qos(publishers) -> QoSProfile:
     """A QoS every publisher of the topic matches: reliable only if all of them are reliable."""
-    reliable = all(info.qos_profile.reliability == ReliabilityPolicy.RELIABLE for info in publishers)
-    latched = all(info.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for info in publishers)
-    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
-                      reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
-                      durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
+    reliable = all(
+        info.qos_profile.reliability == ReliabilityPolicy.RELIABLE for info in publishers
+    )
+    latched = all(
+        info.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for info in publishers
+    )
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST,
+        depth=100,
+        reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE,
+    )
 
 
 class Recorder(Node):
     """Subscribe to topics as they appear and write their messages to an McapRecorder."""
 
-    def __init__(self, output: str, wanted, compression='zstd', overwrite=False, flush_period_s=1.0,
-                 discovery_period_s=0.1, **kwargs):
+    def __init__(
+        self,
+        output: str,
+        wanted,
+        compression='zstd',
+        overwrite=False,
+        flush_period_s=1.0,
+        discovery_period_s=0.1,
+        **kwargs,
+    ):
         super().__init__('recorder', **kwargs)
         if not flush_period_s > 0:
             raise ValueError(f'flush period must be > 0 s, got {flush_period_s}')
@@ -78,8 +100,12 @@ class Recorder(Node):
                 self._skip(topic, f'type {type_name} unavailable here: {error}')
                 continue
             self._subs[topic] = self.create_subscription(
-                cls, topic, lambda data, info, topic=topic: self._write(topic, data, info),
-                subscription_qos(publishers), raw=True)
+                cls,
+                topic,
+                lambda data, info, topic=topic: self._write(topic, data, info),
+                subscription_qos(publishers),
+                raw=True,
+            )
             self.get_logger().info(f'recording {topic} ({type_name})')
 
     def _skip(self, topic: str, reason: str) -> None:
@@ -92,8 +118,13 @@ class Recorder(Node):
 
     def _publish_status(self) -> None:
         values = {f'messages.{topic}': count for topic, count in self.recorder.counts.items()}
-        values.update({f'waiting.{topic}': 'no publisher yet' for topic in self.wanted
-                       if topic not in self._subs and topic not in self._skipped})
+        values.update(
+            {
+                f'waiting.{topic}': 'no publisher yet'
+                for topic in self.wanted
+                if topic not in self._subs and topic not in self._skipped
+            }
+        )
         values.update({f'skipped.{topic}': reason for topic, reason in self._skipped.items()})
         values['bytes'] = self.recorder.bytes_written
         values['file'] = self.recorder.partial
@@ -104,23 +135,40 @@ class Recorder(Node):
         if hasattr(self, 'recorder') and not self.recorder.closed:
             path = self.recorder.close()
             total = sum(self.recorder.counts.values())
-            print(f'record: wrote {total} messages to {path}: '
-                  + ', '.join(f'{topic} {count}' for topic, count in self.recorder.counts.items()),
-                  file=sys.stderr, flush=True)
+            print(
+                f'record: wrote {total} messages to {path}: '
+                + ', '.join(f'{topic} {count}' for topic, count in self.recorder.counts.items()),
+                file=sys.stderr,
+                flush=True,
+            )
         return super().destroy_node()
 
 
 def parse_args(argv):
     parser = argparse.ArgumentParser(
-        prog='record', description='Record topics of the TacTip graph to an MCAP file (ROS 2 cdr messages).')
-    parser.add_argument('topics', nargs='*', default=list(DEFAULT_TOPICS),
-                        help=f'topics to record (default: {" ".join(DEFAULT_TOPICS)})')
+        prog='record',
+        description='Record topics of the TacTip graph to an MCAP file (ROS 2 cdr messages).',
+    )
+    parser.add_argument(
+        'topics',
+        nargs='*',
+        default=list(DEFAULT_TOPICS),
+        help=f'topics to record (default: {" ".join(DEFAULT_TOPICS)})',
+    )
     parser.add_argument('-o', '--output', required=True, help='the .mcap file to write')
-    parser.add_argument('--compression', choices=sorted(COMPRESSION), default='zstd',
-                        help='chunk compression (default zstd)')
-    parser.add_argument('--flush-period', type=float, default=1.0,
-                        help='seconds between flushes to disk: at most this much is lost if the recorder is '
-                             'killed outright (default 1)')
+    parser.add_argument(
+        '--compression',
+        choices=sorted(COMPRESSION),
+        default='zstd',
+        help='chunk compression (default zstd)',
+    )
+    parser.add_argument(
+        '--flush-period',
+        type=float,
+        default=1.0,
+        help='seconds between flushes to disk: at most this much is lost if the recorder is '
+        'killed outright (default 1)',
+    )
     parser.add_argument('--overwrite', action='store_true', help='replace an existing output file')
     return parser.parse_args(argv)
 
@@ -128,8 +176,16 @@ def parse_args(argv):
 def main(args=None):
     argv = sys.argv if args is None else args
     options = parse_args(remove_ros_args(argv)[1:])
-    return spin_node(lambda: Recorder(options.output, options.topics, options.compression, options.overwrite,
-                                      options.flush_period), argv)
+    return spin_node(
+        lambda: Recorder(
+            options.output,
+            options.topics,
+            options.compression,
+            options.overwrite,
+            options.flush_period,
+        ),
+        argv,
+    )
 
 
 if __name__ == '__main__':

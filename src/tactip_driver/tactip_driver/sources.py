@@ -5,6 +5,7 @@ tried), ``read()`` (a Frame, a Passthrough message, or None at the end of a
 file; raises ReadError when a live camera fails, BadFrame for one unusable
 frame), ``close()``, and the flags ``live`` and ``description``.
 """
+
 from __future__ import annotations
 
 import glob
@@ -14,7 +15,6 @@ from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
-
 from tactile_common.image_conversion import ImageConversionError, image_to_numpy
 
 from .mcap_io import McapIoError, McapRecording, decode
@@ -38,16 +38,17 @@ class BadFrame(Exception):
 
 @dataclass
 class Frame:
-    pixels: np.ndarray          # (H, W) or (H, W, C) as read
-    encoding: str               # layout of ``pixels``: mono8, mono16, bgr8, bgra8, rgb8, rgba8
-    capture_ns: int             # wall-clock time the frame was captured (or read, for files)
-    media_ns: int | None = None         # position in a file, for pacing; None for live sources
+    pixels: np.ndarray  # (H, W) or (H, W, C) as read
+    encoding: str  # layout of ``pixels``: mono8, mono16, bgr8, bgra8, rgb8, rgba8
+    capture_ns: int  # wall-clock time the frame was captured (or read, for files)
+    media_ns: int | None = None  # position in a file, for pacing; None for live sources
     recorded_stamp_ns: int | None = None  # header stamp stored in a recording
 
 
 @dataclass
 class Passthrough:
     """A recorded non-image message, replayed next to the images at its recorded time."""
+
     topic: str
     type_name: str
     data: bytes
@@ -84,13 +85,28 @@ class CameraSource(_OpenCvSource):
 
     live = True
 
-    def __init__(self, device, width=0, height=0, fps=0.0, exposure=float('nan'),
-                 brightness=float('nan'), contrast=float('nan'), clock=time.time_ns,
-                 backends=(cv2.CAP_V4L2, cv2.CAP_ANY)):
+    def __init__(
+        self,
+        device,
+        width=0,
+        height=0,
+        fps=0.0,
+        exposure=float('nan'),
+        brightness=float('nan'),
+        contrast=float('nan'),
+        clock=time.time_ns,
+        backends=(cv2.CAP_V4L2, cv2.CAP_ANY),
+    ):
         self.device = device
         self.description = f'camera {device}'
-        self.requested = {'width': width, 'height': height, 'fps': fps, 'exposure': exposure,
-                          'brightness': brightness, 'contrast': contrast}
+        self.requested = {
+            'width': width,
+            'height': height,
+            'fps': fps,
+            'exposure': exposure,
+            'brightness': brightness,
+            'contrast': contrast,
+        }
         self.actual: dict[str, float] = {}
         self._clock = clock
         self._backends = backends
@@ -104,8 +120,10 @@ class CameraSource(_OpenCvSource):
         tried = []
         if isinstance(self.device, str) and not os.path.exists(self.device):
             present = sorted(glob.glob('/dev/video*'))
-            raise SourceError(f'cannot open camera {self.device}: the device does not exist '
-                              f'(video devices present: {", ".join(present) or "none"})')
+            raise SourceError(
+                f'cannot open camera {self.device}: the device does not exist '
+                f'(video devices present: {", ".join(present) or "none"})'
+            )
         for backend in self._backends:
             capture = cv2.VideoCapture(self.device, backend)
             if capture.isOpened():
@@ -115,9 +133,11 @@ class CameraSource(_OpenCvSource):
             capture.release()
             tried.append(f'{self.device} via {BACKEND_NAMES.get(backend, backend)}: not opened')
         present = sorted(glob.glob('/dev/video*'))
-        raise SourceError(f'cannot open camera {self.device}; tried: {"; ".join(tried)} '
-                          f'(video devices present: {", ".join(present) or "none"}; is another program '
-                          f'using it, and may this user read it (group video)?)')
+        raise SourceError(
+            f'cannot open camera {self.device}; tried: {"; ".join(tried)} '
+            f'(video devices present: {", ".join(present) or "none"}; is another program '
+            f'using it, and may this user read it (group video)?)'
+        )
 
     def _apply_settings(self) -> None:
         request = self.requested
@@ -128,15 +148,24 @@ class CameraSource(_OpenCvSource):
         if request['fps'] > 0:
             capture.set(cv2.CAP_PROP_FPS, request['fps'])
         if not np.isnan(request['exposure']):
-            capture.set(cv2.CAP_PROP_AUTO_EXPOSURE, 1)  # V4L2 "manual" mode, needed before EXPOSURE takes
+            capture.set(
+                cv2.CAP_PROP_AUTO_EXPOSURE, 1
+            )  # V4L2 "manual" mode, needed before EXPOSURE takes
             capture.set(cv2.CAP_PROP_EXPOSURE, request['exposure'])
-        for name, prop in (('brightness', cv2.CAP_PROP_BRIGHTNESS), ('contrast', cv2.CAP_PROP_CONTRAST)):
+        for name, prop in (
+            ('brightness', cv2.CAP_PROP_BRIGHTNESS),
+            ('contrast', cv2.CAP_PROP_CONTRAST),
+        ):
             if not np.isnan(request[name]):
                 capture.set(prop, request[name])
         self.actual = {
-            'width': capture.get(cv2.CAP_PROP_FRAME_WIDTH), 'height': capture.get(cv2.CAP_PROP_FRAME_HEIGHT),
-            'fps': capture.get(cv2.CAP_PROP_FPS), 'exposure': capture.get(cv2.CAP_PROP_EXPOSURE),
-            'brightness': capture.get(cv2.CAP_PROP_BRIGHTNESS), 'contrast': capture.get(cv2.CAP_PROP_CONTRAST)}
+            'width': capture.get(cv2.CAP_PROP_FRAME_WIDTH),
+            'height': capture.get(cv2.CAP_PROP_FRAME_HEIGHT),
+            'fps': capture.get(cv2.CAP_PROP_FPS),
+            'exposure': capture.get(cv2.CAP_PROP_EXPOSURE),
+            'brightness': capture.get(cv2.CAP_PROP_BRIGHTNESS),
+            'contrast': capture.get(cv2.CAP_PROP_CONTRAST),
+        }
 
     def read(self) -> Frame:
         if self._capture is None:
@@ -149,7 +178,6 @@ class CameraSource(_OpenCvSource):
             raise ReadError(f'{self.description}: frame could not be retrieved')
         pixels = _squeeze(pixels)
         return Frame(pixels, _encoding_of(pixels), stamp)
-
 
 
 class VideoFileSource(_OpenCvSource):
@@ -172,7 +200,9 @@ class VideoFileSource(_OpenCvSource):
         capture = cv2.VideoCapture(self.path, cv2.CAP_FFMPEG)
         if not capture.isOpened():
             capture.release()
-            raise SourceError(f'cannot open video {self.path}; tried OpenCV FFmpeg: not a video it can decode')
+            raise SourceError(
+                f'cannot open video {self.path}; tried OpenCV FFmpeg: not a video it can decode'
+            )
         fps = capture.get(cv2.CAP_PROP_FPS)
         self.nominal_fps = fps if fps and fps > 0 else self._fallback_fps
         self._capture = capture
@@ -186,7 +216,6 @@ class VideoFileSource(_OpenCvSource):
         self._index += 1
         pixels = _squeeze(pixels)
         return Frame(pixels, _encoding_of(pixels), self._clock(), media_ns=media)
-
 
 
 class ImageFolderSource:
@@ -205,10 +234,15 @@ class ImageFolderSource:
     def open(self) -> None:
         if not os.path.isdir(self.path):
             raise SourceError(f'cannot open image folder {self.path}: not a directory')
-        self._files = sorted(os.path.join(self.path, name) for name in os.listdir(self.path)
-                             if name.lower().endswith(IMAGE_EXTENSIONS))
+        self._files = sorted(
+            os.path.join(self.path, name)
+            for name in os.listdir(self.path)
+            if name.lower().endswith(IMAGE_EXTENSIONS)
+        )
         if not self._files:
-            raise SourceError(f'cannot open image folder {self.path}: no {"/".join(IMAGE_EXTENSIONS)} files in it')
+            raise SourceError(
+                f'cannot open image folder {self.path}: no {"/".join(IMAGE_EXTENSIONS)} files in it'
+            )
         self._index = 0
 
     def read(self) -> Frame | None:
@@ -220,7 +254,12 @@ class ImageFolderSource:
         if pixels is None:
             raise BadFrame(f'{self._files[index]} is not a readable image')
         pixels = _squeeze(pixels)
-        return Frame(pixels, _encoding_of(pixels), self._clock(), media_ns=round(index * 1e9 / self.nominal_fps))
+        return Frame(
+            pixels,
+            _encoding_of(pixels),
+            self._clock(),
+            media_ns=round(index * 1e9 / self.nominal_fps),
+        )
 
     def close(self) -> None:
         self._files = []
@@ -235,7 +274,9 @@ class McapSource:
 
     live = False
 
-    def __init__(self, path, image_topic='/tactip/image_raw', passthrough_topics=(), clock=time.time_ns):
+    def __init__(
+        self, path, image_topic='/tactip/image_raw', passthrough_topics=(), clock=time.time_ns
+    ):
         self.path = os.fspath(path)
         self.description = f'recording {self.path} ({image_topic})'
         self.image_topic = image_topic
@@ -253,11 +294,17 @@ class McapSource:
             raise SourceError(f'cannot open recording: {error}') from error
         found = recording.topics
         if found.get(self.image_topic) != IMAGE_TYPE:
-            listing = ', '.join(f'{topic} ({kind})' for topic, kind in sorted(found.items())) or 'none'
-            raise SourceError(f'cannot replay {self.path}: no {IMAGE_TYPE} topic {self.image_topic!r} in it '
-                              f'(topics in the file: {listing})')
+            listing = (
+                ', '.join(f'{topic} ({kind})' for topic, kind in sorted(found.items())) or 'none'
+            )
+            raise SourceError(
+                f'cannot replay {self.path}: no {IMAGE_TYPE} topic {self.image_topic!r} in it '
+                f'(topics in the file: {listing})'
+            )
         self.complete = recording.complete
-        self.topic_types = {topic: found[topic] for topic in self.passthrough_topics if topic in found}
+        self.topic_types = {
+            topic: found[topic] for topic in self.passthrough_topics if topic in found
+        }
         self._messages = recording.messages([self.image_topic, *self.topic_types])
 
     @property
@@ -271,17 +318,26 @@ class McapSource:
         try:
             decoded = decode(message)
         except Exception as error:  # the decoder raises assorted errors on corrupt CDR
-            raise BadFrame(f'{message.topic}: cannot decode a recorded message ({error})') from error
+            raise BadFrame(
+                f'{message.topic}: cannot decode a recorded message ({error})'
+            ) from error
         header = getattr(decoded, 'header', None)
         stamp = _stamp_ns(header) if header is not None else None
         if message.topic != self.image_topic:
-            return Passthrough(message.topic, message.type_name, message.data, message.log_time_ns, stamp)
+            return Passthrough(
+                message.topic, message.type_name, message.data, message.log_time_ns, stamp
+            )
         try:
             pixels = image_to_numpy(decoded)
         except ImageConversionError as error:
             raise BadFrame(f'recorded image: {error}') from error
-        return Frame(pixels, decoded.encoding, self._clock(), media_ns=message.log_time_ns,
-                     recorded_stamp_ns=stamp)
+        return Frame(
+            pixels,
+            decoded.encoding,
+            self._clock(),
+            media_ns=message.log_time_ns,
+            recorded_stamp_ns=stamp,
+        )
 
     def close(self) -> None:
         if self._messages is not None:
@@ -289,17 +345,29 @@ class McapSource:
             self._messages = None
 
 
-def open_source(spec: str, *, width=0, height=0, fps=30.0, exposure=float('nan'), brightness=float('nan'),
-                contrast=float('nan'), image_topic='/tactip/image_raw', passthrough_topics=(),
-                clock=time.time_ns):
+def open_source(
+    spec: str,
+    *,
+    width=0,
+    height=0,
+    fps=30.0,
+    exposure=float('nan'),
+    brightness=float('nan'),
+    contrast=float('nan'),
+    image_topic='/tactip/image_raw',
+    passthrough_topics=(),
+    clock=time.time_ns,
+):
     """Make and open the source ``spec`` names: a device index ('0'), /dev/video*, a folder, a .mcap or a video.
 
     Raises SourceError naming the interpretation and what was tried.
     """
     spec = str(spec).strip()
     if not spec:
-        raise SourceError('no source given: set a camera index (0), a /dev/video path, a video file, '
-                          'an image folder or an .mcap recording')
+        raise SourceError(
+            'no source given: set a camera index (0), a /dev/video path, a video file, '
+            'an image folder or an .mcap recording'
+        )
     if spec.isdigit():
         source = CameraSource(int(spec), width, height, fps, exposure, brightness, contrast, clock)
     elif spec.startswith('/dev/'):
@@ -311,7 +379,9 @@ def open_source(spec: str, *, width=0, height=0, fps=30.0, exposure=float('nan')
     elif os.path.isfile(spec):
         source = VideoFileSource(spec, fps, clock)
     else:
-        raise SourceError(f'cannot open {spec!r}: it is not a camera index, not a /dev/ device, and no file or '
-                          f'folder of that name exists (working directory {os.getcwd()})')
+        raise SourceError(
+            f'cannot open {spec!r}: it is not a camera index, not a /dev/ device, and no file or '
+            f'folder of that name exists (working directory {os.getcwd()})'
+        )
     source.open()
     return source
