@@ -1,0 +1,28 @@
+<?xml version="1.0"?>
+<?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
+<package format="3">
+  <name>tactile_tools</name>
+  <version>0.1.0</version>
+  <description>Tools for people watching the tactile graph: the Foxglove live view (WebSocket server and MCAP file) of the camera, the marker field, predictions, decisions, a 3D scene and node health.</description>
+  <maintainer email="tactile@example.org">Tactile perception team</maintainer>
+  <license>Apache-2.0</license>
+
+  <depend>tactile_common</depend>
+  <depend>tactile_msgs</depend>
+  <!-- the scene file reader; moves to tactile_common.plate with issue 9 -->
+  <exec_depend>sim_tactip</exec_depend>
+  <!-- view_recording reads the recorder's MCAP with tactip_driver.mcap_io -->
+  <exec_depend>tactip_driver</exec_depend>
+  <exec_depend>rclpy</exec_depend>
+  <exec_depend>sensor_msgs</exec_depend>
+  <exec_depend>geometry_msgs</exec_depend>
+  <exec_depend>diagnostic_msgs</exec_depend>
+  <exec_depend>python3-numpy</exec_depend>
+  <!-- foxglove-sdk (PyPI, pinned in tactile_ws/requirements.txt) has no rosdep key -->
+
+  <test_depend>python3-pytest</test_depend>
+
+  <export>
+    <build_type>ament_python</build_type>
+  </export>
+</package>

@@ -1,0 +1,1 @@
+"""Tools for people watching the tactile graph (the Foxglove live view)."""
