@@ -4,9 +4,11 @@
 # runs/<time>/ (runs/current points at the latest). Waits until each node and
 # its topics exist, then reports.
 #
-# usage: tactile_ws/up.sh [--sim|--real] [--params FILE] [--record] [--timeout SECONDS]
+# usage: tactile_ws/up.sh [--sim|--real] [--params FILE] [--record] [--view] [--timeout SECONDS]
 #   --record  also record the graph's main topics to runs/<time>/graph.mcap
 #             (tactip_driver record; down.sh closes the file cleanly)
+#   --view    also serve the Foxglove live view on ws://127.0.0.1:8765 (tactile_tools
+#             live_view, node name live_view; its parameters from the --params file)
 set -euo pipefail
 source "$(dirname "${BASH_SOURCE[0]}")/lib.sh"
 
@@ -14,6 +16,7 @@ MODE=sim
 PARAMS="$TACTILE_ROOT/tactile_ws/params/graph.yaml"
 TIMEOUT=60
 RECORD=0
+VIEW=0
 while [ $# -gt 0 ]; do
   case "$1" in
     --sim) MODE=sim ;;
@@ -21,7 +24,8 @@ while [ $# -gt 0 ]; do
     --params) PARAMS="$(cd "$(dirname "$2")" && pwd)/$(basename "$2")"; shift ;;
     --timeout) TIMEOUT="$2"; shift ;;
     --record) RECORD=1 ;;
-    -h|--help) sed -n '2,10p' "$0"; exit 0 ;;
+    --view) VIEW=1 ;;
+    -h|--help) sed -n '2,12p' "$0"; exit 0 ;;
     *) echo "up.sh: unknown argument '$1' (see --help)" >&2; exit 2 ;;
   esac
   shift
@@ -73,6 +77,13 @@ if [ $RECORD -eq 1 ]; then
   echo $! >"$RUN/recorder.pid"
   echo "  recorder: started (tactip_driver record -o $RUN/graph.mcap, pid $!)"
   started_names+=(recorder)
+fi
+if [ $VIEW -eq 1 ]; then
+  ros2 run tactile_tools live_view --ros-args -r __node:=live_view --params-file "$PARAMS" \
+    >"$RUN/live_view.log" 2>&1 </dev/null &
+  echo $! >"$RUN/live_view.pid"
+  echo "  live_view: started (tactile_tools live_view, pid $!, log $RUN/live_view.log)"
+  started_names+=(live_view)
 fi
 set +m
 
