@@ -73,7 +73,7 @@ def main(argv=None):
         thetas = rng.uniform(-1.5, 1.5, poses)
 
         def pose_path():
-            for x, theta in zip(xs, thetas):
+            for x, theta in zip(xs, thetas, strict=True):
                 sim.set_pose(x, 0.0, 0.006, theta)
                 sim.render(sim.marker_positions())
 

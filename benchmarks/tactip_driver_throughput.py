@@ -1,4 +1,5 @@
-"""How fast the driver's per-frame work runs on this machine, against the 30 frames/s a TacTip camera gives.
+"""How fast the driver's per-frame work runs on this machine, against the 30 frames/s a TacTip
+camera gives.
 
 Measures, for 640x480 frames of the simulated TacTip (sim_tactip renders):
 decode of an MJPG video + conversion to mono8 (the camera node's file path),
@@ -17,7 +18,8 @@ import time
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 for package in ('tactip_driver', 'tactile_common', 'sim_tactip'):
     sys.path.insert(0, os.path.join(ROOT, 'src', package))
-# Message definitions come from the ament index; the venv holds sensor_msgs' share/ even without env.sh.
+# Message definitions come from the ament index; the venv holds sensor_msgs' share/ even without
+# env.sh.
 os.environ.setdefault('AMENT_PREFIX_PATH', sys.prefix)
 
 import cv2  # noqa: E402
@@ -77,7 +79,8 @@ def main():
                 lambda f: serialize_message(numpy_to_image(f, 'mono8')), frames
             )
             payloads = [serialize_message(numpy_to_image(f, 'mono8')) for f in frames]
-        else:  # without ROS on the path: the CDR payload is header + raw pixels, the cost is the same copy
+        else:
+            # without ROS on the path: the CDR payload is header + raw pixels, the same copy
             payloads = [b'\x00' * 64 + f.tobytes() for f in frames]
         for compression in ('none', 'lz4', 'zstd'):
             path = os.path.join(tmp, f'run_{compression}.mcap')
@@ -101,7 +104,8 @@ def main():
                 results['replay_read_zstd_ms'] = (time.perf_counter() - started) / count * 1e3
     budget = 1e3 / CAMERA_FPS
     print(
-        f'{N_FRAMES} simulated 640x480 TacTip frames; budget at {CAMERA_FPS:.0f} frames/s: {budget:.1f} ms/frame'
+        f'{N_FRAMES} simulated 640x480 TacTip frames; budget at {CAMERA_FPS:.0f} frames/s: '
+        f'{budget:.1f} ms/frame'
     )
     print(f'{"step":40s} {"ms/frame":>9s} {"x budget":>9s}')
     for key, value in results.items():

@@ -57,7 +57,8 @@ LATENCY_DOMAIN = 29
 
 
 class SimSource:
-    """Ground-truth marker positions per tap depth from TacTipSim (noise-free; noise added here)."""
+    """Ground-truth marker positions per tap depth from TacTipSim (noise-free; noise added
+    here)."""
 
     name = 'sim_tactip.TacTipSim'
 
@@ -247,7 +248,8 @@ def reacquisition(tracked, visible, mapping):
 
 
 def node_latency(frames, n_frames, timeout_s):
-    """Run the latency probe under tactile_ws/env.sh; its JSON result, or the reason it could not run."""
+    """Run the latency probe under tactile_ws/env.sh; its JSON result, or the reason it could not
+    run."""
     env_sh = os.path.join(ROOT, 'tactile_ws', 'env.sh')
     if not os.path.exists(os.path.join(ROOT, 'install', 'setup.bash')):
         return {'skipped': 'workspace not built (run tactile_ws/setup.sh)'}
@@ -255,7 +257,8 @@ def node_latency(frames, n_frames, timeout_s):
     np.save(path, np.array(frames))
     command = (
         f'source {env_sh} && export ROS_DOMAIN_ID={LATENCY_DOMAIN} && '
-        f'exec python {os.path.abspath(__file__)} --latency-probe {path} --latency-frames {n_frames}'
+        f'exec python {os.path.abspath(__file__)} --latency-probe {path} --latency-frames '
+        f'{n_frames}'
     )
     try:
         result = subprocess.run(
@@ -268,7 +271,8 @@ def node_latency(frames, n_frames, timeout_s):
     lines = result.stdout.strip().splitlines()
     if result.returncode != 0 or not lines:
         return {
-            'skipped': f'latency probe failed (exit {result.returncode}): {result.stderr.strip()[-400:]}'
+            'skipped': f'latency probe failed (exit {result.returncode}): '
+            f'{result.stderr.strip()[-400:]}'
         }
     return json.loads(lines[-1])
 
@@ -410,7 +414,7 @@ def main(argv=None):
     def blob_detect(image):
         return np.array([k.pt for k in blobs.detect(image)]).reshape(-1, 2)
 
-    replay = zip(run['images'][:nb], run['truths'][:nb], run['visible'][:nb])
+    replay = zip(run['images'][:nb], run['truths'][:nb], run['visible'][:nb], strict=True)
     base = run_tracker(replay, nb, blob_detect, n, 'SimpleBlobDetector')
     b_map = identity_map(base['reference'], source.reference)
     baseline = (
@@ -423,7 +427,7 @@ def main(argv=None):
     ours['fps'] = throughput(timed, detector.detect, n)
     baseline['fps'] = throughput(timed, blob_detect, n)
     full_detector = MarkerDetector(DetectorConfig(downscale=1))
-    replay = zip(run['images'][:nb], run['truths'][:nb], run['visible'][:nb])
+    replay = zip(run['images'][:nb], run['truths'][:nb], run['visible'][:nb], strict=True)
     full_run = run_tracker(replay, nb, full_detector.detect, n, 'full resolution')
     full = score(
         full_run['positions'],
@@ -462,19 +466,23 @@ def main(argv=None):
     )
 
     print(
-        f'\naccuracy over {args.frames} frames of random taps (noise, blur, +-20 % brightness drift):'
+        f'\naccuracy over {args.frames} frames of random taps (noise, blur, +-20 % brightness '
+        'drift):'
     )
     print(
-        f'  mean centroid error {ours["mean_error_px"]:.3f} px (p99 {ours["p99_error_px"]:.3f} px; goal < 0.3)'
+        f'  mean centroid error {ours["mean_error_px"]:.3f} px (p99 {ours["p99_error_px"]:.3f} '
+        'px; goal < 0.3)'
     )
     print(
-        f'  identity swaps {ours["identity_swaps"]} (goal 0); markers tracked {100 * ours["tracked_fraction"]:.2f} %'
+        f'  identity swaps {ours["identity_swaps"]} (goal 0); markers tracked '
+        f'{100 * ours["tracked_fraction"]:.2f} %'
     )
     print(
         f'  canonical order equals the marker order of {source.name}: {ours["order_matches_sim"]}'
     )
     print(
-        f'occlusion ({args.occlusion_frames} frames, up to {occlusion["max_hidden_at_once"]} markers hidden 2-5 frames):'
+        f'occlusion ({args.occlusion_frames} frames, up to {occlusion["max_hidden_at_once"]} '
+        'markers hidden 2-5 frames):'
     )
     print(
         f'  swaps among the others {occlusion["identity_swaps"]}, hidden markers reported tracked '
@@ -482,11 +490,13 @@ def main(argv=None):
     )
     print('speed, one core, detection + tracking, 640x480:')
     print(
-        f'  (throughput: the first {nb} frames in a tight loop, best of 3; per-frame median within the '
+        f'  (throughput: the first {nb} frames in a tight loop, best of 3; per-frame median '
+        'within the '
         f'{args.frames}-frame run: {ours["ms_median"]:.2f} ms)'
     )
     print(
-        f'  ours {ours["fps"]:.0f} frames/s (goal >= 300; default downscale {detector.config.downscale})'
+        f'  ours {ours["fps"]:.0f} frames/s (goal >= 300; default downscale '
+        f'{detector.config.downscale})'
     )
     print(
         f'  ours at full resolution (downscale 1): {full["fps"]:.0f} frames/s, mean error '
@@ -502,10 +512,12 @@ def main(argv=None):
         print(f'node latency: skipped ({latency["skipped"]})')
     else:
         print(
-            f'node end-to-end latency (image stamp -> MarkerFrame received, 30 Hz, separate process): '
+            'node end-to-end latency (image stamp -> MarkerFrame received, 30 Hz, separate '
+            'process): '
             f'median {latency["median_ms"]:.2f} ms, p90 {latency["p90_ms"]:.2f} ms '
             f'({latency["frames_received"]}/{latency["frames_sent"]} frames; goal < 5 ms median); '
-            f'of which conversion + detection + tracking in the node: {latency["node_detect_track_ms_median"]:.2f} ms'
+            'of which conversion + detection + tracking in the node: '
+            f'{latency["node_detect_track_ms_median"]:.2f} ms'
         )
     summary = {
         'renderer': source.name,

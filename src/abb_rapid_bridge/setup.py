@@ -17,7 +17,10 @@ setup(
     zip_safe=True,
     maintainer='Tactile perception team',
     maintainer_email='tactile@example.org',
-    description='RAPID wire protocol, RAPID server module, simulated controller and bridge node for the IRB 120.',
+    description=(
+        'RAPID wire protocol, RAPID server module, simulated controller and bridge node '
+        'for the IRB 120.'
+    ),
     license='Apache-2.0',
     entry_points={
         'console_scripts': [

@@ -257,7 +257,8 @@ def test_drop_mid_tap_fails_without_replay_then_reconnects():
         # re-read after reconnect: the controller finished the approach move, nothing was replayed
         np.testing.assert_allclose(bridge.pose.position, [0, 0, 0.011], atol=1e-6)
         assert server.arm.visited_min[2] == pytest.approx(0.011, abs=1e-6)
-        # after reconnecting only info (2 B), zone (16 B), speed (10 B) and get pose (2 B) were sent
+        # after reconnecting only info (2 B), zone (16 B), speed (10 B) and get pose (2 B) were
+        # sent
         assert server.stats.bytes_received - received == 2 + 16 + 10 + 2
         bridge.close()
     finally:
@@ -265,7 +266,8 @@ def test_drop_mid_tap_fails_without_replay_then_reconnects():
 
 
 def test_a_connect_that_failed_after_set_speed_sends_the_speed_again():
-    # commands: 1 info, 2 zone, 3 speed, 4 get pose -> dropped: the connect fails after the speed went out
+    # commands: 1 info, 2 zone, 3 speed, 4 get pose -> dropped: the connect fails after the speed
+    # went out
     server = start_sim(Faults(drop_on_command=4))
     try:
         bridge = make_bridge(server)

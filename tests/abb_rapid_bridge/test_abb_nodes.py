@@ -1,4 +1,5 @@
-"""bridge_node + sim_controller as processes: the Tap action end to end, busy, cancel, MoveTo, reconnect.
+"""bridge_node + sim_controller as processes: the Tap action end to end, busy, cancel, MoveTo,
+reconnect.
 
 With sim_tactip's sim_camera installed, it runs too and the test checks that
 camera frames arrive during the dwell (between AT_DEPTH and DONE).
@@ -191,7 +192,7 @@ def test_tap_end_to_end(graph, ros):
     assert [p for _, p in phases] == [E.STARTED, E.AT_DEPTH, E.DONE]
     with probe.lock:
         zs = [m.pose.position.z for _, m in probe.sim_poses]
-        at_depth_t, done_t = phases[1][0], phases[2][0]
+        at_depth_t = phases[1][0]
         dwell_end_t = at_depth_t + int(DWELL * 1e9)
         frames_in_dwell = sum(1 for t, _ in probe.images if at_depth_t <= t <= dwell_end_t)
         started_t = phases[0][0]
@@ -210,7 +211,8 @@ def test_tap_end_to_end(graph, ros):
     assert robot_pose.header.frame_id == 'work'
     assert robot_pose.pose.position.z == pytest.approx(0.015, abs=1e-5)  # retracted to clearance
     assert robot_pose.pose.position.x == pytest.approx(0.002, abs=1e-5)
-    # the camera follows the controller's pose: frames keep coming during the dwell and show the press
+    # the camera follows the controller's pose: frames keep coming during the dwell and show the
+    # press
     assert frames_in_dwell >= 5, f'{frames_in_dwell} camera frames during the {DWELL} s dwell'
     assert before and during
     assert max(during) > 3 * max(before), (before, during)

@@ -58,7 +58,7 @@ def test_joint_limits_match_the_irb120_specification():
     high = [
         int(v) for v in re.search(r'JOINT_MAX\{6\} := \[([^\]]+)\]', SERVER).group(1).split(',')
     ]
-    assert list(zip(low, high)) == [tuple(r) for r in IRB120_JOINT_LIMITS_DEG]
+    assert list(zip(low, high, strict=True)) == [tuple(r) for r in IRB120_JOINT_LIMITS_DEG]
 
 
 @pytest.mark.parametrize(

@@ -25,4 +25,4 @@ class EchoNode(Node):
 
 if __name__ == '__main__':
     argv = sys.argv[1:]
-    sys.exit(spin_node(lambda: EchoNode(list(zip(argv[0::2], argv[1::2])))))
+    sys.exit(spin_node(lambda: EchoNode(list(zip(argv[0::2], argv[1::2], strict=True)))))

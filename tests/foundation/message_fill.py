@@ -59,6 +59,8 @@ def random_value(slot_type, rng: random.Random):
 
 
 def fill(msg, rng: random.Random):
-    for (name, _), slot_type in zip(msg.get_fields_and_field_types().items(), msg.SLOT_TYPES):
+    for (name, _), slot_type in zip(
+        msg.get_fields_and_field_types().items(), msg.SLOT_TYPES, strict=True
+    ):
         setattr(msg, name, random_value(slot_type, rng))
     return msg

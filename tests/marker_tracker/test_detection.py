@@ -63,7 +63,8 @@ def test_glare_arc_is_rejected_by_shape(lattice, draw):
 
 @pytest.mark.parametrize('downscale', [1, 2])
 def test_compactness_alone_rejects_a_thick_glare_arc_at_any_downscale(lattice, draw, downscale):
-    """With the elongation test switched off, min_fill must still reject a glare arc, whatever the downscale."""
+    """With the elongation test switched off, min_fill must still reject a glare arc, whatever the
+    downscale."""
     import cv2
 
     image = draw(lattice)

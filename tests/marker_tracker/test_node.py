@@ -69,7 +69,8 @@ class Harness:
         return self.peer.get_clock().now().to_msg()
 
     def send_until_tracked(self, positions, seed=0, **kwargs):
-        """Publish one frame (re-sending if best effort dropped it) until its MarkerFrame comes back."""
+        """Publish one frame (re-sending if best effort dropped it) until its MarkerFrame comes
+        back."""
         msg = image_msg(positions, self.now(), seed, **kwargs)
         stamp = (msg.header.stamp.sec, msg.header.stamp.nanosec)
 

@@ -1,4 +1,5 @@
-"""Canonical order: centre, then hex rings counter-clockwise on screen from the +x corner, any input order."""
+"""Canonical order: centre, then hex rings counter-clockwise on screen from the +x corner, any
+input order."""
 
 import numpy as np
 import pytest
@@ -24,7 +25,7 @@ def test_order_is_recovered_from_shuffled_noisy_detections(n_markers, rotation):
         rotation_deg=rotation,
     )
     rng = np.random.default_rng(n_markers)
-    for trial in range(5):
+    for _ in range(5):
         perm = rng.permutation(n_markers)
         observed = truth[perm] + rng.normal(0, 0.5, truth.shape)
         order = canonical_order(observed, n_markers)

@@ -22,7 +22,8 @@ def wrap_deg(angle):
 
 
 def free_space_norms(sim, n=400):
-    """Displacement norms of taps that touch nothing (19 mm beside the sharp edge): eq. (1) noise."""
+    """Displacement norms of taps that touch nothing (19 mm beside the sharp edge): eq. (1)
+    noise."""
     from sim_tactip.sim import TacTipSim
 
     with TacTipSim(seed=99) as noisy:

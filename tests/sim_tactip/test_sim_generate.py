@@ -161,6 +161,6 @@ def test_determinism_of_the_sim_under_a_seed():
             )
 
     a, b, c = run(5), run(5), run(6)
-    for x, y in zip(a, b):
+    for x, y in zip(a, b, strict=True):
         np.testing.assert_array_equal(x, y)
     assert not np.array_equal(a[0], c[0]) and not np.array_equal(a[1], c[1])

@@ -1,5 +1,6 @@
 """The generated stimulus meshes in PyBullet, the labels, and scene validation."""
 
+import itertools
 import math
 
 import numpy as np
@@ -54,7 +55,7 @@ def test_sharper_ridges_fall_away_faster(world):
         config.surface_z - world.surface_heights(np.array([config.crest_x(k) + 0.002]), 0.0)[0]
         for k in range(1, 10)
     ]
-    assert all(a > b for a, b in zip(drops[:8], drops[1:]))
+    assert all(a > b for a, b in itertools.pairwise(drops))
     assert drops[8] == pytest.approx(0.0, abs=1e-6)
 
 

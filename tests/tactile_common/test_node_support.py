@@ -33,8 +33,8 @@ CHILD = textwrap.dedent('''
 
     code = spin_node(FakeNode, ['child'], executor_factory=InterruptedExecutor)
     print(code, seen['handlers_while_spinning'] == SignalHandlerOptions.ALL,
-          seen['handlers_at_executor_shutdown'] == SignalHandlerOptions.NO, seen.get('node_destroyed'))
-''')
+          seen['handlers_at_executor_shutdown'] == SignalHandlerOptions.NO,
+          seen.get('node_destroyed')) ''')
 
 
 def test_ctrl_c_stops_the_signal_thread_before_the_executor_is_shut_down():

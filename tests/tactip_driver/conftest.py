@@ -31,7 +31,8 @@ def image_folder(tmp_path):
 
 @pytest.fixture(scope='session')
 def sim_video(tmp_path_factory):
-    """Frames of the simulated TacTip pressing into stimulus 5, MJPG at 30 frames/s, and the originals."""
+    """Frames of the simulated TacTip pressing into stimulus 5, MJPG at 30 frames/s, and the
+    originals."""
     from sim_tactip.sim import TacTipSim
 
     sim = TacTipSim(seed=0)

@@ -1,4 +1,5 @@
-"""Synthetic TacTip-like frames for the driver tests (a plain module: conftest names collide across packages)."""
+"""Synthetic TacTip-like frames for the driver tests (a plain module: conftest names collide across
+packages)."""
 
 import cv2
 import numpy as np

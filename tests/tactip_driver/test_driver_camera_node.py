@@ -1,4 +1,5 @@
-"""camera_node in a private context: frames, stamps and rate from a real video decode, status, failures."""
+"""camera_node in a private context: frames, stamps and rate from a real video decode, status,
+failures."""
 
 import time
 

@@ -1,4 +1,5 @@
-"""The ROS-free capture core: real decode paths (OpenCV video, PNG folder), pacing, failure and recovery."""
+"""The ROS-free capture core: real decode paths (OpenCV video, PNG folder), pacing, failure and
+recovery."""
 
 import threading
 import time
@@ -110,7 +111,8 @@ def test_loop_starts_the_file_again(image_folder):
 
 
 class FlakyCamera:
-    """A live source that fails like an unplugged camera: reads fail, then reopening fails a few times."""
+    """A live source that fails like an unplugged camera: reads fail, then reopening fails a few
+    times."""
 
     live = True
     description = 'flaky test camera'
@@ -169,7 +171,8 @@ def test_a_failing_camera_is_reported_retried_with_backoff_and_resumes():
     assert kinds[0] == 'error' and 'recovered' in kinds
     assert status['read_failures'] == 1 and status['reconnects'] == 1 and camera.open_attempts == 3
     assert status['state'] == 'running' and 'unplugged' in status['last_error']
-    # Three frames dropped at start and three after the reconnect: frames 1-3 and 9-11 never arrive.
+    # Three frames dropped at start and three after the reconnect: frames 1-3 and 9-11 never
+    # arrive.
     assert status['discarded_at_start'] == 6
     indices = [frame_index(image) for image in sink.images]
     assert indices[:5] == [4, 5, 6, 7, 8] and indices[5:8] == [12, 13, 14]
@@ -208,7 +211,8 @@ def test_gaps_in_capture_times_count_as_dropped_frames():
 
 
 class StallingCamera(FlakyCamera):
-    """A live source whose read blocks, as a stalled V4L2 camera's does, until ``resume`` is set."""
+    """A live source whose read blocks, as a stalled V4L2 camera's does, until ``resume`` is
+    set."""
 
     def __init__(self, stall_after=5):
         super().__init__(fail_after=10**9, failed_opens=0)
@@ -325,7 +329,8 @@ def test_invalid_settings_are_refused(settings, needle):
 
 
 def test_mjpg_decode_really_happened(video_file):
-    """The .avi holds JPEG frames, not raw pixels: decoded frames differ slightly from the originals."""
+    """The .avi holds JPEG frames, not raw pixels: decoded frames differ slightly from the
+    originals."""
     capture = cv2.VideoCapture(str(video_file))
     ok, first = capture.read()
     capture.release()

@@ -27,7 +27,8 @@ def test_a_corrupt_chunk_ends_the_replay_with_an_error_and_the_thread_says_so(tm
     path.write_bytes(bytes(data))
 
     source = McapSource(str(path))
-    source.open()  # the summary at the end is intact: the damage shows only when that chunk is read
+    # the summary at the end is intact: the damage shows only when that chunk is read
+    source.open()
     frames, events = [], []
     capture = Capture(
         source,

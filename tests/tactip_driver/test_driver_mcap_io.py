@@ -1,4 +1,5 @@
-"""MCAP writing and reading: schemas from the installed .msg files, footer on close, interrupted files."""
+"""MCAP writing and reading: schemas from the installed .msg files, footer on close, interrupted
+files."""
 
 import os
 
@@ -66,7 +67,8 @@ def test_recording_is_partial_until_closed_then_readable_by_mcap_ros2(tmp_path):
     assert os.path.exists(str(path) + '.partial') and not path.exists()
     recorder.close()
     assert path.exists() and not os.path.exists(str(path) + '.partial')
-    # An independent reader (mcap + mcap_ros2's decoder) sees a ROS 2 profile file with ros2msg schemas.
+    # An independent reader (mcap + mcap_ros2's decoder) sees a ROS 2 profile file with ros2msg
+    # schemas.
     with open(path, 'rb') as handle:
         reader = make_reader(handle, decoder_factories=[DecoderFactory()])
         assert reader.get_header().profile == 'ros2'

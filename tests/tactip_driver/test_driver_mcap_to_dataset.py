@@ -1,4 +1,5 @@
-"""mcap_to_dataset: TapObservations of a recording to the HDF5 tap data set, labelled by CSV or pose."""
+"""mcap_to_dataset: TapObservations of a recording to the HDF5 tap data set, labelled by CSV or
+pose."""
 
 import math
 
@@ -74,7 +75,8 @@ def test_labels_from_the_sensor_pose_and_the_scene_plate(tmp_path):
 
     scene = SceneConfig.load()
     run = tmp_path / 'run.mcap'
-    # Tap 1 carries its pose; tap 2 has none and takes the last /robot/pose before it; tap 3 has no pose at all.
+    # Tap 1 carries its pose; tap 2 has none and takes the last /robot/pose before it; tap 3 has no
+    # pose at all.
     write_recording(
         run,
         [(1, pose(0.0035, 0.01, 0.006, math.radians(30)), 2.0), (2, None, 0.2), (3, None, 2.0)],
@@ -85,7 +87,8 @@ def test_labels_from_the_sensor_pose_and_the_scene_plate(tmp_path):
     assert report.written == 3
     data = load_dataset(str(out))
     assert data.stimulus.tolist() == [5, 6, 6]
-    # 120 deg folds to -60 with the position negated: a half turn sees the same ridge from the other side.
+    # 120 deg folds to -60 with the position negated: a half turn sees the same ridge from the
+    # other side.
     np.testing.assert_allclose(data.position_mm, [3.5, 6.0, 6.0], atol=1e-4)
     np.testing.assert_allclose(data.orientation_deg, [30.0, -60.0, -60.0], atol=1e-4)
     np.testing.assert_allclose(data.lroc, [scene.lroc(5), scene.lroc(6), scene.lroc(6)], rtol=1e-6)

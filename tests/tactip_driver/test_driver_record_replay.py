@@ -1,4 +1,5 @@
-"""record as a process (Ctrl-C and SIGTERM), then camera_node replaying the file: the same images and taps."""
+"""record as a process (Ctrl-C and SIGTERM), then camera_node replaying the file: the same images
+and taps."""
 
 import os
 import signal

@@ -123,7 +123,8 @@ class RobotBridge:
         return self._pose
 
     def connect(self) -> None:
-        """Connect, identify, set fine zone and default speed (and frames if configured), read the pose."""
+        """Connect, identify, set fine zone and default speed (and frames if configured), read the
+        pose."""
         with self._io:
             # A new connection may reach a restarted controller: never trust the speed sent before.
             self._wire_speed = None
@@ -225,7 +226,8 @@ class RobotBridge:
             ) from None
 
     def move_to(self, target: Frame, speed: float | None = None, what: str = 'target') -> Frame:
-        """One checked linear move to target (work frame); returns the pose read back at the fine point."""
+        """One checked linear move to target (work frame); returns the pose read back at the fine
+        point."""
         speed = self.default_speed if speed is None or speed == 0 else float(speed)
         with self._io:
             self.check_move(target, speed, what)
@@ -267,7 +269,8 @@ class RobotBridge:
                 raise LimitViolation(f'tap goal {name} is not finite')
         if not 0 <= goal.depth <= settings.max_depth + 1e-9:
             raise LimitViolation(
-                f'tap depth {goal.depth * 1000:.2f} mm outside [0, {settings.max_depth * 1000:.2f}] mm'
+                f'tap depth {goal.depth * 1000:.2f} mm outside [0, '
+                f'{settings.max_depth * 1000:.2f}] mm'
             )
         if goal.approach_height < 0:
             raise LimitViolation(

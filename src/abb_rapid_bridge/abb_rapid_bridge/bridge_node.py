@@ -126,7 +126,8 @@ class BridgeNode(Node):
             self,
             'work_object',
             [0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0],
-            'work frame in the robot frame [x, y, z (m), qw, qx, qy, qz] (with set_frames_on_connect)',
+            'work frame in the robot frame [x, y, z (m), qw, qx, qy, qz] (with '
+            'set_frames_on_connect)',
         )
         self.frame_id = declare(self, 'frame_id', 'work', 'frame_id of /robot/pose and tap events')
         pose_rate = declare(self, 'pose_rate', 10.0, 'rate of /robot/pose polls while idle (Hz)')

@@ -160,7 +160,8 @@ def decode_ack(data: bytes) -> bool:
 
 
 def decode_payload(code, data: bytes) -> tuple:
-    """Values of a successful reply's payload; ProtocolError for wrong size or non-finite values."""
+    """Values of a successful reply's payload; ProtocolError for wrong size or non-finite
+    values."""
     code = Command(code)
     fmt = REPLY_FORMATS[code]
     if len(data) != struct.calcsize('>' + fmt):

@@ -1,4 +1,5 @@
-"""Limits every commanded pose and speed is checked against before a byte is sent. ROS-free, SI units."""
+"""Limits every commanded pose and speed is checked against before a byte is sent. ROS-free, SI
+units."""
 
 from __future__ import annotations
 
@@ -32,7 +33,8 @@ class Limits:
         box = tuple(float(v) for v in self.box)
         if len(box) != 6 or not all(math.isfinite(v) for v in box):
             raise ValueError(
-                f'workspace box needs 6 finite numbers (xmin, xmax, ymin, ymax, zmin, zmax), got {self.box}'
+                'workspace box needs 6 finite numbers (xmin, xmax, ymin, ymax, zmin, zmax), got '
+                f'{self.box}'
             )
         if not (box[0] < box[1] and box[2] < box[3] and box[4] < box[5]):
             raise ValueError(f'workspace box needs xmin<xmax, ymin<ymax, zmin<zmax, got {box}')
@@ -41,7 +43,8 @@ class Limits:
             raise ValueError(f'max_tilt must be in [0, pi/2) rad, got {self.max_tilt}')
         if not (-math.pi <= self.yaw_min < self.yaw_max <= math.pi):
             raise ValueError(
-                f'yaw limits need -pi <= yaw_min < yaw_max <= pi, got [{self.yaw_min}, {self.yaw_max}]'
+                f'yaw limits need -pi <= yaw_min < yaw_max <= pi, got [{self.yaw_min}, '
+                f'{self.yaw_max}]'
             )
         if not (self.max_speed > 0 and self.max_angular_speed > 0):
             raise ValueError('max_speed and max_angular_speed must be > 0')
@@ -59,7 +62,7 @@ class Limits:
             raise LimitViolation(
                 f'{what}: quaternion is not unit length (norm {np.linalg.norm(quaternion):.4f})'
             )
-        for axis, value, lo, hi in zip('xyz', p, self.box[0::2], self.box[1::2]):
+        for axis, value, lo, hi in zip('xyz', p, self.box[0::2], self.box[1::2], strict=True):
             if not lo - EPS <= value <= hi + EPS:
                 raise LimitViolation(
                     f'{what}: {axis} = {value * 1000:.1f} mm is outside the workspace '
@@ -83,7 +86,8 @@ class Limits:
             raise LimitViolation(f'speed {linear} m/s must be > 0')
         if linear > self.max_speed + EPS:
             raise LimitViolation(
-                f'speed {linear * 1000:.1f} mm/s exceeds the limit {self.max_speed * 1000:.1f} mm/s'
+                f'speed {linear * 1000:.1f} mm/s exceeds the limit {self.max_speed * 1000:.1f} '
+                'mm/s'
             )
         if not (math.isfinite(angular) and 0 < angular <= self.max_angular_speed + EPS):
             raise LimitViolation(

@@ -238,7 +238,7 @@ class KinematicArm:
 
     def move_joints(self, joints_deg) -> float:
         joints = np.asarray(joints_deg, dtype=float)
-        for i, (j, (lo, hi)) in enumerate(zip(joints, IRB120_JOINT_LIMITS_DEG)):
+        for i, (j, (lo, hi)) in enumerate(zip(joints, IRB120_JOINT_LIMITS_DEG, strict=True)):
             if not lo <= j <= hi:
                 raise ValueError(
                     f'joint {i + 1} = {j:.1f} deg outside the IRB 120 range [{lo}, {hi}]'

@@ -82,7 +82,8 @@ def main(argv=None) -> int:
             )
             return 1
         print(
-            f'tap: goal x={goal.x * 1000:.1f} mm y={goal.y * 1000:.1f} mm theta={args.orientation_deg:.1f} deg '
+            f'tap: goal x={goal.x * 1000:.1f} mm y={goal.y * 1000:.1f} mm '
+            f'theta={args.orientation_deg:.1f} deg '
             f'depth={args.depth_mm:.1f} mm approach={args.approach_mm:.1f} mm'
         )
 

@@ -17,7 +17,8 @@ IDENTITY = np.array([1.0, 0.0, 0.0, 0.0])
 
 
 def normalize(q) -> np.ndarray:
-    """Unit quaternion with w >= 0 (one sign per rotation); ValueError on a zero or non-finite one."""
+    """Unit quaternion with w >= 0 (one sign per rotation); ValueError on a zero or non-finite
+    one."""
     q = np.asarray(q, dtype=float)
     norm = float(np.linalg.norm(q))
     if q.shape != (4,) or not math.isfinite(norm) or norm < 1e-9:

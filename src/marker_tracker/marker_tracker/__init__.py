@@ -1,1 +1,2 @@
-"""TacTip marker detection, identity-keeping tracking and tap observations (see docs/marker_tracker.md)."""
+"""TacTip marker detection, identity-keeping tracking and tap observations (see
+docs/marker_tracker.md)."""

@@ -35,7 +35,9 @@ def annotate(
     magnitude = np.hypot(*displacement.T)
     level = np.clip(magnitude / full_scale_px * 255.0, 0, 255).astype(np.uint8)
     colours = cv2.applyColorMap(level.reshape(-1, 1), cv2.COLORMAP_JET).reshape(-1, 3)
-    for (x, y), (dx, dy), ok, colour in zip(positions, displacement, tracked, colours):
+    for (x, y), (dx, dy), ok, colour in zip(
+        positions, displacement, tracked, colours, strict=True
+    ):
         centre = (int(round(x)), int(round(y)))
         if ok:
             colour = tuple(int(c) for c in colour)

@@ -1,12 +1,12 @@
 """Marker detection in one TacTip frame: bright blobs on dark gel, sub-pixel centres.
 
 Pipeline (all OpenCV, one pass over the image):
-gray -> optional crop -> optional 2x2 averaging (``downscale``) -> Gaussian pre-blur -> subtract the local mean (box filter,
-which flattens uneven LED lighting) -> threshold at ``threshold`` gray levels above
-it -> optional circular mask -> connected components -> shape filter (area,
-compactness, elongation: rejects rim glare arcs and noise specks) ->
-intensity-weighted centroids over each blob's pixels, weighted by their height
-above the local mean (sub-pixel, unbiased for a symmetric blob).
+gray -> optional crop -> optional 2x2 averaging (``downscale``) -> Gaussian pre-blur -> subtract
+the local mean (box filter, which flattens uneven LED lighting) -> threshold at ``threshold`` gray
+levels above it -> optional circular mask -> connected components -> shape filter (area,
+compactness, elongation: rejects rim glare arcs and noise specks) -> intensity-weighted centroids
+over each blob's pixels, weighted by their height above the local mean (sub-pixel, unbiased for a
+symmetric blob).
 
 The detector never assumes a marker count: it returns every blob that passes
 the filters. Choosing the reference set of ``n_markers`` is ``ordering``'s job.
@@ -125,7 +125,8 @@ class MarkerDetector:
         return gray[y : y + h, x : x + w], x, y
 
     def _circular_mask(self, shape, roi_shape) -> np.ndarray | None:
-        """The mask for the (possibly downscaled) working image ``shape`` of an ROI ``roi_shape``."""
+        """The mask for the (possibly downscaled) working image ``shape`` of an ROI
+        ``roi_shape``."""
         cfg = self.config
         if cfg.mask_radius <= 0.0:
             return None
@@ -211,7 +212,8 @@ class MarkerDetector:
         total = np.maximum(per_blob(weight), 1e-12)
         wx, wy = weight * xs, weight * ys
         cx, cy = per_blob(wx) / total, per_blob(wy) / total
-        # Intensity-weighted second moments about the centroid, plus the 1/12 px^2 of a pixel's extent.
+        # Intensity-weighted second moments about the centroid, plus the 1/12 px^2 of a pixel's
+        # extent.
         sxx = per_blob(wx * xs) / total - cx * cx + 1.0 / 12.0
         syy = per_blob(wy * ys) / total - cy * cy + 1.0 / 12.0
         sxy = per_blob(wx * ys) / total - cx * cy

@@ -16,9 +16,9 @@ restart, so the order is defined by the lattice itself, not by detection order:
    axis (ring-corner direction) nearest ``start_angle_deg`` (0 = image +x, 90 =
    image up). This is sim_tactip's order (docs/sim_tactip.md: start at the
    sensor +x corner, go towards sensor +y, which the camera shows as image up),
-   so simulated data sets and live tracking agree index for index. The cut is placed half a pin gap before that direction, so
-   no pin sits near it and noise cannot move a pin from the end of a ring to its
-   start.
+   so simulated data sets and live tracking agree index for index. The cut is placed half a pin gap
+   before that direction, so no pin sits near it and noise cannot move a pin from the end of a ring
+   to its start.
 
 When there are more detections than ``n_markers`` (glare, dust), the reference
 keeps the ``n_markers`` with the fewest hops, ties broken by distance from the

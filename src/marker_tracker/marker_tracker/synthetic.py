@@ -75,7 +75,7 @@ def render(
     half = int(np.ceil(radius.max() + 2)) if n else 0
     offsets = np.arange(-half, half + 1)
     height, width = shape
-    for (x, y), r, a in zip(positions, radius, amplitude):
+    for (x, y), r, a in zip(positions, radius, amplitude, strict=True):
         ix, iy = int(np.floor(x)), int(np.floor(y))
         xs, ys = ix + offsets, iy + offsets
         xin, yin = (xs >= 0) & (xs < width), (ys >= 0) & (ys < height)

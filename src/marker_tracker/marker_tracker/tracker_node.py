@@ -52,7 +52,8 @@ _DETECTOR_DOC = {
     'max_aspect': 'maximum blob elongation (long/short axis)',
     'mask_radius': 'circular mask radius as a fraction of half the shorter ROI side (0 = no mask)',
     'invert': 'true for dark markers on a bright background',
-    'downscale': 'detect on 2x2-averaged pixels (2, ~3x faster) or at full resolution (1, for markers '
+    'downscale': 'detect on 2x2-averaged pixels (2, ~3x faster) or at full resolution (1, for '
+    'markers '
     'under ~5 px across)',
 }
 _TRACKER_PARAMS = ('n_markers', 'reference_frames', 'max_jump', 'start_angle_deg')
@@ -102,7 +103,8 @@ class TrackerNode(Node):
                 'start_angle_deg',
                 0.0,
                 'canonical order: rings start at the ring-1 direction nearest this '
-                'image angle, deg (0 = image +x, 90 = image up; rings run counter-clockwise on screen)',
+                'image angle, deg (0 = image +x, 90 = image up; rings run counter-clockwise on '
+                'screen)',
             ),
             'tap_frames': declare(self, 'tap_frames', 5, 'frames averaged per tap after AT_DEPTH'),
             'tap_timeout_s': declare(

@@ -51,7 +51,8 @@ _FORBIDDEN = 1e9
 def assign(
     predicted: np.ndarray, detections: np.ndarray, gate: float
 ) -> tuple[np.ndarray, np.ndarray]:
-    """One-to-one gated matching: (marker indices, detection indices), every pair within ``gate``."""
+    """One-to-one gated matching: (marker indices, detection indices), every pair within
+    ``gate``."""
     if len(predicted) == 0 or len(detections) == 0:
         return np.empty(0, np.int64), np.empty(0, np.int64)
     cost = cdist(predicted, detections)

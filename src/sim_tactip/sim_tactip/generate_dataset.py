@@ -47,7 +47,7 @@ def parse_stimuli(text: str) -> list[int]:
         except ValueError:
             raise argparse.ArgumentTypeError(
                 f'bad stimulus list {text!r}: use e.g. 1-9 or 1,3,5-7'
-            )
+            ) from None
     bad = sorted(k for k in chosen if not 1 <= k <= N_STIMULI)
     if bad:
         raise argparse.ArgumentTypeError(f'unknown stimulus {bad[0]}: stimuli are 1..{N_STIMULI}')

@@ -68,7 +68,7 @@ def plot_position_curves(data, path: str) -> None:
         rows, cols, figsize=(4.2 * cols, 3.2 * rows), squeeze=False, sharex=True, sharey=True
     )
     bins = np.arange(-15.5, 16.0, 1.0)
-    for ax, k in zip(axes.flat, stimuli):
+    for ax, k in zip(axes.flat, stimuli, strict=False):
         sel = data.stimulus == k
         p, m = data.position_mm[sel], magnitude[sel]
         ax.scatter(p, m, s=3, alpha=0.35, color='tab:blue', label='taps')
@@ -121,7 +121,7 @@ def render_taps(data, out_dir: str, count: int) -> list[str]:
                 f'tap_{k:02d}_p{data.position_mm[best]:+05.1f}'
                 f'_o{data.orientation_deg[best]:+04.0f}.png',
             )
-            _save_atomically(path, lambda temp: cv2.imwrite(temp, image))
+            _save_atomically(path, lambda temp, image=image: cv2.imwrite(temp, image))
             written.append(path)
             tile = cv2.cvtColor(cv2.resize(image, (320, 240)), cv2.COLOR_GRAY2BGR)
             cv2.putText(

@@ -72,7 +72,7 @@ class Renderer:
         index = np.flatnonzero(visible)
         rows, cols = pixel[index, 1].astype(int), pixel[index, 0].astype(int)
         levels = (self.pin_level * self.pin_gain[rows, cols]).astype(int)
-        for i, level in zip(index.tolist(), levels.tolist()):
+        for i, level in zip(index.tolist(), levels.tolist(), strict=True):
             cv2.circle(
                 canvas,
                 (int(centres[i, 0]), int(centres[i, 1])),

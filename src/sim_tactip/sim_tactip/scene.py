@@ -64,7 +64,7 @@ class SceneConfig:
             raise SceneError(f'scene needs {N_STIMULI} radii, got {len(self.radii)}')
         if self.radii[-1] != 0.0 or any(r <= 0 for r in self.radii[:-1]):
             raise SceneError('radii 1..8 must be positive and stimulus 9 flat (0)')
-        if not all(a < b for a, b in zip(self.radii[1:-2], self.radii[2:-1])):
+        if not all(a < b for a, b in zip(self.radii[1:-2], self.radii[2:-1], strict=True)):
             raise SceneError('radii of stimuli 2..8 must increase')
         if self.surface_z <= self.plate_top_z:
             raise SceneError('surface_z must be above plate_top_z')

@@ -86,7 +86,7 @@ def main(argv=None) -> int:
             missing = wait_for_graph(graph, _split(args.nodes), _split(args.topics), args.timeout)
             if missing:
                 print(
-                    'still missing after %.0f s: %s' % (args.timeout, ', '.join(missing)),
+                    f'still missing after {args.timeout:.0f} s: {", ".join(missing)}',
                     file=sys.stderr,
                 )
                 return 1

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import itertools
 import os
 import statistics
 import sys
@@ -38,7 +39,8 @@ class CliError(Exception):
 
 def _usage_text() -> str:
     lines = [
-        'This is the minimal built-in ros2 CLI of the tactile workspace (ros2cli is not installed).',
+        'This is the minimal built-in ros2 CLI of the tactile workspace (ros2cli is not '
+        'installed).',
         'Verbs it has:',
     ]
     lines += [f'  {verb:10s} {text}' for verb, text in VERBS.items()]
@@ -114,7 +116,8 @@ PRIMITIVES = {
 
 
 def _nested_type(line: str, package: str) -> str | None:
-    """The message type a field line refers to; None for primitives, constants, '---' and comments."""
+    """The message type a field line refers to; None for primitives, constants, '---' and
+    comments."""
     code = line.split('#', 1)[0]
     words = code.split()
     if len(words) < 2 or '=' in code:
@@ -269,7 +272,8 @@ def cmd_topic_info(graph, args) -> int:
                 print(f'  Endpoint type: {info.endpoint_type.name}')
                 print(f'  Reliability: {info.qos_profile.reliability.name}')
                 print(
-                    f'  History (Depth): {info.qos_profile.history.name} ({info.qos_profile.depth})'
+                    f'  History (Depth): {info.qos_profile.history.name} '
+                    f'({info.qos_profile.depth})'
                 )
                 print(f'  Durability: {info.qos_profile.durability.name}')
     return 0
@@ -327,7 +331,7 @@ def cmd_topic_hz(graph, args) -> int:
         if len(arrivals) < 2:
             print('no new messages', flush=True)
             continue
-        gaps = [b - a for a, b in zip(arrivals, arrivals[1:])]
+        gaps = [b - a for a, b in itertools.pairwise(arrivals)]
         mean = statistics.fmean(gaps)
         print(
             f'average rate: {1.0 / mean:.3f}\n\tmin: {min(gaps):.3f}s max: {max(gaps):.3f}s '

@@ -160,7 +160,9 @@ class DatasetWriter:
     def append(self, displacement, position_mm, orientation_deg, lroc, stimulus, contact) -> None:
         """Append one batch of rows and flush it to disk."""
         columns = {'displacement': np.asarray(displacement, dtype=np.float32)}
-        for name, values in zip(LABELS, (position_mm, orientation_deg, lroc, stimulus, contact)):
+        for name, values in zip(
+            LABELS, (position_mm, orientation_deg, lroc, stimulus, contact), strict=True
+        ):
             columns[name] = np.atleast_1d(np.asarray(values)).astype(DTYPES[name])
         batch = columns['displacement']
         if batch.ndim == 1:

@@ -48,7 +48,8 @@ def image_to_numpy(msg) -> np.ndarray:
     row_bytes = width * channels * itemsize
     if step < row_bytes:
         raise ImageConversionError(
-            f'step {step} is smaller than one row ({width} px x {channels} ch x {itemsize} B = {row_bytes} B)'
+            f'step {step} is smaller than one row ({width} px x {channels} ch x {itemsize} B = '
+            f'{row_bytes} B)'
         )
     data = msg.data
     buffer = (
@@ -82,9 +83,8 @@ def numpy_to_image(array: np.ndarray, encoding: str, stamp=None, frame_id: str =
     array = np.asarray(array)
     expected_ndim = 2 if channels == 1 else 3
     if array.ndim != expected_ndim or (channels > 1 and array.shape[2] != channels):
-        raise ImageConversionError(
-            f'{encoding} needs shape (H, W{", %d" % channels if channels > 1 else ""}), got {array.shape}'
-        )
+        shape = '(H, W)' if channels == 1 else f'(H, W, {channels})'
+        raise ImageConversionError(f'{encoding} needs shape {shape}, got {array.shape}')
     if array.dtype != dtype:
         raise ImageConversionError(
             f'{encoding} needs dtype {np.dtype(dtype).name}, got {array.dtype}'

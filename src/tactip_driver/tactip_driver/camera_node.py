@@ -1,4 +1,5 @@
-"""camera_node: the TacTip's camera (or a video, image folder or MCAP recording) on /tactip/image_raw.
+"""camera_node: the TacTip's camera (or a video, image folder or MCAP recording) on
+/tactip/image_raw.
 
 Thin ROS layer over ``sources`` and ``capture``: declares and validates the
 parameters, opens the source (a clear error and exit code 2 if it cannot),
@@ -44,7 +45,8 @@ class CameraNode(Node):
     """Publish TacTip frames from a camera, video, image folder or recording."""
 
     def __init__(self, source=None, **kwargs):
-        """``source``: an already open source object to use instead of the ``source`` parameter (tests)."""
+        """``source``: an already open source object to use instead of the ``source`` parameter
+        (tests)."""
         super().__init__('camera', **kwargs)
         p = {
             'source': declare(
@@ -141,7 +143,8 @@ class CameraNode(Node):
         }
         if p['replay_stamps'] not in REPLAY_STAMPS:
             raise ValueError(
-                f'replay_stamps must be one of {", ".join(REPLAY_STAMPS)}, got {p["replay_stamps"]!r}'
+                f'replay_stamps must be one of {", ".join(REPLAY_STAMPS)}, got '
+                f'{p["replay_stamps"]!r}'
             )
         if not p['frame_rate'] > 0:
             raise ValueError(f'frame_rate must be > 0, got {p["frame_rate"]}')

@@ -1,4 +1,5 @@
-"""The capture loop: read a source in a thread, pace files, drop settling frames, recover from failures.
+"""The capture loop: read a source in a thread, pace files, drop settling frames, recover from
+failures.
 
 ROS-free. ``Capture`` hands each frame, converted to the output encoding and
 size, to ``on_frame`` and keeps the counts a status topic reports. A live
@@ -41,7 +42,8 @@ _MONO = ('mono8', 'mono16', '8UC1', '16UC1')
 def to_output(
     pixels: np.ndarray, encoding: str, out_encoding: str, width: int = 0, height: int = 0
 ) -> np.ndarray:
-    """Pixels of any source encoding as ``out_encoding`` (mono8 or bgr8), resized when a size is set."""
+    """Pixels of any source encoding as ``out_encoding`` (mono8 or bgr8), resized when a size is
+    set."""
     if encoding in _MONO:
         image = to_mono8(pixels, encoding)
         if out_encoding == 'bgr8':
@@ -99,7 +101,8 @@ class CaptureSettings:
 
 
 class Capture:
-    """Run ``source`` (already open) in a thread; ``on_frame(image, frame)`` gets each output image.
+    """Run ``source`` (already open) in a thread; ``on_frame(image, frame)`` gets each output
+    image.
 
     ``on_passthrough(message)`` gets a recording's other topics at their
     times; ``on_event(kind, text)`` hears 'error', 'recovered', 'bad_frame',
@@ -156,7 +159,8 @@ class Capture:
         self._thread.start()
 
     def stop(self, timeout: float = 15.0) -> None:
-        """Stop the thread and close the source (a camera read in progress may take its timeout)."""
+        """Stop the thread and close the source (a camera read in progress may take its
+        timeout)."""
         self._stop.set()
         if self._thread is not None:
             self._thread.join(timeout)
@@ -178,7 +182,8 @@ class Capture:
         return (len(times) - 1) / max(times[-1] - times[0], 1e-9)
 
     def status(self) -> dict:
-        """Counts, state and last error; a live camera silent for ``stall_after_s`` reads as 'stalled'.
+        """Counts, state and last error; a live camera silent for ``stall_after_s`` reads as
+        'stalled'.
 
         A stalled V4L2 read blocks until OpenCV's own timeout (about 10 s), so
         the stall is seen here, from outside the blocked thread, long before
@@ -273,7 +278,8 @@ class Capture:
             self._published.append(self._monotonic())
 
     def _count_missed(self, capture_ns: int) -> None:
-        """Estimate frames a live camera produced that never reached us, from gaps in capture times."""
+        """Estimate frames a live camera produced that never reached us, from gaps in capture
+        times."""
         last, self._last_capture_ns = self._last_capture_ns, capture_ns
         fps = getattr(self.source, 'nominal_fps', 0.0)
         if not self.source.live or last is None or not fps:
@@ -317,7 +323,8 @@ class Capture:
         return True
 
     def _recover(self, reason: str, already_closed: bool = False) -> None:
-        """Report a failure, then reopen the source with exponential backoff until it works or we stop."""
+        """Report a failure, then reopen the source with exponential backoff until it works or we
+        stop."""
         self._count('read_failures')
         self._set(state='reconnecting', last_error=reason)
         self._on_event('error', reason)

@@ -1,4 +1,5 @@
-"""MCAP files with ROS 2 messages: schemas from installed .msg files, a safe writer, a tolerant reader.
+"""MCAP files with ROS 2 messages: schemas from installed .msg files, a safe writer, a tolerant
+reader.
 
 ROS-free. Messages travel as CDR bytes (what a raw subscription hands over and
 what ``rclpy.serialization.serialize_message`` produces); each type's schema is
@@ -46,7 +47,8 @@ COMPRESSION = {
 
 
 class McapIoError(Exception):
-    """A recording cannot be written or read, or a message type has no definition; the text says why."""
+    """A recording cannot be written or read, or a message type has no definition; the text says
+    why."""
 
 
 def split_type(type_name: str) -> tuple[str, str]:
@@ -90,7 +92,8 @@ def _field_types(package: str, text: str) -> list[tuple[str, str]]:
 
 
 def message_definition(type_name: str) -> str:
-    """The ros2msg schema text of a type, with all nested types, read from the installed .msg files."""
+    """The ros2msg schema text of a type, with all nested types, read from the installed .msg
+    files."""
     package, name = split_type(type_name)
     with open(_msg_file(package, name), encoding='utf-8') as handle:
         main_text = handle.read()
@@ -118,7 +121,8 @@ def _fsync_directory(directory: str) -> None:
 
 
 class McapRecorder:
-    """Write CDR messages to ``path + '.partial'``; ``close()`` writes the footer and renames it to ``path``.
+    """Write CDR messages to ``path + '.partial'``; ``close()`` writes the footer and renames it to
+    ``path``.
 
     ``flush()`` ends the current chunk and fsyncs, so a recorder killed without
     ``close()`` leaves a ``.partial`` readable up to the last flushed chunk
@@ -162,7 +166,8 @@ class McapRecorder:
         self.closed = False
 
     def add_topic(self, topic: str, type_name: str, metadata: dict | None = None) -> int:
-        """Register a topic of type 'pkg/msg/Type' (schema from the .msg files); returns its channel id."""
+        """Register a topic of type 'pkg/msg/Type' (schema from the .msg files); returns its
+        channel id."""
         if topic in self._channels:
             return self._channels[topic]
         package, name = split_type(type_name)
@@ -200,7 +205,8 @@ class McapRecorder:
             os.fsync(self._stream.fileno())
 
     def close(self) -> str:
-        """Write the summary and footer, fsync, and publish the file at ``path``; returns the path."""
+        """Write the summary and footer, fsync, and publish the file at ``path``; returns the
+        path."""
         if self.closed:
             return self.path
         self.closed = True
@@ -230,7 +236,8 @@ class RecordedMessage:
 
 
 class McapRecording:
-    """Read a recording's messages in log-time order; a file without a footer is read up to its last chunk.
+    """Read a recording's messages in log-time order; a file without a footer is read up to its
+    last chunk.
 
     ``complete`` says whether the file has its summary and footer (a recorder
     that was killed leaves none). ``topics`` maps topic -> 'pkg/msg/Type'.
@@ -271,8 +278,7 @@ class McapRecording:
         with open(self.path, 'rb') as handle:
             reader = NonSeekingReader(handle, validate_crcs=True)
             try:
-                for schema, channel, message in reader.iter_messages(log_time_order=False):
-                    yield schema, channel, message
+                yield from reader.iter_messages(log_time_order=False)
             except (McapError, struct.error, ValueError, EOFError) as error:
                 self.truncated_at = str(error) or type(error).__name__
 
@@ -318,7 +324,8 @@ _DECODERS: dict = {}
 
 
 def decode(message: RecordedMessage):
-    """The message as a plain attribute object (fields by name), decoded with the file's own schema."""
+    """The message as a plain attribute object (fields by name), decoded with the file's own
+    schema."""
     key = (message.schema.name, message.schema.data)
     if key not in _DECODERS:
         _DECODERS[key] = DecoderFactory().decoder_for(MessageEncoding.CDR, message.schema)

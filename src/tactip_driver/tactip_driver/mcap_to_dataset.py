@@ -78,7 +78,8 @@ def read_observations(
     report: Report | None = None,
     progress: bool = True,
 ) -> list[Observation]:
-    """The recording's tap observations, each with the sensor pose it carries or the last robot pose before it."""
+    """The recording's tap observations, each with the sensor pose it carries or the last robot
+    pose before it."""
     report = report or Report()
     try:
         recording = McapRecording(path)
@@ -208,7 +209,8 @@ def label_row(
 
 
 def load_scene(path):
-    """The stimulus plate (sim_tactip's scene file format; the rig's plate is laid out the same way)."""
+    """The stimulus plate (sim_tactip's scene file format; the rig's plate is laid out the same
+    way)."""
     from sim_tactip.scene import SceneConfig, SceneError
 
     try:
@@ -327,7 +329,8 @@ def main(args=None) -> int:
         return 2
     skipped = ', '.join(f'{count} {reason}' for reason, count in report.skipped.items()) or 'none'
     print(
-        f'mcap_to_dataset: {report.written} taps of {report.observations} written to {options.out}; '
+        f'mcap_to_dataset: {report.written} taps of {report.observations} written to '
+        f'{options.out}; '
         f'skipped: {skipped}'
     )
     print(

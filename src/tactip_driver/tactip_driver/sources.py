@@ -1,4 +1,5 @@
-"""Where TacTip frames come from: a camera (V4L2), a video file, an image folder, or an MCAP recording.
+"""Where TacTip frames come from: a camera (V4L2), a video file, an image folder, or an MCAP
+recording.
 
 ROS-free. Every source has ``open()`` (raises SourceError naming what was
 tried), ``read()`` (a Frame, a Passthrough message, or None at the end of a
@@ -33,7 +34,8 @@ class ReadError(Exception):
 
 
 class BadFrame(Exception):
-    """One frame cannot be used (unreadable image file, undecodable message); the next may be fine."""
+    """One frame cannot be used (unreadable image file, undecodable message); the next may be
+    fine."""
 
 
 @dataclass
@@ -241,7 +243,8 @@ class ImageFolderSource:
         )
         if not self._files:
             raise SourceError(
-                f'cannot open image folder {self.path}: no {"/".join(IMAGE_EXTENSIONS)} files in it'
+                f'cannot open image folder {self.path}: no {"/".join(IMAGE_EXTENSIONS)} files in '
+                'it'
             )
         self._index = 0
 
@@ -270,7 +273,8 @@ def _stamp_ns(header) -> int:
 
 
 class McapSource:
-    """Images of one topic of an MCAP recording, plus chosen other topics, at their recorded times."""
+    """Images of one topic of an MCAP recording, plus chosen other topics, at their recorded
+    times."""
 
     live = False
 
@@ -358,7 +362,8 @@ def open_source(
     passthrough_topics=(),
     clock=time.time_ns,
 ):
-    """Make and open the source ``spec`` names: a device index ('0'), /dev/video*, a folder, a .mcap or a video.
+    """Make and open the source ``spec`` names: a device index ('0'), /dev/video*, a folder, a
+    .mcap or a video.
 
     Raises SourceError naming the interpretation and what was tried.
     """
