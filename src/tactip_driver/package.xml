@@ -9,7 +9,6 @@
 
   <depend>tactile_common</depend>
   <depend>tactile_msgs</depend>
-  <exec_depend>sim_tactip</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>

@@ -280,17 +280,27 @@ def test_tap_cli(graph, tmp_path):
         and 'succeeded' in done.stdout
     )
     refused = subprocess.run(
-        cli + ['--stimulus', '9', '--position-mm', '60'],  # x = 340 mm: outside
+        cli + ['--stimulus', '9', '--y-mm', '150'],  # beyond the bridge's workspace box
         env=env,
         capture_output=True,
         text=True,
         timeout=60,
     )
-    assert refused.returncode == 1 and 'x = 340.0 mm is outside the workspace' in refused.stdout
+    assert refused.returncode == 1 and 'y = 150.0 mm is outside the workspace' in refused.stdout
     bad = subprocess.run(
         cli + ['--stimulus', '10'], env=env, capture_output=True, text=True, timeout=60
     )
-    assert bad.returncode == 2 and '--stimulus must be 1..9' in bad.stderr
+    assert bad.returncode == 2 and 'unknown stimulus 10: stimuli are 1..9' in bad.stderr
+    # 35 mm from stimulus 4's crest is on stimulus 5's side: refused, not tapped on the neighbour
+    off_block = subprocess.run(
+        cli + ['--stimulus', '4', '--position-mm', '35'],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert off_block.returncode == 2, off_block.stdout + off_block.stderr
+    assert "beyond stimulus 4's block" in off_block.stderr
 
 
 def test_controller_restart_fails_taps_clearly_then_reconnects(graph, ros):

@@ -8,8 +8,9 @@ import pytest
 from geometry_msgs.msg import Pose, PoseStamped
 from rclpy.serialization import serialize_message
 from tactile_common.dataset import load_dataset
+from tactile_common.plate import Plate
 from tactip_driver.mcap_io import McapRecorder
-from tactip_driver.mcap_to_dataset import ConversionError, convert, fold_tap_labels, main
+from tactip_driver.mcap_to_dataset import ConversionError, convert, main
 
 from tactile_msgs.msg import TapObservation
 
@@ -71,9 +72,7 @@ def test_labels_from_a_csv_keyed_by_tap_id(tmp_path):
 
 
 def test_labels_from_the_sensor_pose_and_the_scene_plate(tmp_path):
-    from sim_tactip.scene import SceneConfig
-
-    scene = SceneConfig.load()
+    scene = Plate.load()  # the converter needs only the plate, not the simulator
     run = tmp_path / 'run.mcap'
     # Tap 1 carries its pose; tap 2 has none and takes the last /robot/pose before it; tap 3 has no
     # pose at all.
@@ -131,27 +130,3 @@ def test_cli_writes_and_reports(tmp_path, capsys):
     assert main([str(run), '--out', str(tmp_path / 'out.h5')]) == 0
     assert '1 taps of 1 written' in capsys.readouterr().out
     assert load_dataset(str(tmp_path / 'out.h5')).stimulus.tolist() == [4]
-
-
-@pytest.mark.parametrize(
-    'yaw_deg,position,folded',
-    [
-        (0, 2, 0),
-        (90, 2, -90),
-        (-90, 2, -90),
-        (135, 2, -45),
-        (-135, -2, 45),
-        (179, 2, -1),
-        (360, 2, 0),
-        (-270, 2, 90 - 180),
-    ],
-)
-def test_orientation_folds_into_plus_minus_90_negating_position_per_half_turn(
-    yaw_deg, position, folded
-):
-    """Each half turn folded away negates the position: (p, theta) = (-p, theta +/- 180 deg)."""
-    half_turns = round((yaw_deg - folded) / 180)
-    expected_position = -position if half_turns % 2 else position
-    assert fold_tap_labels(position, math.radians(yaw_deg)) == pytest.approx(
-        (expected_position, folded)
-    )

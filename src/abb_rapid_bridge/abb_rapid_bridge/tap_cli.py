@@ -1,21 +1,22 @@
 """``ros2 run abb_rapid_bridge tap``: command one tap through the bridge, in the paper's units.
 
 Position is across the ridge of a stimulus (mm from its crest line), orientation
-in degrees; the goal sent is in the work frame in metres/radians (stimulus k's
-crest at x = (k - 5) * spacing, as tactile_ws/params/sim_scene.yaml).
+in degrees; the goal sent is in the work frame in metres/radians, placed on the
+stimulus plate of the scene file (tactile_common.plate). A position beyond the
+chosen stimulus's block is refused rather than tapping a neighbour.
 Exit code 0 when the tap succeeded, 1 when it failed or was rejected, 2 on bad arguments.
 """
 
 from __future__ import annotations
 
 import argparse
-import math
 import sys
 
 import rclpy
 from rclpy.action import ActionClient
 from rclpy.node import Node
 from tactile_common.node_support import stop_signal_thread
+from tactile_common.plate import Plate, PlateError
 
 from tactile_common import topics
 from tactile_msgs.action import Tap
@@ -23,13 +24,13 @@ from tactile_msgs.action import Tap
 PHASES = {0: 'STARTED', 1: 'AT_DEPTH', 2: 'DONE', 3: 'FAILED'}
 
 
-def goal_from_args(args) -> Tap.Goal:
-    if not 1 <= args.stimulus <= 9:
-        raise ValueError(f'--stimulus must be 1..9, got {args.stimulus}')
+def goal_from_args(args, plate: Plate) -> Tap.Goal:
+    """The Tap goal of the arguments; PlateError for an unknown stimulus or off-block position."""
+    x, theta = plate.tap_target(args.stimulus, args.position_mm, args.orientation_deg)
     return Tap.Goal(
-        x=(args.stimulus - 5) * args.spacing_mm / 1000.0 + args.position_mm / 1000.0,
+        x=x,
         y=args.y_mm / 1000.0,
-        theta=math.radians(args.orientation_deg),
+        theta=theta,
         depth=args.depth_mm / 1000.0,
         approach_height=args.approach_mm / 1000.0,
     )
@@ -55,10 +56,9 @@ def main(argv=None) -> int:
         help='start height above the crest (mm, paper: 1)',
     )
     parser.add_argument(
-        '--spacing-mm',
-        type=float,
-        default=70.0,
-        help='stimulus spacing on the plate (mm; tactile_ws/params/sim_scene.yaml)',
+        '--scene',
+        default=None,
+        help='scene YAML of the stimulus plate (default: the one installed with tactile_common)',
     )
     parser.add_argument('--action', default=topics.ROBOT_TAP_ACTION, help='Tap action name')
     parser.add_argument(
@@ -66,8 +66,8 @@ def main(argv=None) -> int:
     )
     args, ros_args = parser.parse_known_args(argv)
     try:
-        goal = goal_from_args(args)
-    except ValueError as error:
+        goal = goal_from_args(args, Plate.load(args.scene))
+    except PlateError as error:
         print(f'tap: {error}', file=sys.stderr)
         return 2
 

@@ -61,7 +61,7 @@ class SimCameraNode(Node):
             'Marker position noise per frame and coordinate (px)',
         )
         scene_file = declare(
-            self, 'scene_file', '', 'Scene YAML (empty: tactile_ws/params/sim_scene.yaml)'
+            self, 'scene_file', '', 'Scene YAML (empty: the one installed with tactile_common)'
         )
         self.frame_id = declare(self, 'frame_id', FRAME_ID, 'frame_id of published images')
         if not (isinstance(self.rate_hz, (int, float)) and 0 < self.rate_hz <= 200):

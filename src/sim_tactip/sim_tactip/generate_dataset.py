@@ -104,7 +104,7 @@ def build_parser() -> argparse.ArgumentParser:
         '--batch', type=_positive_int, default=250, help='taps per written batch (default 250)'
     )
     parser.add_argument(
-        '--scene', default=None, help='scene YAML (default tactile_ws/params/sim_scene.yaml)'
+        '--scene', default=None, help='scene YAML (default: the one installed with tactile_common)'
     )
     parser.add_argument(
         '--restart',

@@ -1,57 +1,38 @@
-"""The simulated stimulus plate: configuration, generated meshes, PyBullet world.
+"""The simulated stimulus plate: generated meshes and the PyBullet world.
 
-Nine ridged stimuli stand on a plate; stimulus k's crest runs along y at
-x = (k - 5) * spacing, crest height ``surface_z`` (work frame, metres).
-Each stimulus is generated here as a triangle mesh (a prism along y whose
-cross-section is a circular crest arc of radius r_k, tangent straight flanks,
-clipped to the stimulus block) and loaded into PyBullet as a static concave
-mesh. Everything the tip model knows about the stimuli comes from PyBullet
-queries against these meshes: batched vertical ray tests for the surface
-height, closest points between a kinematic tip sphere and the stimuli for
-contact.
+The plate's layout (crest positions, radii, LROC labels, blocks) is
+``tactile_common.plate``; this module adds the simulated tip's settings and
+the geometry PyBullet needs. Each stimulus is generated here as a triangle
+mesh (a prism along y whose cross-section is a circular crest arc of radius
+r_k, tangent straight flanks, clipped to the stimulus block) and loaded into
+PyBullet as a static concave mesh. Everything the tip model knows about the
+stimuli comes from PyBullet queries against these meshes: batched vertical ray
+tests for the surface height, closest points between a kinematic tip sphere and
+the stimuli for contact.
 """
 
 from __future__ import annotations
 
 import math
-import os
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 import pybullet
-import yaml
+from tactile_common.plate import N_STIMULI, Plate, PlateError
 
-N_STIMULI = 9
 #: Ray tests per rayTestBatch call (PyBullet's batch limit is 16384).
 RAY_BATCH = 16384
 #: Where the tip sphere waits between contact queries (far above the plate).
 TIP_PARKING = [0.0, 0.0, 10.0]
 
-
-class SceneError(ValueError):
-    """A scene file or value is invalid."""
-
-
-def default_scene_path() -> Path:
-    """tactile_ws/params/sim_scene.yaml of this workspace."""
-    root = os.environ.get('TACTILE_WS_ROOT')
-    if root and (Path(root) / 'tactile_ws/params/sim_scene.yaml').exists():
-        return Path(root) / 'tactile_ws/params/sim_scene.yaml'
-    return Path(__file__).resolve().parents[3] / 'tactile_ws/params/sim_scene.yaml'
+#: A scene file or value is invalid (the plate's error: one type to catch).
+SceneError = PlateError
 
 
 @dataclass(frozen=True)
-class SceneConfig:
-    """Geometry of the plate and the tip, in metres and radians."""
+class SceneConfig(Plate):
+    """The plate (tactile_common.plate) plus the simulated tip, in metres and radians."""
 
-    plate_top_z: float = 0.0
-    surface_z: float = 0.010
-    stimulus_spacing: float = 0.070
-    stimulus_half_width: float = 0.030
-    ridge_length: float = 0.200
-    flank_angle: float = math.radians(60.0)
-    radii: tuple = (0.00005, 0.00125, 0.0025, 0.005, 0.010, 0.020, 0.040, 0.080, 0.0)
     tip_radius: float = 0.020
     marker_pitch: float = 0.003
     marker_rings: int = 6
@@ -59,68 +40,7 @@ class SceneConfig:
         default_factory=lambda: {'x': 0.0, 'y': 0.0, 'z': 0.030, 'theta': 0.0}
     )
 
-    def __post_init__(self):
-        if len(self.radii) != N_STIMULI:
-            raise SceneError(f'scene needs {N_STIMULI} radii, got {len(self.radii)}')
-        if self.radii[-1] != 0.0 or any(r <= 0 for r in self.radii[:-1]):
-            raise SceneError('radii 1..8 must be positive and stimulus 9 flat (0)')
-        if not all(a < b for a, b in zip(self.radii[1:-2], self.radii[2:-1], strict=True)):
-            raise SceneError('radii of stimuli 2..8 must increase')
-        if self.surface_z <= self.plate_top_z:
-            raise SceneError('surface_z must be above plate_top_z')
-        if not 0 < self.flank_angle < math.pi / 2:
-            raise SceneError('flank_angle must be in (0, 90) deg')
-
-    @classmethod
-    def load(cls, path=None) -> SceneConfig:
-        """Read the ``scene`` and ``sensor`` sections of a scene YAML file."""
-        path = Path(path) if path is not None else default_scene_path()
-        try:
-            data = yaml.safe_load(path.read_text()) or {}
-        except (OSError, yaml.YAMLError) as error:
-            raise SceneError(f'cannot read scene file {path}: {error}') from error
-        values = {**data.get('scene', {}), **data.get('sensor', {})}
-        known = set(cls.__dataclass_fields__)
-        unknown = set(values) - known
-        if unknown:
-            raise SceneError(f'{path}: unknown scene keys {sorted(unknown)}')
-        if 'radii' in values:
-            values['radii'] = tuple(float(r) for r in values['radii'])
-        return cls(**values)
-
-    @classmethod
-    def resolve(cls, scene) -> SceneConfig:
-        """A SceneConfig from None (default file), a path, a dict or a SceneConfig."""
-        if scene is None:
-            return cls.load()
-        if isinstance(scene, SceneConfig):
-            return scene
-        if isinstance(scene, dict):
-            return cls(**scene)
-        return cls.load(scene)
-
-    def check_stimulus(self, stimulus: int) -> int:
-        if (
-            isinstance(stimulus, bool)
-            or int(stimulus) != stimulus
-            or not 1 <= stimulus <= N_STIMULI
-        ):
-            raise SceneError(f'unknown stimulus {stimulus!r}: stimuli are 1..{N_STIMULI}')
-        return int(stimulus)
-
-    def crest_x(self, stimulus: int) -> float:
-        """World x of stimulus k's crest line (m)."""
-        return (self.check_stimulus(stimulus) - 5) * self.stimulus_spacing
-
-    def lroc(self, stimulus: int) -> float:
-        """LROC label: log10(radius / mm); 1 and 9 continue the equal spacing of 2..8."""
-        k = self.check_stimulus(stimulus)
-        step = math.log10(self.radii[2] / self.radii[1])
-        if k == 1:
-            return math.log10(self.radii[1] * 1e3) - step
-        if k == N_STIMULI:
-            return math.log10(self.radii[-2] * 1e3) + step
-        return math.log10(self.radii[k - 1] * 1e3)
+    SECTIONS = ('scene', 'sensor')
 
 
 def ridge_section(config: SceneConfig, stimulus: int, arc_tolerance: float = 2e-6) -> np.ndarray:

@@ -21,14 +21,15 @@ import sys
 from dataclasses import dataclass, field
 
 import numpy as np
+from tactile_common.dataset import LABELS as LABEL_COLUMNS
 from tactile_common.dataset import DatasetError, DatasetWriter
+from tactile_common.plate import Plate, PlateError
 from tqdm import tqdm
 
 from tactile_common import topics
 
 from .mcap_io import McapIoError, McapRecording, decode
 
-LABEL_COLUMNS = ('position_mm', 'orientation_deg', 'lroc', 'stimulus', 'contact')
 OBSERVATION_TYPE = 'tactile_msgs/msg/TapObservation'
 POSE_TYPE = 'geometry_msgs/msg/PoseStamped'
 
@@ -169,20 +170,8 @@ def read_labels(path: str) -> dict[int, dict]:
     return labels
 
 
-def fold_tap_labels(position_mm: float, yaw_rad: float) -> tuple[float, float]:
-    """(position mm, orientation deg in [-90, 90)) naming the same tap as (position, yaw).
-
-    A half turn of the sensor shows it the same ridge from the other side, so
-    (p, theta) and (-p, theta +/- 180 deg) are the same observation
-    (docs/sim_tactip.md): each half turn folded away negates the position.
-    """
-    degrees = math.degrees(yaw_rad)
-    half_turns = math.floor((degrees + 90.0) / 180.0)
-    return (-position_mm if half_turns % 2 else position_mm), degrees - 180.0 * half_turns
-
-
 def label_row(
-    observation: Observation, given: dict, scene, contact_threshold_px: float
+    observation: Observation, given: dict, plate: Plate | None, contact_threshold_px: float
 ) -> dict | None:
     """All five labels of one tap, or None when neither the CSV nor the pose supplies them."""
     row = dict(given)
@@ -194,28 +183,22 @@ def label_row(
     ]
     if not missing:
         return row
-    if observation.pose is None or scene is None:
+    if observation.pose is None or plate is None:
         return None
     x, _, yaw = observation.pose
-    if 'stimulus' not in row:
-        nearest = round(x / scene.stimulus_spacing) + 5
-        row['stimulus'] = int(min(9, max(1, nearest)))
-    stimulus = scene.check_stimulus(row['stimulus'])
-    position_mm, orientation_deg = fold_tap_labels((x - scene.crest_x(stimulus)) * 1e3, yaw)
-    row.setdefault('position_mm', position_mm)
-    row.setdefault('orientation_deg', orientation_deg)
-    row.setdefault('lroc', scene.lroc(stimulus))
+    label = plate.label(x, yaw, row.get('stimulus'))
+    row.setdefault('stimulus', label.stimulus)
+    row.setdefault('position_mm', label.position_mm)
+    row.setdefault('orientation_deg', label.orientation_deg)
+    row.setdefault('lroc', label.lroc)
     return row
 
 
-def load_scene(path):
-    """The stimulus plate (sim_tactip's scene file format; the rig's plate is laid out the same
-    way)."""
-    from sim_tactip.scene import SceneConfig, SceneError
-
+def load_plate(path) -> Plate:
+    """The stimulus plate of a scene file (default: the one installed with tactile_common)."""
     try:
-        return SceneConfig.load(path)
-    except SceneError as error:
+        return Plate.load(path)
+    except PlateError as error:
         raise ConversionError(str(error)) from error
 
 
@@ -242,7 +225,7 @@ def convert(
         observation.tap_id not in given or set(LABEL_COLUMNS[:4]) - set(given[observation.tap_id])
         for observation in observations
     )
-    scene = load_scene(scene_path) if needs_scene else None
+    plate = load_plate(scene_path) if needs_scene else None
     n_markers = observations[0].displacement.shape[0] // 2
     columns = {name: [] for name in ('displacement',) + LABEL_COLUMNS}
     for observation in observations:
@@ -250,7 +233,7 @@ def convert(
             report.skip(f'not {n_markers} markers like the first tap')
             continue
         row = label_row(
-            observation, given.get(observation.tap_id, {}), scene, contact_threshold_px
+            observation, given.get(observation.tap_id, {}), plate, contact_threshold_px
         )
         if row is None:
             report.skip('no labels in the CSV and no sensor pose')
@@ -263,7 +246,7 @@ def convert(
     params = {
         'recording': os.path.abspath(recording),
         'labels': os.path.abspath(labels) if labels else None,
-        'scene': os.path.abspath(scene_path) if scene_path else ('default' if scene else None),
+        'scene': os.path.abspath(scene_path) if scene_path else ('default' if plate else None),
         'tap_topic': tap_topic,
         'pose_topic': pose_topic,
         'contact_threshold_px': contact_threshold_px,
@@ -297,7 +280,9 @@ def main(args=None) -> int:
         + '; labels it leaves out come from the sensor pose',
     )
     parser.add_argument(
-        '--scene', help='stimulus plate for pose labels (default tactile_ws/params/sim_scene.yaml)'
+        '--scene',
+        help='scene YAML of the stimulus plate for pose labels (default: the one installed '
+        'with tactile_common, share/tactile_common/config/sim_scene.yaml)',
     )
     parser.add_argument('--tap-topic', default=topics.TAP_OBSERVATION)
     parser.add_argument(
