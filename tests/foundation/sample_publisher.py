@@ -19,21 +19,18 @@ class SamplePublisher(Node):
     def __init__(self, topic: str):
         super().__init__('sample_publisher')
         self.model_id = declare(
-            self, 'model_id', 'sample-mdn', 'model id written into each message'
+            self,
+            'model_id',
+            'sample-mdn',
+            'model id written into each message',
+            on_change=lambda value: setattr(self, 'model_id', value),
         )
-        rate_hz = declare(self, 'rate_hz', 20.0, 'publishing rate in Hz')
-        self.add_on_set_parameters_callback(self._on_set)
+        rate_hz = declare(
+            self, 'rate_hz', 20.0, 'publishing rate in Hz', value_range=(0.1, 1000.0)
+        )
         self.publisher = self.create_publisher(TactilePrediction, topic, EVENT_QOS)
         self.tap_id = 0
         self.create_timer(1.0 / rate_hz, self._publish)
-
-    def _on_set(self, parameters):
-        from rcl_interfaces.msg import SetParametersResult
-
-        for parameter in parameters:
-            if parameter.name == 'model_id':
-                self.model_id = parameter.value
-        return SetParametersResult(successful=True)
 
     def _publish(self):
         self.tap_id += 1

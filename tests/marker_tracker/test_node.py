@@ -250,3 +250,40 @@ def test_reset_reference_service(ros):
     np.testing.assert_allclose(
         np.array(frame.displacement), 0.0, atol=0.3
     )  # new reference = new rest pose
+
+
+def test_every_tracker_parameter_is_live_or_read_only(ros):
+    """Each live parameter reaches the detector, tracker, tap aggregator or frame checks."""
+    from param_truth import check_parameters
+
+    node = Harness(ros).node
+    det = lambda name: lambda: getattr(node._detector.config, name)  # noqa: E731
+    trk = lambda name: lambda: getattr(node._tracker, name)  # noqa: E731
+    live = {
+        'blur_sigma': (1.5, det('blur_sigma')),
+        'block_size': (25, det('block_size')),
+        'threshold': (9.0, det('threshold')),
+        'min_area': (6, det('min_area')),
+        'max_area': (900, det('max_area')),
+        'min_fill': (0.5, det('min_fill')),
+        'max_aspect': (2.5, det('max_aspect')),
+        'mask_radius': (0.9, det('mask_radius')),
+        'invert': (True, det('invert')),
+        'downscale': (1, det('downscale')),
+        'crop': ([10, 10, 600, 440], lambda: list(node._detector.config.crop)),
+        'mask_center': ([300.0, 220.0], lambda: list(node._detector.config.mask_center)),
+        'n_markers': (37, trk('n_markers')),
+        'reference_frames': (3, trk('reference_frames')),
+        'max_jump': (0.4, trk('max_jump')),
+        'start_angle_deg': (30.0, trk('start_angle_deg')),
+        'tap_frames': (4, lambda: node._taps.n_frames),
+        'tap_timeout_s': (1.5, lambda: node._taps.timeout_s),
+        'tap_window_s': (0.2, lambda: node._taps.window_s),
+        'min_tracked_fraction': (1.0, lambda: node._taps.min_tracked / node._tracker.n_markers),
+        # read at every frame from the node's values
+        'expected_width': (640, lambda: node._values['expected_width']),
+        'expected_height': (480, lambda: node._values['expected_height']),
+        'debug_every_n': (2, lambda: node._values['debug_every_n']),
+        'debug_full_scale_px': (8.0, lambda: node._values['debug_full_scale_px']),
+    }
+    check_parameters(node, live)

@@ -84,16 +84,11 @@ class RobotBridge:
         work_object: Frame | None = None,
         clock=time.monotonic,
     ):
-        limits.check_speed(default_speed, angular_speed)
-        if motion_timeout_margin < 1.0:
-            raise ValueError(f'motion_timeout_margin must be >= 1, got {motion_timeout_margin}')
         if not 0 < reconnect_initial_s <= reconnect_max_s:
             raise ValueError('need 0 < reconnect_initial_s <= reconnect_max_s')
         self.client = client
-        self.limits = limits
-        self.default_speed = default_speed
         self.angular_speed = angular_speed
-        self.motion_timeout_margin = motion_timeout_margin
+        self.configure_motion(limits, default_speed, angular_speed, motion_timeout_margin)
         self.reconnect_initial_s = reconnect_initial_s
         self.reconnect_max_s = reconnect_max_s
         self.tool, self.work_object = tool, work_object
@@ -203,6 +198,27 @@ class RobotBridge:
             self._io.release()
 
     # ---- moving ----
+
+    def configure_motion(
+        self,
+        limits: Limits,
+        default_speed: float,
+        angular_speed: float,
+        motion_timeout_margin: float,
+    ) -> None:
+        """Put new limits and speeds in force; the next checked pose or move uses them.
+
+        ValueError (nothing changed) when the speeds break the limits or the margin is < 1.
+        """
+        limits.check_speed(default_speed, angular_speed)
+        if motion_timeout_margin < 1.0:
+            raise ValueError(f'motion_timeout_margin must be >= 1, got {motion_timeout_margin}')
+        if angular_speed != self.angular_speed:
+            self._wire_speed = None  # SET_SPEED carries both: send it again with the next move
+        self.limits = limits
+        self.default_speed = default_speed
+        self.angular_speed = angular_speed
+        self.motion_timeout_margin = motion_timeout_margin
 
     def _set_speed(self, speed: float) -> None:
         if self._wire_speed != speed:

@@ -13,6 +13,7 @@ their own groups of a MultiThreadedExecutor, so a tap never stalls them.
 
 from __future__ import annotations
 
+import functools
 import math
 import threading
 
@@ -23,7 +24,7 @@ from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallb
 from rclpy.executors import MultiThreadedExecutor
 from rclpy.node import Node
 from tactile_common.health import HealthCounters
-from tactile_common.node_support import declare, spin_node, status_message
+from tactile_common.node_support import declare, pending_value, spin_node, status_message
 from tactile_common.qos import EVENT_QOS, STATUS_QOS
 
 from tactile_common import topics
@@ -36,79 +37,34 @@ from . import client as rc
 from .ros_mapping import frame_from_list, pose_stamped, pose_to_frame
 from .safety import Limits
 
+#: Parameters that make up bc.TapSettings.
+TAP_SETTINGS = tuple(bc.TapSettings.__dataclass_fields__)
+
 
 class BridgeNode(Node):
     def __init__(self, **kwargs):
         super().__init__('bridge', **kwargs)
+        # Connection, frames and the poll rate are fixed at start (read-only); limits, speeds,
+        # tap settings and frame_id take effect at once: the next goal is checked against them.
         host = declare(
             self, 'controller_ip', '127.0.0.1', 'IP of the RAPID server (IRC5 or sim_controller)'
         )
-        port = declare(self, 'port', 5000, 'TCP port of the RAPID server')
-        connect_timeout = declare(self, 'connect_timeout', 2.0, 'TCP connect timeout (s)')
+        port = declare(self, 'port', 5000, 'TCP port of the RAPID server', value_range=(1, 65535))
+        connect_timeout = declare(
+            self, 'connect_timeout', 2.0, 'TCP connect timeout (s)', value_range=(0.01, 60.0)
+        )
         reply_timeout = declare(
             self,
             'reply_timeout',
             2.0,
             'timeout of a non-motion reply (s); moves get expected duration x margin + this',
-        )
-        margin = declare(
-            self, 'motion_timeout_margin', 1.5, 'factor on the expected duration of a move (>= 1)'
+            value_range=(0.01, 60.0),
         )
         backoff = declare(
             self,
             'reconnect_backoff',
             [0.5, 5.0],
             'reconnect delay [first, longest] (s), doubling after each failed attempt',
-        )
-        box = declare(
-            self,
-            'workspace',
-            [-0.33, 0.33, -0.10, 0.10, 0.005, 0.10],
-            'allowed TCP box in the work frame [xmin, xmax, ymin, ymax, zmin, zmax] (m)',
-        )
-        max_tilt = declare(
-            self, 'max_tilt', math.radians(2.0), 'largest tool tilt from vertical (rad)'
-        )
-        yaw_limits = declare(
-            self, 'yaw_limits', [-1.75, 1.75], 'allowed tool yaw [min, max] (rad)'
-        )
-        max_speed = declare(
-            self, 'max_speed', 0.050, 'largest linear speed any move may use (m/s)'
-        )
-        max_angular = declare(self, 'max_angular_speed', 1.5, 'largest angular speed (rad/s)')
-        default_speed = declare(
-            self, 'default_speed', 0.020, 'linear speed of MoveTo requests with speed 0 (m/s)'
-        )
-        angular_speed = declare(self, 'angular_speed', 1.0, 'angular speed of every move (rad/s)')
-        tap = bc.TapSettings(
-            surface_z=declare(
-                self, 'surface_z', 0.010, 'stimulus crest height in the work frame (m)'
-            ),
-            clearance=declare(
-                self, 'clearance', 0.005, 'height above the crest for moves between taps (m)'
-            ),
-            max_depth=declare(
-                self, 'max_depth', 0.005, 'deepest indentation below the crest a tap may ask (m)'
-            ),
-            settle=declare(
-                self,
-                'settle',
-                0.1,
-                'time at depth before AT_DEPTH is published (s): the gel and '
-                'the camera pipeline settle',
-            ),
-            dwell=declare(
-                self,
-                'dwell',
-                0.25,
-                'time after AT_DEPTH while frames are taken (s; 5 frames at 30 Hz)',
-            ),
-            tap_speed=declare(
-                self, 'tap_speed', 0.010, 'speed of approach, press and retract (m/s)'
-            ),
-            travel_speed=declare(
-                self, 'travel_speed', 0.020, 'speed between taps at clearance height (m/s)'
-            ),
         )
         set_frames = declare(
             self,
@@ -129,24 +85,73 @@ class BridgeNode(Node):
             'work frame in the robot frame [x, y, z (m), qw, qx, qy, qz] (with '
             'set_frames_on_connect)',
         )
-        self.frame_id = declare(self, 'frame_id', 'work', 'frame_id of /robot/pose and tap events')
-        pose_rate = declare(self, 'pose_rate', 10.0, 'rate of /robot/pose polls while idle (Hz)')
-
-        if len(backoff) != 2 or len(yaw_limits) != 2:
-            raise ValueError('reconnect_backoff and yaw_limits need two numbers each')
-        if pose_rate <= 0:
-            raise ValueError(f'pose_rate must be > 0, got {pose_rate}')
-        limits = Limits(
-            box=tuple(box),
-            max_tilt=max_tilt,
-            yaw_min=yaw_limits[0],
-            yaw_max=yaw_limits[1],
-            max_speed=max_speed,
-            max_angular_speed=max_angular,
+        pose_rate = declare(
+            self,
+            'pose_rate',
+            10.0,
+            'rate of /robot/pose polls while idle (Hz)',
+            value_range=(0.1, 100.0),
         )
-        for name in ('tap_speed', 'travel_speed'):
-            limits.check_speed(getattr(tap, name), angular_speed)
-        self.tap_settings = tap
+        if len(backoff) != 2:
+            raise ValueError('reconnect_backoff needs two numbers [first, longest]')
+
+        self._motion_ready = False
+
+        def live(name, default, description, **constraints):
+            """A limit, speed or tap setting: checked with all the others, then in force."""
+            return declare(
+                self,
+                name,
+                default,
+                description,
+                validate=lambda _value: self._motion_settings(),
+                on_change=lambda _value: self._apply_motion_settings(),
+                **constraints,
+            )
+
+        live(
+            'workspace',
+            [-0.33, 0.33, -0.10, 0.10, 0.005, 0.10],
+            'allowed TCP box in the work frame [xmin, xmax, ymin, ymax, zmin, zmax] (m)',
+        )
+        live(
+            'max_tilt',
+            math.radians(2.0),
+            'largest tool tilt from vertical (rad)',
+            value_range=(0.0, 1.5),
+        )
+        live('yaw_limits', [-1.75, 1.75], 'allowed tool yaw [min, max] (rad)')
+        live('max_speed', 0.050, 'largest linear speed any move may use (m/s)')
+        live('max_angular_speed', 1.5, 'largest angular speed (rad/s)')
+        live('default_speed', 0.020, 'linear speed of MoveTo requests with speed 0 (m/s)')
+        live('angular_speed', 1.0, 'angular speed of every move (rad/s)')
+        live(
+            'motion_timeout_margin',
+            1.5,
+            'factor on the expected duration of a move (>= 1)',
+            value_range=(1.0, 100.0),
+        )
+        live('surface_z', 0.010, 'stimulus crest height in the work frame (m)')
+        live('clearance', 0.005, 'height above the crest for moves between taps (m)')
+        live('max_depth', 0.005, 'deepest indentation below the crest a tap may ask (m)')
+        live(
+            'settle',
+            0.1,
+            'time at depth before AT_DEPTH is published (s): the gel and '
+            'the camera pipeline settle',
+        )
+        live('dwell', 0.25, 'time after AT_DEPTH while frames are taken (s; 5 frames at 30 Hz)')
+        live('tap_speed', 0.010, 'speed of approach, press and retract (m/s)')
+        live('travel_speed', 0.020, 'speed between taps at clearance height (m/s)')
+        self.frame_id = declare(
+            self,
+            'frame_id',
+            'work',
+            'frame_id of /robot/pose and tap events',
+            on_change=lambda value: setattr(self, 'frame_id', value),
+        )
+        self._motion_ready = True
+        limits, self.tap_settings, default_speed, angular_speed, margin = self._motion_settings()
         client = rc.RapidClient(
             host, port, connect_timeout=connect_timeout, reply_timeout=reply_timeout
         )
@@ -191,7 +196,43 @@ class BridgeNode(Node):
         self.create_timer(
             1.0, self._publish_status, callback_group=MutuallyExclusiveCallbackGroup()
         )
-        self.get_logger().info(f'bridge to {host}:{port}; workspace {list(box)} m')
+        self.get_logger().info(f'bridge to {host}:{port}; workspace {list(limits.box)} m')
+
+    # ---- live limits, speeds and tap settings ----
+
+    def _motion_settings(self):
+        """(Limits, TapSettings, default_speed, angular_speed, margin) as the parameters will be
+        if the set under way succeeds; ValueError with the reason when they do not fit together.
+        """
+        if not self._motion_ready:
+            return None  # still declaring: checked once every parameter exists
+        value = functools.partial(pending_value, self)
+        yaw_limits = value('yaw_limits')
+        if len(yaw_limits) != 2:
+            raise ValueError(f'yaw_limits needs two numbers [min, max], got {list(yaw_limits)}')
+        limits = Limits(
+            box=tuple(value('workspace')),
+            max_tilt=value('max_tilt'),
+            yaw_min=yaw_limits[0],
+            yaw_max=yaw_limits[1],
+            max_speed=value('max_speed'),
+            max_angular_speed=value('max_angular_speed'),
+        )
+        tap = bc.TapSettings(**{name: value(name) for name in TAP_SETTINGS})
+        angular_speed = value('angular_speed')
+        for name in ('default_speed', 'tap_speed', 'travel_speed'):
+            try:
+                limits.check_speed(value(name), angular_speed)
+            except ValueError as error:
+                raise ValueError(f'{name}: {error}') from None
+        margin = value('motion_timeout_margin')
+        return limits, tap, value('default_speed'), angular_speed, margin
+
+    def _apply_motion_settings(self):
+        limits, tap, default_speed, angular_speed, margin = self._motion_settings()
+        self.core.configure_motion(limits, default_speed, angular_speed, margin)
+        self.tap_settings = tap
+        self.get_logger().info('limits, speeds and tap settings updated: the next goal uses them')
 
     # ---- busy: one motion request at a time ----
 

@@ -53,8 +53,7 @@ _DETECTOR_DOC = {
     'mask_radius': 'circular mask radius as a fraction of half the shorter ROI side (0 = no mask)',
     'invert': 'true for dark markers on a bright background',
     'downscale': 'detect on 2x2-averaged pixels (2, ~3x faster) or at full resolution (1, for '
-    'markers '
-    'under ~5 px across)',
+    'markers under ~5 px across)',
 }
 _TRACKER_PARAMS = ('n_markers', 'reference_frames', 'max_jump', 'start_angle_deg')
 _TAP_PARAMS = ('tap_frames', 'tap_timeout_s', 'tap_window_s', 'min_tracked_fraction')
@@ -77,90 +76,90 @@ class TrackerNode(Node):
     def __init__(self, **kwargs):
         super().__init__('marker_tracker', **kwargs)
         defaults = DetectorConfig()
-        self._values = {
-            'n_markers': declare(
+
+        def live(name, default, description):
+            """Declare a parameter that takes effect when set (validated by _on_set_parameters)."""
+            return declare(
                 self,
+                name,
+                default,
+                description,
+                on_change=lambda value: self._apply_parameter(name, value),
+            )
+
+        self._values = {
+            'n_markers': live(
                 'n_markers',
                 127,
                 'markers in the reference set (127 for this TacTip, 331 for others); '
                 'changing it rebuilds the reference',
             ),
-            'reference_frames': declare(
-                self,
+            'reference_frames': live(
                 'reference_frames',
                 5,
                 'no-contact frames averaged into the reference positions',
             ),
-            'max_jump': declare(
-                self,
+            'max_jump': live(
                 'max_jump',
                 0.5,
                 'largest frame-to-frame marker move that still keeps its identity, '
                 'in reference marker spacings',
             ),
-            'start_angle_deg': declare(
-                self,
+            'start_angle_deg': live(
                 'start_angle_deg',
                 0.0,
                 'canonical order: rings start at the ring-1 direction nearest this '
                 'image angle, deg (0 = image +x, 90 = image up; rings run counter-clockwise on '
                 'screen)',
             ),
-            'tap_frames': declare(self, 'tap_frames', 5, 'frames averaged per tap after AT_DEPTH'),
-            'tap_timeout_s': declare(
-                self,
+            'tap_frames': live('tap_frames', 5, 'frames averaged per tap after AT_DEPTH'),
+            'tap_timeout_s': live(
                 'tap_timeout_s',
                 2.0,
                 'seconds after AT_DEPTH within which tap_frames must arrive; '
                 'else no observation and a timeout is reported',
             ),
-            'tap_window_s': declare(
-                self,
+            'tap_window_s': live(
                 'tap_window_s',
                 0.25,
                 'only frames captured within this many seconds after the AT_DEPTH stamp '
                 'count (the robot\'s dwell at depth; 0 = no limit); keep it <= the '
                 'bridge\'s dwell',
             ),
-            'min_tracked_fraction': declare(
-                self,
+            'min_tracked_fraction': live(
                 'min_tracked_fraction',
                 0.8,
                 'frames with fewer tracked markers than this fraction are not averaged into taps',
             ),
-            'expected_width': declare(
-                self, 'expected_width', 0, 'reject frames of another width, px (0 = any)'
+            'expected_width': live(
+                'expected_width', 0, 'reject frames of another width, px (0 = any)'
             ),
-            'expected_height': declare(
-                self, 'expected_height', 0, 'reject frames of another height, px (0 = any)'
+            'expected_height': live(
+                'expected_height', 0, 'reject frames of another height, px (0 = any)'
             ),
-            'debug_every_n': declare(
-                self,
+            'debug_every_n': live(
                 'debug_every_n',
                 3,
                 'publish the annotated debug image every n-th frame (0 = never)',
             ),
-            'debug_full_scale_px': declare(
-                self,
+            'debug_full_scale_px': live(
                 'debug_full_scale_px',
                 10.0,
                 'displacement shown in the hottest debug colour, px',
             ),
-            'crop': declare(
-                self,
+            'crop': live(
                 'crop',
                 [0, 0, 0, 0],
                 'region of interest [x, y, width, height], px; all zero = whole frame',
             ),
-            'mask_center': declare(
-                self,
+            'mask_center': live(
                 'mask_center',
                 [-1.0, -1.0],
                 'circular mask centre [x, y] in ROI px; negative = ROI centre',
             ),
         }
         for name, doc in _DETECTOR_DOC.items():
-            self._values[name] = declare(self, name, getattr(defaults, name), doc)
+            self._values[name] = live(name, getattr(defaults, name), doc)
         self._status_period = declare(
             self, 'status_period_s', 1.0, 'seconds between ~/status messages', read_only=True
         )
@@ -242,29 +241,34 @@ class TrackerNode(Node):
         return MarkerDetector(config), tracker, taps
 
     def _on_set_parameters(self, params) -> SetParametersResult:
+        """Refuse a set whose values together would not build a detector, tracker and taps."""
         changes = {p.name: p.value for p in params if p.name in self._values}
-        if not changes:
-            return SetParametersResult(successful=True)
-        values = {**self._values, **changes}
         try:
-            detector, tracker, taps = self._build(values)
+            self._build({**self._values, **changes})
         except ValueError as error:
             return SetParametersResult(successful=False, reason=str(error))
-        self._values = values
+        return SetParametersResult(successful=True)
+
+    def _apply_parameter(self, name: str, value) -> None:
+        """Put a set parameter into force (after _on_set_parameters accepted the whole set)."""
+        self._values[name] = value
+        try:
+            detector, tracker, taps = self._build(self._values)
+        except ValueError:
+            # Part of an atomic set: the set as a whole was valid, a later value completes it.
+            return
         self._detector = detector
-        if set(changes) & set(_TRACKER_PARAMS):
+        if name in _TRACKER_PARAMS:
             self._tracker = tracker
             self._frame_shape = None
             self._report_failure(self._taps.cancel())
             self._taps = taps
             self.get_logger().info(
-                f'tracker parameters changed ({", ".join(sorted(changes))}): '
-                'rebuilding the reference from the next frames'
+                f'tracker parameter {name} changed: rebuilding the reference from the next frames'
             )
-        elif set(changes) & set(_TAP_PARAMS):
+        elif name in _TAP_PARAMS:
             self._report_failure(self._taps.cancel())
             self._taps = taps
-        return SetParametersResult(successful=True)
 
     # --- callbacks --------------------------------------------------------------------------
 

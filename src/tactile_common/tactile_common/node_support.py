@@ -3,10 +3,17 @@
 from __future__ import annotations
 
 import sys
+from dataclasses import dataclass, field
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
-from rcl_interfaces.msg import ParameterDescriptor
+from rcl_interfaces.msg import (
+    FloatingPointRange,
+    IntegerRange,
+    ParameterDescriptor,
+    SetParametersResult,
+)
+from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.signals import uninstall_signal_handlers
 
@@ -70,10 +77,129 @@ def stop_signal_thread() -> None:
     uninstall_signal_handlers()
 
 
-def declare(node, name: str, default, description: str, read_only: bool = False):
-    """Declare a parameter with a description and return its current value."""
-    descriptor = ParameterDescriptor(description=description, read_only=read_only)
-    return node.declare_parameter(name, default, descriptor).value
+def declare(
+    node,
+    name: str,
+    default,
+    description: str,
+    read_only: bool | None = None,
+    *,
+    value_range: tuple | None = None,
+    choices: tuple | None = None,
+    validate=None,
+    on_change=None,
+):
+    """Declare a parameter whose ParameterDescriptor tells the truth; return its value.
+
+    A parameter either takes effect when set at run time (``on_change(value)`` applies it,
+    after rclpy has checked type and range and ``validate(value)`` has not raised ValueError)
+    or is read-only, so ``ros2 param set`` is refused. Without ``on_change`` it is read-only.
+
+    - ``value_range``: (low, high) or (low, high, step), inclusive; a FloatingPointRange or
+      IntegerRange by the default's type, enforced by rclpy at start and on every set.
+    - ``choices``: the allowed values (listed in additional_constraints).
+    - ``validate(value)``: raise ValueError with the reason to refuse a value; also applied to
+      the value the node starts with. Inside it, ``pending_value(node, other)`` gives another
+      parameter's value as it will be if the set succeeds (for checks across parameters).
+
+    A refused set keeps the old value and answers with the reason (SetParametersResult); a
+    refused start value raises ValueError with the reason (``spin_node`` exits 2).
+    """
+    if read_only is None:
+        read_only = on_change is None
+    if read_only and on_change is not None:
+        raise ValueError(f'parameter {name}: a read-only parameter cannot have on_change')
+    if not read_only and on_change is None:
+        raise ValueError(f'parameter {name}: settable but nothing applies it (give on_change)')
+    descriptor = ParameterDescriptor(
+        description=description + (' [read-only: fixed at start]' if read_only else ''),
+        read_only=read_only,
+    )
+    if value_range is not None:
+        low, high, step = (*value_range, 0)[:3]
+        if isinstance(default, bool) or not isinstance(default, int | float):
+            raise ValueError(f'parameter {name}: value_range needs a numeric default')
+        if isinstance(default, int):
+            descriptor.integer_range = [
+                IntegerRange(from_value=int(low), to_value=int(high), step=int(step))
+            ]
+        else:
+            descriptor.floating_point_range = [
+                FloatingPointRange(from_value=float(low), to_value=float(high), step=float(step))
+            ]
+    checks = [validate] if validate else []
+    if choices is not None:
+        choices = tuple(choices)
+        descriptor.additional_constraints = 'one of: ' + ', '.join(str(c) for c in choices)
+
+        def check_choice(value):
+            if value not in choices:
+                raise ValueError(f'must be one of {", ".join(map(str, choices))}, got {value!r}')
+
+        checks.insert(0, check_choice)
+    registry = _registry(node)
+    try:
+        value = node.declare_parameter(name, default, descriptor).value
+    except ParameterException as error:  # wrong type or out of range at start
+        raise ValueError(f'parameter {name}: {error}') from error
+    registry.entries[name] = _Entry(checks, on_change)
+    try:
+        for check in checks:
+            check(value)
+    except ValueError as error:
+        raise ValueError(f'parameter {name}: {error}') from error
+    return value
+
+
+def pending_value(node, name: str):
+    """A parameter's value as it will be if the set being validated succeeds."""
+    pending = _registry(node).pending
+    return pending[name] if name in pending else node.get_parameter(name).value
+
+
+@dataclass
+class _Entry:
+    checks: list
+    on_change: object
+
+
+@dataclass
+class _Registry:
+    entries: dict = field(default_factory=dict)
+    pending: dict = field(default_factory=dict)
+
+
+def _registry(node) -> _Registry:
+    """The node's live-parameter registry; its set callbacks are added with it."""
+    registry = getattr(node, '_tactile_parameters', None)
+    if registry is None:
+        registry = _Registry()
+        node._tactile_parameters = registry
+
+        def check(parameters):
+            registry.pending = {p.name: p.value for p in parameters}
+            try:
+                for parameter in parameters:
+                    entry = registry.entries.get(parameter.name)
+                    for rule in entry.checks if entry else ():
+                        rule(parameter.value)
+            except ValueError as error:
+                return SetParametersResult(
+                    successful=False, reason=f'{parameter.name}: {error} (kept the old value)'
+                )
+            finally:
+                registry.pending = {}
+            return SetParametersResult(successful=True)
+
+        def apply(parameters):
+            for parameter in parameters:
+                entry = registry.entries.get(parameter.name)
+                if entry and entry.on_change:
+                    entry.on_change(parameter.value)
+
+        node.add_on_set_parameters_callback(check)
+        node.add_post_set_parameters_callback(apply)
+    return registry
 
 
 def status_message(name: str, level: str, message: str, values: dict) -> DiagnosticStatus:
