@@ -46,7 +46,7 @@ def check_parameters(node, live: dict) -> None:
         before = node.get_parameter(name).value
         result = set_one(node, name, other_value(before))
         assert not result.successful and 'read-only' in result.reason, (name, result.reason)
-        assert node.get_parameter(name).value == before, name
+        assert repr(node.get_parameter(name).value) == repr(before), name  # NaN equals itself
     for name, (value, in_force) in live.items():
         result = set_one(node, name, value)
         assert result.successful, (name, result.reason)

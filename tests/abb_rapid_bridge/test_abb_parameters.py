@@ -80,3 +80,42 @@ def test_out_of_range_and_inconsistent_values_are_refused(bridge):
     assert 'xmin<xmax' in set_one(bridge, 'workspace', [0.3, -0.3, -0.1, 0.1, 0.0, 0.1]).reason
     assert 'two numbers' in set_one(bridge, 'yaw_limits', [0.1]).reason
     assert bridge.core.limits.max_tilt == pytest.approx(math.radians(2.0))
+
+
+def test_every_sim_controller_parameter_is_live_or_read_only(ros):
+    """frame_id, the idle rate and the faults take effect at once; a NACK fault set on the
+    running controller answers the next command with ack 0."""
+    from abb_rapid_bridge.client import Nack, RapidClient
+    from abb_rapid_bridge.sim_controller_node import SimControllerNode
+    from rclpy.parameter import Parameter
+
+    node = SimControllerNode(context=ros.context, parameter_overrides=[Parameter('port', value=0)])
+    try:
+        faults = lambda: node.server.faults  # noqa: E731
+        live = {
+            'frame_id': ('plate', lambda: node.frame_id),
+            'idle_rate': (2.0, lambda: 1e9 / node._idle_period_ns),
+            'fault.refuse_connections': (0, lambda: faults().refuse_connections),
+            'fault.drop_on_command': (0, lambda: faults().drop_on_command),
+            'fault.reply_delay': (0.01, lambda: faults().reply_delay_s),
+            'fault.nack_codes': ('9', lambda: ','.join(map(str, sorted(faults().nack_codes)))),
+            'fault.garbage_codes': ('', lambda: ','.join(map(str, faults().garbage_codes))),
+            'fault.short_reply_codes': (
+                '',
+                lambda: ','.join(map(str, faults().short_reply_codes)),
+            ),
+        }
+        check_parameters(node, live)
+        client = RapidClient('127.0.0.1', node.server.port, connect_timeout=2, reply_timeout=2)
+        client.connect()
+        try:
+            with pytest.raises(Nack):
+                client.get_pose()  # code 9, now NACKed
+            assert set_one(node, 'fault.nack_codes', '').successful
+            assert len(client.get_pose()) == 7  # x, y, z, qw, qx, qy, qz
+        finally:
+            client.close()
+        refused = set_one(node, 'fault.garbage_codes', '2, 42')
+        assert not refused.successful and "'42' is not a command code" in refused.reason
+    finally:
+        node.destroy_node()

@@ -147,6 +147,29 @@ def test_param_list_get_and_set_change_the_live_node(publisher):
     assert missing.returncode == 1 and 'Parameter not set' in missing.stdout
 
 
+def test_param_describe_shows_constraints_and_read_only_set_fails(publisher):
+    out = ros2('param', 'describe', '/sample_publisher', 'rate_hz', 'model_id').stdout
+    assert out.splitlines() == [
+        'Parameter name: rate_hz',
+        '  Type: double',
+        '  Description: publishing rate in Hz [read-only: fixed at start]',
+        '  Constraints:',
+        '    Read only: true',
+        '    Min value: 0.1',
+        '    Max value: 1000.0',
+        'Parameter name: model_id',
+        '  Type: string',
+        '  Description: model id written into each message',
+    ]
+    refused = ros2('param', 'set', '/sample_publisher', 'rate_hz', '5.0', check=False)
+    assert refused.returncode == 1
+    assert refused.stdout.strip() == (
+        'Setting parameter failed: Trying to set a read-only parameter: rate_hz.'
+    )
+    missing = ros2('param', 'describe', '/sample_publisher', 'nope', check=False)
+    assert missing.returncode == 1 and 'Parameter not set: nope' in missing.stdout
+
+
 def test_param_on_a_missing_node_fails_clearly():
     result = ros2('param', 'list', '/no_such_node', check=False, timeout=60)
     assert result.returncode == 1

@@ -137,3 +137,26 @@ def test_executable_runs_and_stops_cleanly_on_sigint(ros):
             output, _ = process.communicate(timeout=10)
     assert process.returncode == 0, output
     assert 'Traceback' not in output, output
+
+
+def test_every_sim_camera_parameter_is_live_or_read_only(ros):
+    """Rate, marker noise and frame_id take effect at once (seen in the frames); the rest is
+    read-only."""
+    from param_truth import check_parameters
+    from sensor_msgs.msg import Image
+    from sim_tactip.camera_node import SimCameraNode
+    from tactile_common.qos import SENSOR_QOS
+
+    camera = ros.add(SimCameraNode(context=ros.context))
+    live = {
+        'rate_hz': (20.0, lambda: 1e9 / camera._frame_timer.timer_period_ns),
+        'marker_noise_px': (0.5, lambda: camera.sim.noise.marker_sigma_px),
+        'noise': (False, lambda: camera.sim.noise.marker_sigma_px > 0),
+        'frame_id': ('left_tip', lambda: camera.frame_id),
+    }
+    check_parameters(camera, live)
+    images = []
+    helper = ros.node('sim_camera_param_helper')
+    helper.create_subscription(Image, '/tactip/image_raw', images.append, SENSOR_QOS)
+    ros.wait_for(lambda: len(images) >= 2, timeout=20)
+    assert images[-1].header.frame_id == 'left_tip'

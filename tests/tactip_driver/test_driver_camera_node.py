@@ -140,3 +140,16 @@ def test_invalid_parameters_are_refused(ros, video_file, name, value, needle):
     overrides = [Parameter('source', value=str(video_file)), Parameter(name, value=value)]
     with pytest.raises(ValueError, match=needle):
         CameraNode(context=ros.context, parameter_overrides=overrides)
+
+
+def test_every_camera_parameter_is_live_or_read_only(ros, image_folder):
+    """frame_id takes effect at the next frame; the source and capture settings are read-only
+    (reopening a camera would drop frames mid-run)."""
+    from param_truth import check_parameters
+
+    images = listen(ros, '/tactip/image_raw', Image, DEEP_SENSOR_QOS)
+    node = make_node(ros, {'source': str(image_folder), 'frame_rate': 50.0, 'at_end': 'loop'})
+    check_parameters(node, {'frame_id': ('left_tip', lambda: node._frame_id)})
+    seen = len(images)
+    ros.wait_for(lambda: len(images) >= seen + 2, timeout=10)
+    assert images[-1][1].header.frame_id == 'left_tip'

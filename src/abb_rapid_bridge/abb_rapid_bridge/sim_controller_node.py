@@ -22,12 +22,24 @@ from .ros_mapping import frame_from_list, pose_stamped
 from .sim_core import Faults, KinematicArm, SimController, parse_codes
 from .transforms import Frame
 
+#: fault.* parameters naming command codes, and what the server does to those commands.
+FAULT_CODES = {
+    'nack_codes': 'command codes to NACK, e.g. "2,9"',
+    'garbage_codes': 'command codes answered with garbage',
+    'short_reply_codes': 'command codes answered with half a reply, then closed',
+}
+FAULT_PARAMETERS = ('refuse_connections', 'drop_on_command', 'reply_delay', *FAULT_CODES)
+
 
 class SimControllerNode(Node):
     def __init__(self, **kwargs):
         super().__init__('sim_controller', **kwargs)
         port = declare(
-            self, 'port', 5000, 'TCP port on 127.0.0.1 (0: any free port, reported in ~/status)'
+            self,
+            'port',
+            5000,
+            'TCP port on 127.0.0.1 (0: any free port, reported in ~/status)',
+            value_range=(0, 65535),
         )
         initial = declare(
             self,
@@ -53,49 +65,65 @@ class SimControllerNode(Node):
         angular_speed = declare(
             self, 'angular_speed', math.radians(30.0), 'angular speed before any SET_SPEED (rad/s)'
         )
-        self.frame_id = declare(self, 'frame_id', 'work', 'frame_id of the published sensor pose')
-        moving_rate = declare(self, 'moving_rate', 50.0, 'sensor pose rate while moving (Hz)')
-        idle_rate = declare(self, 'idle_rate', 5.0, 'sensor pose rate while still (Hz)')
+        # The arm's start, limits and the server are fixed at start; frame_id, the idle rate
+        # and the faults take effect at once (a test can inject a fault into a running graph).
+        self.frame_id = declare(
+            self,
+            'frame_id',
+            'work',
+            'frame_id of the published sensor pose',
+            on_change=lambda value: setattr(self, 'frame_id', value),
+        )
+        moving_rate = declare(
+            self,
+            'moving_rate',
+            50.0,
+            'sensor pose rate while moving (Hz)',
+            value_range=(0.1, 1000.0),
+        )
+        idle_rate = declare(
+            self,
+            'idle_rate',
+            5.0,
+            'sensor pose rate while still (Hz)',
+            value_range=(0.1, 1000.0),
+            on_change=lambda value: setattr(self, '_idle_period_ns', int(1e9 / value)),
+        )
         info_text = declare(
             self,
             'info_text',
             'ABB IRB 120 simulated controller, abb_rapid_bridge',
             'reply to the INFO command (ASCII)',
         )
-        faults = dict(
-            refuse_connections=declare(
-                self, 'fault.refuse_connections', 0, 'fault: reset the first N connections at once'
-            ),
-            drop_on_command=declare(
+
+        def fault(name, default, description, **constraints):
+            return declare(
                 self,
-                'fault.drop_on_command',
-                0,
-                'fault: drop the connection during the N-th command (moves: half-way); 0 off',
-            ),
-            reply_delay_s=declare(
-                self, 'fault.reply_delay', 0.0, 'fault: delay every reply by this (s)'
-            ),
-            nack_codes=declare(
-                self, 'fault.nack_codes', '', 'fault: command codes to NACK, e.g. "2,9"'
-            ),
-            garbage_codes=declare(
-                self, 'fault.garbage_codes', '', 'fault: command codes answered with garbage'
-            ),
-            short_reply_codes=declare(
-                self,
-                'fault.short_reply_codes',
-                '',
-                'fault: command codes answered with half a reply, then closed',
-            ),
+                'fault.' + name,
+                default,
+                'fault: ' + description,
+                on_change=lambda _value: setattr(self.server, 'faults', self._faults()),
+                **constraints,
+            )
+
+        fault(
+            'refuse_connections',
+            0,
+            'reset the first N connections at once',
+            value_range=(0, 1_000_000),
         )
+        fault(
+            'drop_on_command',
+            0,
+            'drop the connection during the N-th command (moves: half-way); 0 off',
+            value_range=(0, 1_000_000),
+        )
+        fault('reply_delay', 0.0, 'delay every reply by this (s)', value_range=(0.0, 60.0))
+        for name, description in FAULT_CODES.items():
+            fault(name, '', description, validate=parse_codes)
+        faults = self._faults()
         if len(initial) != 4:
             raise ValueError(f'initial_pose needs [x, y, z, theta], got {list(initial)}')
-        if not (moving_rate > 0 and idle_rate > 0):
-            raise ValueError('moving_rate and idle_rate must be > 0')
-        if not 0 <= port <= 65535:
-            raise ValueError(f'port must be in 0..65535, got {port}')
-        for key in ('nack_codes', 'garbage_codes', 'short_reply_codes'):
-            faults[key] = parse_codes(faults[key])
         try:
             info_text.encode('ascii')
         except UnicodeEncodeError:
@@ -113,7 +141,7 @@ class SimControllerNode(Node):
         self.server = SimController(
             arm,
             port=port,
-            faults=Faults(**faults),
+            faults=faults,
             info_text=info_text,
             on_motion_end=self._publish_now,
         ).start()
@@ -124,6 +152,16 @@ class SimControllerNode(Node):
         self._last_publish_ns = 0
         self.create_timer(1.0 / moving_rate, self._publish_pose)
         self.create_timer(1.0, self._publish_status)
+
+    def _faults(self) -> Faults:
+        """The fault.* parameters as the server's Faults."""
+        value = {name: self.get_parameter('fault.' + name).value for name in FAULT_PARAMETERS}
+        return Faults(
+            refuse_connections=value['refuse_connections'],
+            drop_on_command=value['drop_on_command'],
+            reply_delay_s=value['reply_delay'],
+            **{name: parse_codes(value[name]) for name in FAULT_CODES},
+        )
 
     def _publish_pose(self):
         now = self.get_clock().now()

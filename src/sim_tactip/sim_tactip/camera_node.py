@@ -51,23 +51,41 @@ class SimCameraNode(Node):
 
     def __init__(self, **kwargs):
         super().__init__('sim_camera', **kwargs)
-        self.rate_hz = declare(self, 'rate_hz', 30.0, 'Frame rate of the simulated camera (Hz)')
+        # rate, noise and frame_id take effect at once; seed, scene and start pose are read-only.
+        self.rate_hz = declare(
+            self,
+            'rate_hz',
+            30.0,
+            'Frame rate of the simulated camera (Hz)',
+            value_range=(0.1, 200.0),
+            on_change=self._set_rate,
+        )
         seed = declare(self, 'seed', 0, 'Seed of the marker, pose and image noise')
-        noise = declare(self, 'noise', True, 'Add eq. (1) marker noise per frame (false: exact)')
-        marker_sigma = declare(
+        declare(
+            self,
+            'noise',
+            True,
+            'Add eq. (1) marker noise per frame (false: exact)',
+            on_change=lambda _value: self._set_noise(),
+        )
+        declare(
             self,
             'marker_noise_px',
             NoiseModel().marker_sigma_px,
             'Marker position noise per frame and coordinate (px)',
+            value_range=(0.0, 5.0),
+            on_change=lambda _value: self._set_noise(),
         )
         scene_file = declare(
             self, 'scene_file', '', 'Scene YAML (empty: the one installed with tactile_common)'
         )
-        self.frame_id = declare(self, 'frame_id', FRAME_ID, 'frame_id of published images')
-        if not (isinstance(self.rate_hz, (int, float)) and 0 < self.rate_hz <= 200):
-            raise ValueError(f'rate_hz must be in (0, 200], got {self.rate_hz}')
-        if not (isinstance(marker_sigma, (int, float)) and 0 <= marker_sigma <= 5):
-            raise ValueError(f'marker_noise_px must be in [0, 5], got {marker_sigma}')
+        self.frame_id = declare(
+            self,
+            'frame_id',
+            FRAME_ID,
+            'frame_id of published images',
+            on_change=lambda value: setattr(self, 'frame_id', value),
+        )
         try:
             config = SceneConfig.resolve(scene_file or None)
         except SceneError as error:
@@ -84,8 +102,7 @@ class SimCameraNode(Node):
         )
         if len(initial) != 4 or not all(math.isfinite(v) for v in initial):
             raise ValueError(f'initial_pose needs 4 finite values [x, y, z, theta], got {initial}')
-        model = NoiseModel(marker_sigma_px=float(marker_sigma)) if noise else NoiseModel.none()
-        self.sim = TacTipSim(seed=int(seed), scene=config, noise=model)
+        self.sim = TacTipSim(seed=int(seed), scene=config, noise=self._noise_model())
         self.sim.set_pose(*initial)
         self.health = HealthCounters()
         self.frames = 0
@@ -94,9 +111,22 @@ class SimCameraNode(Node):
         self._marker_pub = self.create_publisher(MarkerFrame, topics.SIM_MARKERS, SENSOR_QOS)
         self._status_pub = self.create_publisher(DiagnosticStatus, topics.STATUS, STATUS_QOS)
         self.create_subscription(PoseStamped, topics.SIM_SENSOR_POSE, self._on_pose, SENSOR_QOS)
-        self.create_timer(1.0 / self.rate_hz, self._on_frame)
+        self._frame_timer = self.create_timer(1.0 / self.rate_hz, self._on_frame)
         self.create_timer(1.0, self._publish_status)
         self.get_logger().info(f'sim_camera at {self.rate_hz} Hz, pose {initial}')
+
+    def _noise_model(self) -> NoiseModel:
+        if not self.get_parameter('noise').value:
+            return NoiseModel.none()
+        return NoiseModel(marker_sigma_px=float(self.get_parameter('marker_noise_px').value))
+
+    def _set_noise(self) -> None:
+        self.sim.noise = self._noise_model()
+
+    def _set_rate(self, rate_hz: float) -> None:
+        self.rate_hz = rate_hz
+        self._frame_timer.timer_period_ns = int(1e9 / rate_hz)
+        self._frame_timer.reset()
 
     def _on_pose(self, msg: PoseStamped) -> None:
         p = msg.pose.position

@@ -10,7 +10,7 @@ this graph rely on, with ros2cli's syntax and output shape:
   ros2 topic hz TOPIC [--window N]
   ros2 topic info TOPIC [-v]
   ros2 node list
-  ros2 param list NODE | get NODE NAME | set NODE NAME VALUE
+  ros2 param list NODE | get NODE NAME | describe NODE NAME... | set NODE NAME VALUE
   ros2 interface show TYPE
 """
 
@@ -28,7 +28,7 @@ VERBS = {
     'run': 'run an executable of a package: run PKG EXE [args...]',
     'topic': 'list | echo TOPIC | hz TOPIC | info TOPIC',
     'node': 'list',
-    'param': 'list NODE | get NODE NAME | set NODE NAME VALUE',
+    'param': 'list NODE | get NODE NAME | describe NODE NAME... | set NODE NAME VALUE',
     'interface': 'show TYPE',
 }
 
@@ -399,6 +399,60 @@ def cmd_param_get(graph, args) -> int:
     return 0
 
 
+_TYPE_NAMES = {
+    0: 'not set',
+    1: 'boolean',
+    2: 'integer',
+    3: 'double',
+    4: 'string',
+    5: 'byte array',
+    6: 'boolean array',
+    7: 'integer array',
+    8: 'double array',
+    9: 'string array',
+}
+
+
+def describe_lines(descriptor) -> list[str]:
+    """ros2cli's text of one ParameterDescriptor: type, description, constraints."""
+    lines = [f'Parameter name: {descriptor.name}', f'  Type: {_TYPE_NAMES[descriptor.type]}']
+    if descriptor.description:
+        lines.append(f'  Description: {descriptor.description}')
+    constraints = []
+    if descriptor.read_only:
+        constraints.append('    Read only: true')
+    for ranges in (descriptor.floating_point_range, descriptor.integer_range):
+        if ranges:
+            constraints.append(f'    Min value: {ranges[0].from_value}')
+            constraints.append(f'    Max value: {ranges[0].to_value}')
+            if ranges[0].step:
+                constraints.append(f'    Step: {ranges[0].step}')
+    if descriptor.additional_constraints:
+        constraints.append(f'    Additional constraints: {descriptor.additional_constraints}')
+    if constraints:
+        lines += ['  Constraints:', *constraints]
+    return lines
+
+
+@_with_graph
+def cmd_param_describe(graph, args) -> int:
+    from rcl_interfaces.srv import DescribeParameters
+
+    result = graph.call(
+        DescribeParameters,
+        f'{_full_node_name(args.node)}/describe_parameters',
+        DescribeParameters.Request(names=args.names),
+    )
+    known = {d.name: d for d in result.descriptors if d.type != 0}
+    missing = [name for name in args.names if name not in known]
+    for name in args.names:
+        if name in known:
+            print('\n'.join(describe_lines(known[name])))
+    for name in missing:
+        print(f'Parameter not set: {name}')
+    return 1 if missing else 0
+
+
 @_with_graph
 def cmd_param_set(graph, args) -> int:
     import yaml
@@ -517,6 +571,12 @@ def build_parser() -> argparse.ArgumentParser:
     param_get.add_argument('node')
     param_get.add_argument('name')
     param_get.set_defaults(handler=cmd_param_get)
+    param_describe = param.add_parser(
+        'describe', help='show parameters\' types, descriptions and constraints'
+    )
+    param_describe.add_argument('node')
+    param_describe.add_argument('names', nargs='+', metavar='NAME')
+    param_describe.set_defaults(handler=cmd_param_describe)
     param_set = param.add_parser('set', help='set a parameter (value parsed as YAML)')
     param_set.add_argument('node')
     param_set.add_argument('name')

@@ -92,12 +92,18 @@ class CameraNode(Node):
                 'frames discarded each time a camera opens or reopens, '
                 'while exposure settles (files and recordings drop none)',
             ),
-            'encoding': declare(self, 'encoding', 'mono8', 'published encoding: mono8 or bgr8'),
+            'encoding': declare(
+                self, 'encoding', 'mono8', 'published encoding', choices=('mono8', 'bgr8')
+            ),
             'frame_id': declare(
-                self, 'frame_id', 'tactip_camera', 'frame_id of the published images'
+                self,
+                'frame_id',
+                'tactip_camera',
+                'frame_id of the published images',
+                on_change=lambda value: setattr(self, '_frame_id', value),
             ),
             'at_end': declare(
-                self, 'at_end', 'stop', 'when a file or recording ends: stop or loop'
+                self, 'at_end', 'stop', 'when a file or recording ends', choices=('stop', 'loop')
             ),
             'replay_rate': declare(
                 self,
@@ -122,6 +128,7 @@ class CameraNode(Node):
                 'recorded',
                 'stamps of replayed messages: recorded '
                 '(as in the file, like ros2 bag play) or now (shifted to replay time)',
+                choices=REPLAY_STAMPS,
             ),
             'retry_initial_s': declare(
                 self, 'retry_initial_s', 0.5, 'first wait before reopening a failed camera, s'
@@ -139,17 +146,12 @@ class CameraNode(Node):
                 'a camera with no frame for this long is '
                 'reported stalled (status ERROR) while its read is still blocked, s',
             ),
-            'status_period_s': declare(self, 'status_period_s', 1.0, 'period of ~/status, s'),
+            'status_period_s': declare(
+                self, 'status_period_s', 1.0, 'period of ~/status, s', value_range=(0.01, 3600.0)
+            ),
         }
-        if p['replay_stamps'] not in REPLAY_STAMPS:
-            raise ValueError(
-                f'replay_stamps must be one of {", ".join(REPLAY_STAMPS)}, got '
-                f'{p["replay_stamps"]!r}'
-            )
         if not p['frame_rate'] > 0:
             raise ValueError(f'frame_rate must be > 0, got {p["frame_rate"]}')
-        if not p['status_period_s'] > 0:
-            raise ValueError(f'status_period_s must be > 0, got {p["status_period_s"]}')
         if not math.isnan(p['exposure']) and p['exposure'] <= 0:
             raise ValueError(f'exposure must be > 0 (or NaN to leave it), got {p["exposure"]}')
         settings = CaptureSettings(
