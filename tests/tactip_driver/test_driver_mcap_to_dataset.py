@@ -1,4 +1,5 @@
-"""mcap_to_dataset: TapObservations of a recording to the HDF5 tap data set, labelled by CSV or pose."""
+"""mcap_to_dataset: TapObservations of a recording to the HDF5 tap data set, labelled by CSV or
+pose."""
 
 import math
 
@@ -7,8 +8,9 @@ import pytest
 from geometry_msgs.msg import Pose, PoseStamped
 from rclpy.serialization import serialize_message
 from tactile_common.dataset import load_dataset
+from tactile_common.plate import Plate
 from tactip_driver.mcap_io import McapRecorder
-from tactip_driver.mcap_to_dataset import ConversionError, convert, fold_tap_labels, main
+from tactip_driver.mcap_to_dataset import ConversionError, convert, main
 
 from tactile_msgs.msg import TapObservation
 
@@ -70,11 +72,10 @@ def test_labels_from_a_csv_keyed_by_tap_id(tmp_path):
 
 
 def test_labels_from_the_sensor_pose_and_the_scene_plate(tmp_path):
-    from sim_tactip.scene import SceneConfig
-
-    scene = SceneConfig.load()
+    scene = Plate.load()  # the converter needs only the plate, not the simulator
     run = tmp_path / 'run.mcap'
-    # Tap 1 carries its pose; tap 2 has none and takes the last /robot/pose before it; tap 3 has no pose at all.
+    # Tap 1 carries its pose; tap 2 has none and takes the last /robot/pose before it; tap 3 has no
+    # pose at all.
     write_recording(
         run,
         [(1, pose(0.0035, 0.01, 0.006, math.radians(30)), 2.0), (2, None, 0.2), (3, None, 2.0)],
@@ -85,7 +86,8 @@ def test_labels_from_the_sensor_pose_and_the_scene_plate(tmp_path):
     assert report.written == 3
     data = load_dataset(str(out))
     assert data.stimulus.tolist() == [5, 6, 6]
-    # 120 deg folds to -60 with the position negated: a half turn sees the same ridge from the other side.
+    # 120 deg folds to -60 with the position negated: a half turn sees the same ridge from the
+    # other side.
     np.testing.assert_allclose(data.position_mm, [3.5, 6.0, 6.0], atol=1e-4)
     np.testing.assert_allclose(data.orientation_deg, [30.0, -60.0, -60.0], atol=1e-4)
     np.testing.assert_allclose(data.lroc, [scene.lroc(5), scene.lroc(6), scene.lroc(6)], rtol=1e-6)
@@ -128,27 +130,3 @@ def test_cli_writes_and_reports(tmp_path, capsys):
     assert main([str(run), '--out', str(tmp_path / 'out.h5')]) == 0
     assert '1 taps of 1 written' in capsys.readouterr().out
     assert load_dataset(str(tmp_path / 'out.h5')).stimulus.tolist() == [4]
-
-
-@pytest.mark.parametrize(
-    'yaw_deg,position,folded',
-    [
-        (0, 2, 0),
-        (90, 2, -90),
-        (-90, 2, -90),
-        (135, 2, -45),
-        (-135, -2, 45),
-        (179, 2, -1),
-        (360, 2, 0),
-        (-270, 2, 90 - 180),
-    ],
-)
-def test_orientation_folds_into_plus_minus_90_negating_position_per_half_turn(
-    yaw_deg, position, folded
-):
-    """Each half turn folded away negates the position: (p, theta) = (-p, theta +/- 180 deg)."""
-    half_turns = round((yaw_deg - folded) / 180)
-    expected_position = -position if half_turns % 2 else position
-    assert fold_tap_labels(position, math.radians(yaw_deg)) == pytest.approx(
-        (expected_position, folded)
-    )

@@ -10,7 +10,7 @@ this graph rely on, with ros2cli's syntax and output shape:
   ros2 topic hz TOPIC [--window N]
   ros2 topic info TOPIC [-v]
   ros2 node list
-  ros2 param list NODE | get NODE NAME | set NODE NAME VALUE
+  ros2 param list NODE | get NODE NAME | describe NODE NAME... | set NODE NAME VALUE
   ros2 interface show TYPE
 """
 
@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import itertools
 import os
 import statistics
 import sys
@@ -27,7 +28,7 @@ VERBS = {
     'run': 'run an executable of a package: run PKG EXE [args...]',
     'topic': 'list | echo TOPIC | hz TOPIC | info TOPIC',
     'node': 'list',
-    'param': 'list NODE | get NODE NAME | set NODE NAME VALUE',
+    'param': 'list NODE | get NODE NAME | describe NODE NAME... | set NODE NAME VALUE',
     'interface': 'show TYPE',
 }
 
@@ -38,7 +39,8 @@ class CliError(Exception):
 
 def _usage_text() -> str:
     lines = [
-        'This is the minimal built-in ros2 CLI of the tactile workspace (ros2cli is not installed).',
+        'This is the minimal built-in ros2 CLI of the tactile workspace (ros2cli is not '
+        'installed).',
         'Verbs it has:',
     ]
     lines += [f'  {verb:10s} {text}' for verb, text in VERBS.items()]
@@ -114,7 +116,8 @@ PRIMITIVES = {
 
 
 def _nested_type(line: str, package: str) -> str | None:
-    """The message type a field line refers to; None for primitives, constants, '---' and comments."""
+    """The message type a field line refers to; None for primitives, constants, '---' and
+    comments."""
     code = line.split('#', 1)[0]
     words = code.split()
     if len(words) < 2 or '=' in code:
@@ -269,7 +272,8 @@ def cmd_topic_info(graph, args) -> int:
                 print(f'  Endpoint type: {info.endpoint_type.name}')
                 print(f'  Reliability: {info.qos_profile.reliability.name}')
                 print(
-                    f'  History (Depth): {info.qos_profile.history.name} ({info.qos_profile.depth})'
+                    f'  History (Depth): {info.qos_profile.history.name} '
+                    f'({info.qos_profile.depth})'
                 )
                 print(f'  Durability: {info.qos_profile.durability.name}')
     return 0
@@ -327,7 +331,7 @@ def cmd_topic_hz(graph, args) -> int:
         if len(arrivals) < 2:
             print('no new messages', flush=True)
             continue
-        gaps = [b - a for a, b in zip(arrivals, arrivals[1:])]
+        gaps = [b - a for a, b in itertools.pairwise(arrivals)]
         mean = statistics.fmean(gaps)
         print(
             f'average rate: {1.0 / mean:.3f}\n\tmin: {min(gaps):.3f}s max: {max(gaps):.3f}s '
@@ -393,6 +397,60 @@ def cmd_param_get(graph, args) -> int:
         python_value = list(python_value)
     print(f'{_TYPE_LABELS[value.type]}: {python_value}')
     return 0
+
+
+_TYPE_NAMES = {
+    0: 'not set',
+    1: 'boolean',
+    2: 'integer',
+    3: 'double',
+    4: 'string',
+    5: 'byte array',
+    6: 'boolean array',
+    7: 'integer array',
+    8: 'double array',
+    9: 'string array',
+}
+
+
+def describe_lines(descriptor) -> list[str]:
+    """ros2cli's text of one ParameterDescriptor: type, description, constraints."""
+    lines = [f'Parameter name: {descriptor.name}', f'  Type: {_TYPE_NAMES[descriptor.type]}']
+    if descriptor.description:
+        lines.append(f'  Description: {descriptor.description}')
+    constraints = []
+    if descriptor.read_only:
+        constraints.append('    Read only: true')
+    for ranges in (descriptor.floating_point_range, descriptor.integer_range):
+        if ranges:
+            constraints.append(f'    Min value: {ranges[0].from_value}')
+            constraints.append(f'    Max value: {ranges[0].to_value}')
+            if ranges[0].step:
+                constraints.append(f'    Step: {ranges[0].step}')
+    if descriptor.additional_constraints:
+        constraints.append(f'    Additional constraints: {descriptor.additional_constraints}')
+    if constraints:
+        lines += ['  Constraints:', *constraints]
+    return lines
+
+
+@_with_graph
+def cmd_param_describe(graph, args) -> int:
+    from rcl_interfaces.srv import DescribeParameters
+
+    result = graph.call(
+        DescribeParameters,
+        f'{_full_node_name(args.node)}/describe_parameters',
+        DescribeParameters.Request(names=args.names),
+    )
+    known = {d.name: d for d in result.descriptors if d.type != 0}
+    missing = [name for name in args.names if name not in known]
+    for name in args.names:
+        if name in known:
+            print('\n'.join(describe_lines(known[name])))
+    for name in missing:
+        print(f'Parameter not set: {name}')
+    return 1 if missing else 0
 
 
 @_with_graph
@@ -513,6 +571,12 @@ def build_parser() -> argparse.ArgumentParser:
     param_get.add_argument('node')
     param_get.add_argument('name')
     param_get.set_defaults(handler=cmd_param_get)
+    param_describe = param.add_parser(
+        'describe', help='show parameters\' types, descriptions and constraints'
+    )
+    param_describe.add_argument('node')
+    param_describe.add_argument('names', nargs='+', metavar='NAME')
+    param_describe.set_defaults(handler=cmd_param_describe)
     param_set = param.add_parser('set', help='set a parameter (value parsed as YAML)')
     param_set.add_argument('node')
     param_set.add_argument('name')
