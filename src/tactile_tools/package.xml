@@ -9,8 +9,6 @@
 
   <depend>tactile_common</depend>
   <depend>tactile_msgs</depend>
-  <!-- the scene file reader; moves to tactile_common.plate with issue 9 -->
-  <exec_depend>sim_tactip</exec_depend>
   <!-- view_recording reads the recorder's MCAP with tactip_driver.mcap_io -->
   <exec_depend>tactip_driver</exec_depend>
   <exec_depend>rclpy</exec_depend>

@@ -51,10 +51,9 @@ class LiveViewNode(Node):
             '127.0.0.1',
             'address the WebSocket server binds to; 127.0.0.1 = this machine only, '
             '0.0.0.0 = every interface (anyone on the network can watch, no authentication)',
-            read_only=True,
         )
         self.port = declare(
-            self, 'port', 8765, 'WebSocket port (0 = any free port)', read_only=True
+            self, 'port', 8765, 'WebSocket port (0 = any free port)', value_range=(0, 65535)
         )
         self.mcap_path = declare(
             self,
@@ -62,7 +61,6 @@ class LiveViewNode(Node):
             '',
             'also write every channel to this MCAP file (written as FILE.partial, renamed '
             'on a clean stop); empty = no file',
-            read_only=True,
         )
         backlog = declare(
             self,
@@ -70,54 +68,57 @@ class LiveViewNode(Node):
             32,
             'messages buffered per viewer (all channels together); a viewer that falls further '
             'behind loses the oldest instead of the node queueing them',
-            read_only=True,
+            value_range=(1, 100000),
         )
-        self.full_scale_px = declare(
+        full_scale_px = declare(
             self,
             'marker_full_scale_px',
             10.0,
             'marker displacement drawn in the hottest colour, px',
-            read_only=True,
+            value_range=(0.1, 1000.0),
         )
-        self.density_points = declare(
-            self, 'density_points', 200, 'samples of each drawn mixture density', read_only=True
+        density_points = declare(
+            self,
+            'density_points',
+            200,
+            'samples of each drawn mixture density',
+            value_range=(2, 100000),
         )
         scene_period = declare(
-            self, 'scene_period_s', 0.2, 'seconds between 3D scene updates', read_only=True
+            self,
+            'scene_period_s',
+            0.2,
+            'seconds between 3D scene updates',
+            value_range=(0.01, 60.0),
         )
         entropy_quantity = declare(
             self,
             'entropy_quantity',
             'position',
             'quantity whose entropy colours the taps in the 3D scene',
-            read_only=True,
+            choices=core.QUANTITIES,
         )
         scene_file = declare(
             self,
             'scene_file',
             '',
-            "stimulus plate layout (sim_scene.yaml; the rig's plate is laid out the same); "
-            "empty = the workspace's tactile_ws/params/sim_scene.yaml",
-            read_only=True,
+            "stimulus plate layout (a scene YAML; the rig's plate is laid out as the sim's); "
+            "empty = the sim_scene.yaml installed with tactile_common",
         )
-        self._check(0 <= self.port <= 65535, f'port must be in 0..65535, got {self.port}')
-        self._check(backlog >= 1, f'message_backlog must be >= 1, got {backlog}')
-        self._check(self.full_scale_px > 0, 'marker_full_scale_px must be > 0')
-        self._check(self.density_points >= 2, 'density_points must be >= 2')
-        self._check(scene_period > 0, f'scene_period_s must be > 0, got {scene_period}')
-        self._check(
-            entropy_quantity in core.QUANTITIES,
-            f'entropy_quantity must be one of {core.QUANTITIES}, got {entropy_quantity!r}',
+        tip_radius = declare(
+            self,
+            'tip_radius',
+            0.020,
+            'radius of the TacTip hemisphere drawn in the 3D scene, m',
+            value_range=(0.001, 0.2),
         )
         try:
-            plate = load_plate_geometry(scene_file or None)
+            plate = load_plate_geometry(scene_file or None, tip_radius)
         except ValueError as error:
             raise ValueError(f'scene_file: {error}') from error
 
         self._health = HealthCounters()
-        self._view = core.LiveView(
-            plate, self.full_scale_px, self.density_points, entropy_quantity
-        )
+        self._view = core.LiveView(plate, full_scale_px, density_points, entropy_quantity)
         self._foxglove_context = foxglove.Context()
         self._channels = core.make_channels(self._foxglove_context)
         self._mcap = self._open_mcap()
@@ -156,11 +157,6 @@ class LiveViewNode(Node):
         self.create_timer(scene_period, self._publish_scene)
         self.create_timer(1.0, self._on_second)
         self._follow_viewers()
-
-    @staticmethod
-    def _check(condition: bool, message: str) -> None:
-        if not condition:
-            raise ValueError(message)
 
     # --- MCAP file -----------------------------------------------------------------------
 
