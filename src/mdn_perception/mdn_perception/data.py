@@ -1,0 +1,88 @@
+"""The perceived quantities, their units, and the paper's data subsets.
+
+ROS-free. Data sets are the tactile_common HDF5 files (``generate_dataset`` or a
+rig recording); ``load_xy`` returns the 254-element displacement inputs in pixels
+and one label column in the paper's units.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from tactile_common.dataset import Dataset, load_dataset
+
+
+@dataclass(frozen=True)
+class Quantity:
+    """One perceived quantity: its label column, the paper's unit and the messages' SI unit."""
+
+    name: str
+    column: str
+    unit: str  # the paper's unit: CLI output, tables, plots, model files
+    si_unit: str  # the unit string QuantityEstimate carries
+    si_scale: float  # SI value = si_scale * value in the paper's unit
+    period: float | None  # period in the paper's unit, for wrap-aware models; None: linear
+
+
+QUANTITIES = {
+    'position': Quantity('position', 'position_mm', 'mm', 'm', 1e-3, None),
+    'orientation': Quantity('orientation', 'orientation_deg', 'deg', 'rad', math.pi / 180, 180.0),
+    'curvature': Quantity('curvature', 'lroc', 'LROC', 'lroc', 1.0, None),
+}
+
+#: The flat stimulus: every position on it feels the same.
+FLAT_STIMULUS = 9
+#: The sharpest stimuli, which the skin cannot conform to (dropped for curvature).
+SHARP_STIMULI = (1, 2, 3)
+#: |position| limits (mm) of the no-aliasing subsets: position/orientation, curvature.
+POSITION_LIMIT_MM = 10.0
+CURVATURE_POSITION_LIMIT_MM = 5.0
+
+
+def quantity(name: str) -> Quantity:
+    """The Quantity called ``name``; a ValueError naming the choices otherwise."""
+    try:
+        return QUANTITIES[name]
+    except KeyError:
+        raise ValueError(
+            f'unknown quantity {name!r}: choose one of {", ".join(QUANTITIES)}'
+        ) from None
+
+
+def load_xy(path, quantity_name: str) -> tuple[np.ndarray, np.ndarray]:
+    """Inputs (N, 2 * n_markers) float32 pixels and labels (N,) float64 in the paper's unit.
+
+    Raises tactile_common.dataset.DatasetError for a missing or malformed file.
+    """
+    column = quantity(quantity_name).column
+    data = load_dataset(path)
+    return data.displacement.astype(np.float32), getattr(data, column).astype(np.float64)
+
+
+def _columns(labels):
+    """(stimulus, position_mm) from a Dataset or a mapping of label columns."""
+    if isinstance(labels, Dataset):
+        return np.asarray(labels.stimulus), np.asarray(labels.position_mm)
+    return np.asarray(labels['stimulus']), np.asarray(labels['position_mm'])
+
+
+def aliasing_mask(labels) -> np.ndarray:
+    """The aliasing set is every tap: all True."""
+    stimulus, _ = _columns(labels)
+    return np.ones(stimulus.shape, dtype=bool)
+
+
+def no_aliasing_mask(labels, quantity_name: str) -> np.ndarray:
+    """The paper's no-aliasing subset for ``quantity_name``.
+
+    position, orientation: drop stimulus 9 (flat) and |position| > 10 mm;
+    curvature: drop stimuli 1-3 (sharpest) and |position| > 5 mm.
+    ``labels`` is a tactile_common Dataset or a mapping with 'stimulus' and 'position_mm'.
+    """
+    stimulus, position = _columns(labels)
+    if quantity(quantity_name).name == 'curvature':
+        keep = ~np.isin(stimulus, SHARP_STIMULI)
+        return keep & (np.abs(position) <= CURVATURE_POSITION_LIMIT_MM)
+    return (stimulus != FLAT_STIMULUS) & (np.abs(position) <= POSITION_LIMIT_MM)
