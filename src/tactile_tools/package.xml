@@ -9,6 +9,8 @@
 
   <depend>tactile_common</depend>
   <depend>tactile_msgs</depend>
+  <!-- the mixture maths (mdn_perception.mixture, numpy only) draws the densities -->
+  <exec_depend>mdn_perception</exec_depend>
   <!-- view_recording reads the recorder's MCAP with tactip_driver.mcap_io -->
   <exec_depend>tactip_driver</exec_depend>
   <exec_depend>rclpy</exec_depend>

@@ -196,7 +196,8 @@ def test_density_is_the_mixture_pdf_per_display_unit():
         (lambda e: setattr(e, 'entropy', float('nan')), 'prediction_nan'),
         (lambda e: setattr(e.mixture, 'sigmas', [0.001]), 'mixture_length'),
         (lambda e: setattr(e.mixture, 'sigmas', [0.001, 0.0]), 'mixture_invalid'),
-        (lambda e: setattr(e.mixture, 'means', [0.0, float('inf')]), 'mixture_nan'),
+        (lambda e: setattr(e.mixture, 'means', [0.0, float('inf')]), 'mixture_invalid'),
+        (lambda e: setattr(e.mixture, 'weights', [0.0, 0.0]), 'mixture_invalid'),
     ],
 )
 def test_bad_predictions_are_rejected_with_a_reason(change, reason):

@@ -43,6 +43,7 @@ from foxglove.messages import (
     Timestamp,
     Vector3,
 )
+from mdn_perception.mixture import Mixture
 
 WORK_FRAME = 'work'
 
@@ -376,29 +377,28 @@ def mixture_density(estimate, points: int) -> dict:
     """
     unit, scale = DISPLAY_UNITS[estimate.name]
     mixture = estimate.mixture
-    weights = _finite(mixture.weights, 'mixture_nan', f'{estimate.name} mixture weights')
-    means = _finite(mixture.means, 'mixture_nan', f'{estimate.name} mixture means') * scale
-    sigmas = _finite(mixture.sigmas, 'mixture_nan', f'{estimate.name} mixture sigmas') * scale
+    weights, means, sigmas = (
+        np.asarray(values, dtype=float)
+        for values in (mixture.weights, mixture.means, mixture.sigmas)
+    )
     if not weights.size == means.size == sigmas.size or weights.size == 0:
         raise ViewInputError(
             'mixture_length',
             f'{estimate.name} mixture has {weights.size} weights, {means.size} means and '
             f'{sigmas.size} sigmas',
         )
-    if np.any(sigmas <= 0) or np.any(weights < 0) or weights.sum() <= 0:
-        raise ViewInputError(
-            'mixture_invalid',
-            f'{estimate.name} mixture needs positive sigmas and non-negative weights',
-        )
-    weights = weights / weights.sum()
-    grid = np.linspace((means - 4 * sigmas).min(), (means + 4 * sigmas).max(), points)
-    z = (grid[:, None] - means[None, :]) / sigmas[None, :]
-    density = (weights * np.exp(-0.5 * z * z) / (sigmas * math.sqrt(2 * math.pi))).sum(axis=1)
+    try:
+        shown = Mixture(weights, means * scale, sigmas * scale)
+    except ValueError as error:
+        raise ViewInputError('mixture_invalid', f'{estimate.name} mixture: {error}') from error
+    low = (shown.means - 4 * shown.sigmas).min()
+    high = (shown.means + 4 * shown.sigmas).max()
+    grid = np.linspace(low, high, points)
     return {
         'quantity': estimate.name,
         'unit': unit,
         'x': grid.tolist(),
-        'density': density.tolist(),
+        'density': shown.pdf(grid)[0].tolist(),
         'components': int(weights.size),
     }
 
