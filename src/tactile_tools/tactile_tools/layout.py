@@ -1,7 +1,9 @@
 """The Foxglove layout of the live view, built with foxglove-sdk's layout types.
 
-``python -m tactile_tools.layout [OUT]`` writes it (default: print); the committed
-``tactile_ws/foxglove/layout.json`` is this output, and a test keeps the two equal.
+``python -m tactile_tools.layout FOLDER`` writes ``layout.json`` (Foxglove's current layout
+format, the SDK's) and ``layout_lichtblick.json`` (the same panels in the older panel-mosaic
+format that Lichtblick and Foxglove Studio 1.x import); the committed files in
+``tactile_ws/foxglove/`` are this output, and a test keeps them equal.
 Panels: the camera image with the marker field over it and the tracker's debug image; the 3D
 scene; per quantity its mode, mean +- std and entropy over time and the latest mixture
 density; the decisions and every node's health as tables.
@@ -10,6 +12,7 @@ density; the decisions and every node's health as tables.
 from __future__ import annotations
 
 import json
+import os
 import sys
 
 import foxglove.layouts as fl
@@ -154,17 +157,83 @@ def live_view_layout() -> fl.Layout:
 
 def layout_json() -> str:
     """The layout as the committed file holds it: indented JSON with a final newline."""
-    return json.dumps(json.loads(live_view_layout().to_json()), indent=2) + '\n'
+    return _dump(json.loads(live_view_layout().to_json()))
+
+
+#: Panel types whose name in the mosaic format differs from the SDK's.
+_MOSAIC_PANEL_TYPES = {'ThreeDee': '3D'}
+
+
+def mosaic_layout(layout: dict) -> dict:
+    """The SDK layout dict in the panel-mosaic format (configById + a binary split tree)."""
+    config_by_id = {}
+
+    def panel_id(kind: str) -> str:
+        return f'{kind}!{len(config_by_id) + 1:x}'
+
+    def convert(content: dict):
+        kind = content['type']
+        if kind == 'panel':
+            name = _MOSAIC_PANEL_TYPES.get(content['panelType'], content['panelType'])
+            key = panel_id(name)
+            config = dict(content.get('config', {}))
+            if 'title' in content:
+                config['foxglovePanelTitle'] = content['title']
+            config_by_id[key] = config
+            return key
+        if kind == 'tabs':
+            key = panel_id('Tab')
+            config_by_id[key] = {}  # reserve the id before the tabs' panels take theirs
+            config_by_id[key] = {
+                'activeTabIdx': content.get('selectedTabIndex', 0),
+                'tabs': [
+                    {'title': t['title'], 'layout': convert(t['content'])} for t in content['tabs']
+                ],
+            }
+            return key
+        return split(content['direction'], content['items'])
+
+    def split(direction: str, items: list):
+        first, rest = items[0], items[1:]
+        if not rest:
+            return convert(first['content'])
+        total = sum(item['proportion'] for item in items)
+        return {
+            'first': convert(first['content']),
+            'second': split(direction, rest),
+            'direction': direction,
+            'splitPercentage': round(100.0 * first['proportion'] / total, 3),
+        }
+
+    root = convert(layout['content'])
+    return {
+        'configById': config_by_id,
+        'globalVariables': {},
+        'userNodes': {},
+        'playbackConfig': {'speed': 1},
+        'layout': root,
+    }
+
+
+def mosaic_layout_json() -> str:
+    return _dump(mosaic_layout(json.loads(live_view_layout().to_json())))
+
+
+def _dump(data: dict) -> str:
+    return json.dumps(data, indent=2) + '\n'
+
+
+FILES = {'layout.json': layout_json, 'layout_lichtblick.json': mosaic_layout_json}
 
 
 def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else argv
-    text = layout_json()
-    if argv:
-        with open(argv[0], 'w') as handle:
-            handle.write(text)
-    else:
-        sys.stdout.write(text)
+    if len(argv) != 1 or not os.path.isdir(argv[0]):
+        print('usage: python -m tactile_tools.layout FOLDER (e.g. tactile_ws/foxglove)')
+        return 2
+    for name, build in FILES.items():
+        with open(os.path.join(argv[0], name), 'w') as handle:
+            handle.write(build())
     return 0
 
 
