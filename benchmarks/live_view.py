@@ -11,9 +11,10 @@ frame rate (from its ~/status frame counter) is measured three ways, side by sid
   view must drop its backlog, not queue it).
 
 Ratios are of the with-viewer rates to the baseline of the same round, then the median over
-rounds; the goal is >= 0.95. Also printed: the camera's rate (the tracker keeps up with it, so
-its rate is capped there), the tracker's own per-frame work, what the viewer received and the
-live view's own CPU use. The machine is shared, so rounds alternate the conditions.
+rounds; the goal is >= 0.95. Also printed: the camera's rate in each condition (the tracker
+keeps up with it, so its rate is capped there, and a camera slowed by a busy machine slows it
+too), the tracker's own per-frame work, what the viewer received and the live view's CPU use.
+The machine is shared, so rounds alternate the conditions.
 
 Run: .venv/bin/python benchmarks/live_view.py [--rounds 3 --window 10]. Last line: JSON.
 (Needs the built workspace; the measurement runs under tactile_ws/env.sh in a child process,
@@ -235,7 +236,9 @@ def summarise(raw: dict, window_s: float) -> dict:
     return {
         'rounds': len(rounds),
         'window_s': window_s,
-        'camera_fps': median([r['baseline']['sim_camera'] for r in rounds]),
+        'camera_fps_baseline': [r['baseline']['sim_camera'] for r in rounds],
+        'camera_fps_viewer': [r['viewer']['sim_camera'] for r in rounds],
+        'camera_fps_viewer_and_stalled': [r['viewer_and_stalled']['sim_camera'] for r in rounds],
         'tracker_fps_baseline': tracker('baseline'),
         'tracker_fps_viewer': tracker('viewer'),
         'tracker_fps_viewer_and_stalled': tracker('viewer_and_stalled'),
@@ -275,15 +278,14 @@ def main(argv=None) -> int:
         return 1
     summary = summarise(json.loads(lines[-1]), args.window)
     print(f'live view cost, {summary["rounds"]} rounds of {args.window:g} s per condition:')
-    print(f'  camera (sim_camera) {summary["camera_fps"]:.1f} frames/s')
     for label, key in (
-        ('no live view (baseline)', 'tracker_fps_baseline'),
-        ('one viewer, all channels', 'tracker_fps_viewer'),
-        ('+ a stalled viewer', 'tracker_fps_viewer_and_stalled'),
+        ('no live view (baseline)', 'baseline'),
+        ('one viewer, all channels', 'viewer'),
+        ('+ a stalled viewer', 'viewer_and_stalled'),
     ):
-        print(
-            f'  tracker, {label:26} ' + ', '.join(f'{v:.2f}' for v in summary[key]) + ' frames/s'
-        )
+        tracker = ', '.join(f'{v:.2f}' for v in summary[f'tracker_fps_{key}'])
+        camera = ', '.join(f'{v:.2f}' for v in summary[f'camera_fps_{key}'])
+        print(f'  {label:26} tracker {tracker} frames/s (camera sent {camera})')
     print(
         f'  ratio viewer / baseline: median {summary["ratio_viewer"]:.3f}, '
         f'min {summary["ratio_viewer_min"]:.3f} (goal >= 0.95); with a stalled viewer too: '
