@@ -143,9 +143,10 @@ def main(argv=None) -> int:
     )
     parser.add_argument('url', nargs='?', default='ws://127.0.0.1:8765')
     parser.add_argument('--seconds', type=float, default=5.0, help='how long to listen')
+    parser.add_argument('--timeout', type=float, default=10.0, help='seconds to keep connecting')
     options = parser.parse_args(argv)
     try:
-        client = FoxgloveClient(options.url, keep=False)
+        client = FoxgloveClient(options.url, timeout=options.timeout, keep=False)
     except OSError as error:
         print(f'view_probe: cannot connect to {options.url}: {error}', file=sys.stderr)
         return 1
