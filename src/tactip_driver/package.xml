@@ -17,6 +17,7 @@
   <exec_depend>python3-opencv</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-h5py</exec_depend>
+  <exec_depend>python3-tqdm</exec_depend>
   <exec_depend>python3-mcap-ros2-support</exec_depend>
 
   <test_depend>python3-pytest</test_depend>

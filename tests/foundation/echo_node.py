@@ -6,7 +6,7 @@ usage: python echo_node.py TYPE TOPIC [TYPE TOPIC ...]   (TYPE like tactile_msgs
 import sys
 
 from rclpy.node import Node
-from tactile_common.cli import import_type
+from tactile_common.interfaces import import_type
 from tactile_common.node_support import spin_node
 from tactile_common.qos import EVENT_QOS
 

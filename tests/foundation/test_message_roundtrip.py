@@ -67,7 +67,7 @@ def echo_process():
 
 
 def test_every_type_round_trips_across_processes(ros, echo_process):
-    from tactile_common.cli import import_type
+    from tactile_common.interfaces import import_type
     from tactile_common.qos import EVENT_QOS
 
     node = ros.node('roundtrip_tester')

@@ -3,14 +3,11 @@
 import numpy as np
 import pytest
 from marker_tracker.taps import (
-    AT_DEPTH,
-    DONE,
-    FAILED,
-    STARTED,
     TapAggregator,
     TapFailure,
     TapObservationData,
 )
+from tactile_common.tap_phase import AT_DEPTH, DONE, FAILED, STARTED
 
 TRACKED = np.ones(4, bool)
 

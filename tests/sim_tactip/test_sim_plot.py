@@ -1,12 +1,8 @@
 """plot_dataset writes readable PNGs, and refuses files that are not complete data sets."""
 
-import math
 import os
-from types import SimpleNamespace
 
 import cv2
-import pytest
-from sim_tactip.camera_node import yaw_of
 
 from sim_tactip import generate_dataset, plot_dataset
 
@@ -38,18 +34,3 @@ def test_plot_refuses_bad_files(tmp_path, capsys):
     broken.write_bytes(b'not a data set')
     assert plot_dataset.main([str(broken)]) == 2
     assert 'error' in capsys.readouterr().err
-
-
-def quaternion(yaw, tilt=0.0):
-    """Yaw about z after tilting about x."""
-    cy, sy, ct, st = math.cos(yaw / 2), math.sin(yaw / 2), math.cos(tilt / 2), math.sin(tilt / 2)
-    return SimpleNamespace(w=cy * ct, x=cy * st, y=sy * st, z=sy * ct)
-
-
-@pytest.mark.parametrize('yaw', [-3.0, -1.5708, 0.0, 0.4, 3.0])
-def test_yaw_of_quaternions(yaw):
-    got, tilt = yaw_of(quaternion(yaw))
-    assert got == pytest.approx(yaw, abs=1e-9) and tilt == pytest.approx(0.0, abs=1e-6)
-    assert yaw_of(quaternion(yaw, 0.3))[1] == pytest.approx(0.3, abs=1e-9)
-    with pytest.raises(ValueError):
-        yaw_of(SimpleNamespace(w=0.0, x=0.0, y=0.0, z=0.0))

@@ -15,9 +15,10 @@ from rclpy.parameter import Parameter
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Image
 from std_msgs.msg import Header
+from tactile_common.conversions import ns_to_stamp
 from tactile_common.image_conversion import numpy_to_image
 from tactile_common.qos import EVENT_QOS, STATUS_QOS
-from tactip_driver.camera_node import CameraNode, ros_time
+from tactip_driver.camera_node import CameraNode
 from tactip_driver.mcap_io import McapRecording, decode
 
 from tactile_msgs.msg import TapEvent
@@ -101,7 +102,7 @@ def test_record_then_replay_gives_the_same_images_and_taps(ros, recorder_process
     )
     start = talker.get_clock().now().nanoseconds
     for index in range(24):
-        stamp = ros_time(start + index * 40_000_000)
+        stamp = ns_to_stamp(start + index * 40_000_000)
         image_pub.publish(numpy_to_image(synthetic_frame(index), 'mono8', stamp, 'tactip_camera'))
         if index % 8 == 4:
             event_pub.publish(
@@ -205,12 +206,12 @@ def test_replay_with_stamps_moved_to_now_keeps_images_and_taps_in_step(ros, tmp_
         for index in range(10):
             stamp = recorded_start + index * 30_000_000
             image = numpy_to_image(
-                synthetic_frame(index), 'mono8', ros_time(stamp), 'tactip_camera'
+                synthetic_frame(index), 'mono8', ns_to_stamp(stamp), 'tactip_camera'
             )
             recorder.write('/tactip/image_raw', serialize_message(image), stamp + 2_000_000)
             if index == 5:
                 event = TapEvent(
-                    header=Header(stamp=ros_time(stamp + 1_000_000)),
+                    header=Header(stamp=ns_to_stamp(stamp + 1_000_000)),
                     tap_id=9,
                     phase=TapEvent.AT_DEPTH,
                 )

@@ -17,6 +17,7 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
+from tactile_common.tap_phase import AT_DEPTH, DONE, FAILED, STARTED
 
 from . import client as rc
 from . import protocol, transforms
@@ -24,7 +25,6 @@ from .safety import Limits, LimitViolation
 from .transforms import Frame
 
 # Tap phases: the values of tactile_msgs/TapEvent's constants (tested to match).
-STARTED, AT_DEPTH, DONE, FAILED = 0, 1, 2, 3
 
 
 class MotionFailed(RuntimeError):

@@ -17,11 +17,10 @@ from rclpy.action import ActionClient
 from rclpy.node import Node
 from tactile_common.node_support import stop_signal_thread
 from tactile_common.plate import Plate, PlateError
+from tactile_common.tap_phase import phase_name
 
 from tactile_common import topics
 from tactile_msgs.action import Tap
-
-PHASES = {0: 'STARTED', 1: 'AT_DEPTH', 2: 'DONE', 3: 'FAILED'}
 
 
 def goal_from_args(args, plate: Plate) -> Tap.Goal:
@@ -88,7 +87,7 @@ def main(argv=None) -> int:
         )
 
         def feedback(msg):
-            print(f'tap: phase {PHASES.get(msg.feedback.phase, msg.feedback.phase)}', flush=True)
+            print(f'tap: phase {phase_name(msg.feedback.phase)}', flush=True)
 
         future = client.send_goal_async(goal, feedback_callback=feedback)
         rclpy.spin_until_future_complete(node, future, timeout_sec=args.timeout)

@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from tactile_common.conversions import yaw_and_tilt
 
 IDENTITY = np.array([1.0, 0.0, 0.0, 0.0])
 
@@ -57,14 +58,12 @@ def from_yaw(theta: float) -> np.ndarray:
 
 def yaw_of(q) -> float:
     """Rotation about the work z axis (ZYX yaw), radians in (-pi, pi]."""
-    w, x, y, z = normalize(q)
-    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+    return yaw_and_tilt(*normalize(q))[0]
 
 
 def tilt_of(q) -> float:
     """Angle between the rotated z axis and the work z axis, radians in [0, pi]."""
-    axis_z = rotate(normalize(q), [0.0, 0.0, 1.0])
-    return math.acos(max(-1.0, min(1.0, float(axis_z[2]))))
+    return yaw_and_tilt(*normalize(q))[1]
 
 
 def angle_between(a, b) -> float:

@@ -19,9 +19,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-
-# TapEvent phases (tactile_msgs/TapEvent constants).
-STARTED, AT_DEPTH, DONE, FAILED = 0, 1, 2, 3
+from tactile_common.tap_phase import AT_DEPTH, DONE, FAILED
 
 
 @dataclass

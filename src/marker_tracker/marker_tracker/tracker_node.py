@@ -12,7 +12,6 @@ The logic lives in the ROS-free modules detection, ordering, tracking and taps.
 
 from __future__ import annotations
 
-import array
 import time
 from collections import deque
 
@@ -24,6 +23,7 @@ from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from sensor_msgs.msg import Image
 from std_srvs.srv import Trigger
+from tactile_common.conversions import float32_array, stamp_to_s
 from tactile_common.health import HealthCounters
 from tactile_common.image_conversion import (
     ImageConversionError,
@@ -57,17 +57,6 @@ _DETECTOR_DOC = {
 }
 _TRACKER_PARAMS = ('n_markers', 'reference_frames', 'max_jump', 'start_angle_deg')
 _TAP_PARAMS = ('tap_frames', 'tap_timeout_s', 'tap_window_s', 'min_tracked_fraction')
-
-
-def _float32_array(values: np.ndarray) -> array.array:
-    """float32[] message field from numpy without a per-element Python loop."""
-    out = array.array('f')
-    out.frombytes(np.ascontiguousarray(values, dtype=np.float32).tobytes())
-    return out
-
-
-def _stamp_s(stamp) -> float:
-    return int(stamp.sec) + int(stamp.nanosec) * 1e-9
 
 
 class TrackerNode(Node):
@@ -328,12 +317,12 @@ class TrackerNode(Node):
             header=msg.header,
             n_markers=self._tracker.n_markers,
             n_tracked=result.n_tracked,
-            positions=_float32_array(result.positions),
-            displacement=_float32_array(result.displacement),
+            positions=float32_array(result.positions),
+            displacement=float32_array(result.displacement),
             tracked=result.tracked.tolist(),
         )
         self._pub_frame.publish(frame)
-        stamp = _stamp_s(msg.header.stamp) or self.get_clock().now().nanoseconds * 1e-9
+        stamp = stamp_to_s(msg.header.stamp) or self.get_clock().now().nanoseconds * 1e-9
         outcome = self._taps.on_frame(result.displacement, result.tracked, stamp, time.monotonic())
         if isinstance(outcome, TapFailure):
             self._report_failure(outcome)
@@ -359,7 +348,7 @@ class TrackerNode(Node):
             n_markers=self._tracker.n_markers,
             n_tracked=observation.n_tracked,
             frames_averaged=observation.frames_averaged,
-            displacement=_float32_array(observation.displacement),
+            displacement=float32_array(observation.displacement),
             sensor_pose=self._pose if self._pose is not None else Pose(),
         )
         self._pub_tap.publish(msg)
@@ -380,7 +369,7 @@ class TrackerNode(Node):
                 f'tap {msg.tap_id} at depth but the reference is not fixed yet: no observation'
             )
             return
-        stamp = _stamp_s(msg.header.stamp) or self.get_clock().now().nanoseconds * 1e-9
+        stamp = stamp_to_s(msg.header.stamp) or self.get_clock().now().nanoseconds * 1e-9
         self._report_failure(self._taps.on_event(msg.tap_id, msg.phase, stamp, time.monotonic()))
 
     def _on_pose(self, msg: PoseStamped) -> None:

@@ -13,11 +13,11 @@ from __future__ import annotations
 import math
 import time
 
-import numpy as np
 from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
 from rclpy.node import Node
 from sensor_msgs.msg import Image
+from tactile_common.conversions import float32_array, yaw_and_tilt
 from tactile_common.health import HealthCounters
 from tactile_common.image_conversion import numpy_to_image
 from tactile_common.node_support import declare, spin_node, status_message
@@ -32,18 +32,6 @@ from .sim import NoiseModel, TacTipSim
 FRAME_ID = 'tactip_camera'
 WORK_FRAME = 'work'
 MAX_TILT = math.radians(5.0)
-
-
-def yaw_of(q) -> tuple[float, float]:
-    """(yaw, tilt) of a quaternion: rotation about z, and the angle the tip axis leans."""
-    w, x, y, z = q.w, q.x, q.y, q.z
-    norm = math.sqrt(w * w + x * x + y * y + z * z)
-    if not math.isfinite(norm) or norm < 1e-6:
-        raise ValueError('quaternion has no rotation')
-    w, x, y, z = w / norm, x / norm, y / norm, z / norm
-    yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
-    axis_z = 1 - 2 * (x * x + y * y)  # z component of the rotated z axis
-    return yaw, math.acos(max(-1.0, min(1.0, axis_z)))
 
 
 class SimCameraNode(Node):
@@ -138,7 +126,8 @@ class SimCameraNode(Node):
             if not all(math.isfinite(v) for v in (p.x, p.y, p.z)):
                 raise ValueError('position is not finite', 'not_finite')
             try:
-                yaw, tilt = yaw_of(msg.pose.orientation)
+                q = msg.pose.orientation
+                yaw, tilt = yaw_and_tilt(q.w, q.x, q.y, q.z)
             except ValueError as error:
                 raise ValueError(str(error), 'bad_quaternion') from error
             if tilt > MAX_TILT:
@@ -163,10 +152,8 @@ class SimCameraNode(Node):
         markers = MarkerFrame()
         markers.header = msg.header
         markers.n_markers = markers.n_tracked = self.sim.n_markers
-        markers.positions = positions.ravel().astype(np.float32).tolist()
-        markers.displacement = (
-            (positions - self.sim.reference_positions()).ravel().astype(np.float32).tolist()
-        )
+        markers.positions = float32_array(positions)
+        markers.displacement = float32_array(positions - self.sim.reference_positions())
         markers.tracked = [True] * self.sim.n_markers
         self._image_pub.publish(msg)
         self._marker_pub.publish(markers)

@@ -12,7 +12,8 @@ import argparse
 import sys
 import time
 
-from tactile_common.cli import GraphClient, import_type, matching_qos
+from tactile_common.cli import GraphClient, matching_qos
+from tactile_common.interfaces import import_type
 
 
 def _split(text: str) -> list[str]:

@@ -17,12 +17,14 @@ this graph rely on, with ros2cli's syntax and output shape:
 from __future__ import annotations
 
 import argparse
-import importlib
 import itertools
 import os
 import statistics
 import sys
 import time
+
+from tactile_common.interfaces import PRIMITIVES, TypeNameError, import_type
+from tactile_common.qos import matching_qos as _matching_qos
 
 VERBS = {
     'run': 'run an executable of a package: run PKG EXE [args...]',
@@ -51,24 +53,6 @@ def _usage_text() -> str:
 # ----------------------------------------------------------------------------- types
 
 
-def import_type(type_name: str):
-    """Class for 'pkg/msg/Name' or 'pkg/Name' (msg, srv or action)."""
-    parts = type_name.split('/')
-    if len(parts) == 2:
-        parts = [parts[0], 'msg', parts[1]]
-    if len(parts) != 3 or parts[1] not in ('msg', 'srv', 'action'):
-        raise CliError(f"'{type_name}' is not a type name like pkg/msg/Name")
-    try:
-        module = importlib.import_module(f'{parts[0]}.{parts[1]}')
-        if hasattr(module, parts[2]):
-            return getattr(module, parts[2])
-        # srv/action parts travel as e.g. Tap_Goal: the Goal class nested in Tap
-        interface, _, part = parts[2].rpartition('_')
-        return getattr(getattr(module, interface), part)
-    except (ImportError, AttributeError):
-        raise CliError(f"The passed type '{type_name}' is invalid or not installed") from None
-
-
 def interface_text(type_name: str, indent: str = '') -> str:
     """The definition file of a type, nested message types expanded and tab-indented."""
     from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
@@ -94,25 +78,6 @@ def interface_text(type_name: str, indent: str = '') -> str:
             if nested:
                 out.append(interface_text(nested, indent + '\t'))
     return '\n'.join(out)
-
-
-PRIMITIVES = {
-    'bool',
-    'byte',
-    'char',
-    'float32',
-    'float64',
-    'int8',
-    'uint8',
-    'int16',
-    'uint16',
-    'int32',
-    'uint32',
-    'int64',
-    'uint64',
-    'string',
-    'wstring',
-}
 
 
 def _nested_type(line: str, package: str) -> str | None:
@@ -212,14 +177,8 @@ def _with_graph(function):
 
 
 def matching_qos(graph: GraphClient, topic: str):
-    """Reliable unless some publisher is best-effort (then best-effort, like ros2cli)."""
-    from rclpy.qos import QoSProfile, ReliabilityPolicy
-
-    qos = QoSProfile(depth=10)
-    infos = graph.node.get_publishers_info_by_topic(topic)
-    if any(info.qos_profile.reliability == ReliabilityPolicy.BEST_EFFORT for info in infos):
-        qos.reliability = ReliabilityPolicy.BEST_EFFORT
-    return qos
+    """A QoS that matches every publisher of ``topic`` now in the graph (like ros2cli)."""
+    return _matching_qos(graph.node.get_publishers_info_by_topic(topic), depth=10)
 
 
 # ----------------------------------------------------------------------------- verbs
@@ -605,7 +564,7 @@ def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return args.handler(args)
-    except CliError as error:
+    except (CliError, TypeNameError) as error:
         print(error, file=sys.stderr)
         return 1
     except KeyboardInterrupt:

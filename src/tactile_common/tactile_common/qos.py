@@ -19,6 +19,22 @@ EVENT_QOS = QoSProfile(
     durability=DurabilityPolicy.VOLATILE,
 )
 
+
+def matching_qos(publishers, depth: int) -> QoSProfile:
+    """A subscription QoS every publisher in ``publishers`` (TopicEndpointInfo) matches:
+    reliable only if all are reliable, transient-local only if all are (and there are some)."""
+    reliable = all(p.qos_profile.reliability == ReliabilityPolicy.RELIABLE for p in publishers)
+    latched = bool(publishers) and all(
+        p.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for p in publishers
+    )
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST,
+        depth=depth,
+        reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE,
+    )
+
+
 #: Status topics: reliable, shallow.
 STATUS_QOS = QoSProfile(
     history=HistoryPolicy.KEEP_LAST,

@@ -9,16 +9,16 @@ capture time, and ~/status once a second.
 
 from __future__ import annotations
 
-import importlib
 import math
 
-from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticStatus
 from rclpy.node import Node
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import Image
+from tactile_common.conversions import ns_to_stamp
 from tactile_common.health import HealthCounters
 from tactile_common.image_conversion import numpy_to_image
+from tactile_common.interfaces import import_type
 from tactile_common.node_support import declare, spin_node, status_message
 from tactile_common.qos import EVENT_QOS, SENSOR_QOS, STATUS_QOS
 
@@ -29,16 +29,6 @@ from .sources import McapSource, SourceError, open_source
 
 REPLAY_STAMPS = ('recorded', 'now')
 NAN = float('nan')
-
-
-def ros_time(ns: int) -> Time:
-    return Time(sec=int(ns // 1_000_000_000), nanosec=int(ns % 1_000_000_000))
-
-
-def message_class(type_name: str):
-    """The Python class of 'pkg/msg/Type'."""
-    package, _, name = type_name.split('/')
-    return getattr(importlib.import_module(f'{package}.msg'), name)
 
 
 class CameraNode(Node):
@@ -218,7 +208,7 @@ class CameraNode(Node):
             )
         for topic, type_name in list(source.topic_types.items()):
             try:
-                cls = message_class(type_name)
+                cls = import_type(type_name)
             except (ImportError, AttributeError, ValueError) as error:
                 self.get_logger().warning(
                     f'replay topic {topic}: type {type_name} is not installed here '
@@ -235,7 +225,9 @@ class CameraNode(Node):
         return frame.recorded_stamp_ns
 
     def _publish_frame(self, image, frame) -> None:
-        msg = numpy_to_image(image, self._encoding, ros_time(self._stamp(frame)), self._frame_id)
+        msg = numpy_to_image(
+            image, self._encoding, ns_to_stamp(self._stamp(frame)), self._frame_id
+        )
         self._image_pub.publish(msg)
 
     def _publish_passthrough(self, item) -> None:
@@ -247,7 +239,7 @@ class CameraNode(Node):
             return
         msg = deserialize_message(item.data, cls)
         now = self.get_clock().now().nanoseconds
-        msg.header.stamp = ros_time(item.header_stamp_ns + (now - item.media_ns))
+        msg.header.stamp = ns_to_stamp(item.header_stamp_ns + (now - item.media_ns))
         publisher.publish(msg)
 
     def _log_event(self, kind: str, text: str) -> None:

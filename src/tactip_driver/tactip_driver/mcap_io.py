@@ -20,24 +20,8 @@ from mcap.reader import NonSeekingReader, SeekingReader
 from mcap.well_known import MessageEncoding, SchemaEncoding
 from mcap.writer import CompressionType, Writer
 from mcap_ros2.decoder import DecoderFactory
+from tactile_common.interfaces import PRIMITIVES
 
-PRIMITIVES = {
-    'bool',
-    'byte',
-    'char',
-    'float32',
-    'float64',
-    'int8',
-    'uint8',
-    'int16',
-    'uint16',
-    'int32',
-    'uint32',
-    'int64',
-    'uint64',
-    'string',
-    'wstring',
-}
 SEPARATOR = '=' * 80
 COMPRESSION = {
     'zstd': CompressionType.ZSTD,

@@ -15,12 +15,12 @@ from __future__ import annotations
 import argparse
 import csv
 import json
-import math
 import os
 import sys
 from dataclasses import dataclass, field
 
 import numpy as np
+from tactile_common.conversions import stamp_to_ns, yaw_of
 from tactile_common.dataset import LABELS as LABEL_COLUMNS
 from tactile_common.dataset import DatasetError, DatasetWriter
 from tactile_common.plate import Plate, PlateError
@@ -56,20 +56,12 @@ class Report:
         self.skipped[reason] = self.skipped.get(reason, 0) + 1
 
 
-def yaw_of(q) -> float:
-    return math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
-
-
 def _pose_of(pose) -> tuple | None:
     """(x, y, yaw), or None for the all-zero position that stands for an unknown pose (the
     quaternion of a default Pose is the identity, not zero)."""
     if pose.position.x == 0.0 and pose.position.y == 0.0 and pose.position.z == 0.0:
         return None
     return (pose.position.x, pose.position.y, yaw_of(pose.orientation))
-
-
-def _stamp(header) -> int:
-    return int(header.stamp.sec) * 1_000_000_000 + int(header.stamp.nanosec)
 
 
 def read_observations(
@@ -112,7 +104,7 @@ def read_observations(
         observations.append(
             Observation(
                 int(decoded.tap_id),
-                _stamp(decoded.header),
+                stamp_to_ns(decoded.header.stamp),
                 displacement,
                 _pose_of(decoded.sensor_pose) or last_pose,
             )

@@ -15,14 +15,13 @@ import time
 
 from diagnostic_msgs.msg import DiagnosticStatus
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.utilities import remove_ros_args
+from tactile_common.interfaces import import_type
 from tactile_common.node_support import spin_node, status_message
-from tactile_common.qos import STATUS_QOS
+from tactile_common.qos import STATUS_QOS, matching_qos
 
 from tactile_common import topics
 
-from .camera_node import message_class
 from .mcap_io import COMPRESSION, McapIoError, McapRecorder
 
 DEFAULT_TOPICS = (
@@ -33,22 +32,6 @@ DEFAULT_TOPICS = (
     topics.ROBOT_TAP_EVENT,
     topics.ROBOT_POSE,
 )
-
-
-def subscription_qos(publishers) -> QoSProfile:
-    """A QoS every publisher of the topic matches: reliable only if all of them are reliable."""
-    reliable = all(
-        info.qos_profile.reliability == ReliabilityPolicy.RELIABLE for info in publishers
-    )
-    latched = all(
-        info.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for info in publishers
-    )
-    return QoSProfile(
-        history=HistoryPolicy.KEEP_LAST,
-        depth=100,
-        reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
-        durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE,
-    )
 
 
 class Recorder(Node):
@@ -94,7 +77,7 @@ class Recorder(Node):
                 continue
             type_name = types.pop()
             try:
-                cls = message_class(type_name)
+                cls = import_type(type_name)
                 self.recorder.add_topic(topic, type_name)
             except (ImportError, AttributeError, ValueError, McapIoError) as error:
                 self._skip(topic, f'type {type_name} unavailable here: {error}')
@@ -103,7 +86,7 @@ class Recorder(Node):
                 cls,
                 topic,
                 lambda data, info, topic=topic: self._write(topic, data, info),
-                subscription_qos(publishers),
+                matching_qos(publishers, depth=100),
                 raw=True,
             )
             self.get_logger().info(f'recording {topic} ({type_name})')

@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
+from tactile_common.conversions import stamp_to_ns
 from tactile_common.image_conversion import ImageConversionError, image_to_numpy
 
 from .mcap_io import McapIoError, McapRecording, decode
@@ -268,10 +269,6 @@ class ImageFolderSource:
         self._files = []
 
 
-def _stamp_ns(header) -> int:
-    return int(header.stamp.sec) * 1_000_000_000 + int(header.stamp.nanosec)
-
-
 class McapSource:
     """Images of one topic of an MCAP recording, plus chosen other topics, at their recorded
     times."""
@@ -326,7 +323,7 @@ class McapSource:
                 f'{message.topic}: cannot decode a recorded message ({error})'
             ) from error
         header = getattr(decoded, 'header', None)
-        stamp = _stamp_ns(header) if header is not None else None
+        stamp = stamp_to_ns(header.stamp) if header is not None else None
         if message.topic != self.image_topic:
             return Passthrough(
                 message.topic, message.type_name, message.data, message.log_time_ns, stamp
