@@ -18,8 +18,13 @@
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-tqdm</exec_depend>
+  <!-- view_probe's Foxglove protocol client: the WebSocket and the advertised protobuf schemas -->
+  <exec_depend>python3-websockets</exec_depend>
+  <exec_depend>python3-protobuf</exec_depend>
   <!-- foxglove-sdk (PyPI, pinned in tactile_ws/requirements.txt) has no rosdep key -->
 
+  <test_depend>python3-mcap</test_depend>
   <test_depend>python3-pytest</test_depend>
 
   <export>

@@ -288,6 +288,12 @@ def test_an_accepted_decision_ends_the_episode(plate):
     assert 'estimated_crest' not in entities(model)
     model.on_tap(TapObservation(tap_id=4))  # unknown (all-zero) pose: not placed
     assert len(entities(model)['taps']['spheres']) == 1
+    no_rotation = observation(5, 0.004)
+    no_rotation.sensor_pose.orientation.w = 0.0
+    with pytest.raises(core.ViewInputError) as error:
+        model.on_tap(no_rotation)
+    assert error.value.reason == 'pose_invalid'
+    assert len(entities(model)['taps']['spheres']) == 1
 
 
 def test_health_board_lists_every_node_once_with_its_latest_status():

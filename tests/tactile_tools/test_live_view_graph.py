@@ -16,6 +16,7 @@ from pathlib import Path
 
 import pytest
 from isolation import domain, free_port
+from tactile_common.conversions import stamp_to_ns
 from tactile_tools.foxglove_client import FoxgloveClient
 
 from tactile_tools import live_view_core as core
@@ -141,7 +142,7 @@ class Probe:
 
     def _on_frame(self, msg):
         with self.lock:
-            self.n_tracked[core.stamp_ns(msg.header)] = msg.n_tracked
+            self.n_tracked[stamp_to_ns(msg.header.stamp)] = msg.n_tracked
 
     def tap(self, x):
         future = self.tap_client.send_goal_async(

@@ -27,6 +27,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.utilities import remove_ros_args
 from sensor_msgs.msg import Image
+from tactile_common.conversions import stamp_to_ns
 from tactile_common.health import HealthCounters
 from tactile_common.node_support import declare, spin_node, status_message
 from tactile_common.qos import SENSOR_QOS, STATUS_QOS
@@ -231,7 +232,7 @@ class LiveViewNode(Node):
 
     @staticmethod
     def _log_time(msg) -> int | None:
-        return core.stamp_ns(msg.header) or None
+        return stamp_to_ns(msg.header.stamp) or None
 
     def _on_image(self, msg: Image, channel: str) -> None:
         self._show(channel, self._view.image, channel, msg, log_time=self._log_time(msg))

@@ -44,6 +44,7 @@ from foxglove.messages import (
     Vector3,
 )
 from mdn_perception.mixture import Mixture
+from tactile_common.conversions import yaw_of
 
 WORK_FRAME = 'work'
 
@@ -238,10 +239,6 @@ class PlateGeometry:
     tip_radius: float
 
 
-def stamp_ns(header) -> int:
-    return int(header.stamp.sec) * 1_000_000_000 + int(header.stamp.nanosec)
-
-
 def _timestamp(header) -> Timestamp:
     return Timestamp(sec=int(header.stamp.sec), nsec=int(header.stamp.nanosec))
 
@@ -250,11 +247,6 @@ def magnitude_color(fraction: float, alpha: float = 1.0) -> Color:
     """Blue (0) through green to red (1) for a value scaled to [0, 1]."""
     f = min(1.0, max(0.0, fraction))
     return Color(r=f, g=1.0 - abs(2.0 * f - 1.0), b=1.0 - f, a=alpha)
-
-
-def yaw_of(q) -> float:
-    """Rotation about the work z axis of a quaternion (x, y, z, w fields), radians."""
-    return math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
 
 
 def _finite(values, reason: str, what: str) -> np.ndarray:
@@ -507,7 +499,11 @@ class SceneModel:
             self.taps.clear()
             self.crest = None
             self._episode_done = False
-        tap = _Tap(p.x, p.y, p.z, yaw_of(observation.sensor_pose.orientation))
+        try:
+            yaw = yaw_of(observation.sensor_pose.orientation)
+        except ValueError as error:
+            raise ViewInputError('pose_invalid', f'tap {observation.tap_id}: {error}') from error
+        tap = _Tap(p.x, p.y, p.z, yaw)
         self.taps[int(observation.tap_id)] = tap
         while len(self.taps) > self.max_taps:
             self.taps.popitem(last=False)
