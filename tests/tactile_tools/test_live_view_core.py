@@ -314,3 +314,6 @@ def test_health_board_lists_every_node_once_with_its_latest_status():
         'values': {'fps': '9'},
     }
     assert nodes[0]['level'] == 'ERROR'
+    later = board.snapshot(16.1)['nodes']  # the tracker silent for 5.1 s, the bridge for 4.6 s
+    assert [n['level'] for n in later] == ['ERROR', 'STALE']
+    assert later[1]['message'] == 'slow' and later[1]['age_s'] == 5.1

@@ -425,28 +425,34 @@ def decision_dict(msg) -> dict:
 
 
 class HealthBoard:
-    """The latest ~/status of every node, by topic."""
+    """The latest ~/status of every node, by topic; a node silent for ``stale_after_s`` is STALE.
 
-    def __init__(self):
+    Nodes publish their status about once a second, so a silent one has stopped or hangs.
+    """
+
+    def __init__(self, stale_after_s: float = 5.0):
+        self.stale_after_s = stale_after_s
         self._latest: dict[str, tuple[float, object]] = {}
 
     def update(self, topic: str, status, now_s: float) -> None:
         self._latest[topic] = (now_s, status)
 
     def snapshot(self, now_s: float) -> dict:
-        return {
-            'nodes': [
+        nodes = []
+        for topic, (received, status) in sorted(self._latest.items()):
+            age = now_s - received
+            level = _LEVELS.get(_level(status.level), str(status.level))
+            nodes.append(
                 {
                     'topic': topic,
                     'name': status.name,
-                    'level': _LEVELS.get(_level(status.level), str(status.level)),
+                    'level': 'STALE' if age > self.stale_after_s else level,
                     'message': status.message,
-                    'age_s': round(now_s - received, 2),
+                    'age_s': round(age, 2),
                     'values': {kv.key: kv.value for kv in status.values},
                 }
-                for topic, (received, status) in sorted(self._latest.items())
-            ]
-        }
+            )
+        return {'nodes': nodes}
 
 
 def _level(level) -> int:
