@@ -178,7 +178,8 @@ class LiveViewNode(Node):
             self._server = None
         if getattr(self, '_mcap', None) is not None:
             self._close_mcap()
-            self.get_logger().info(f'wrote {self.mcap_path}')
+            # After Ctrl-C the context is gone, and with it the logger's /rosout publisher.
+            print(f'live_view: wrote {self.mcap_path}', file=sys.stderr, flush=True)
         return super().destroy_node()
 
     # --- subscriptions that follow the viewers -------------------------------------------
