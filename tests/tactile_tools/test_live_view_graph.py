@@ -9,9 +9,11 @@ vanish mid-stream or send garbage leave the node running. A second live_view wri
 channels to an MCAP file.
 """
 
+import json
 import math
 import sys
 import threading
+import time
 from pathlib import Path
 
 import pytest
@@ -92,9 +94,6 @@ class Graph:
 
 @pytest.fixture(scope='module')
 def graph(tmp_path_factory):
-    import os
-
-    os.environ['ROS_DOMAIN_ID'] = str(DOMAIN_ID)
     g = Graph(tmp_path_factory.mktemp('live_view'))
     yield g
     codes = g.stop()
@@ -186,8 +185,6 @@ def test_viewer_sees_the_graph(graph, probe):
                 assert channel['encoding'] == channel['schemaEncoding'] == 'protobuf', topic
             else:
                 assert (channel['encoding'], channel['schemaEncoding']) == ('json', 'jsonschema')
-                import json
-
                 assert json.loads(channel['schema']) == core.JSON_SCHEMAS[schema_name]
         viewer.subscribe(ALL_TOPICS)
 
@@ -379,8 +376,6 @@ def test_mcap_mode_writes_the_same_channels(graph, probe, tmp_path):
         tap_id = probe.tap(-0.002)
         probe.ros.wait_for(lambda: any(t.tap_id == tap_id for t in probe.taps), timeout=10)
         publish_prediction_and_decision(probe, tap_id)
-        import time
-
         time.sleep(1.5)  # a scene and a health update after the decision
     finally:
         assert recorder.stop() == 0, recorder.log()
