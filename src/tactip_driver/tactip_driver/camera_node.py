@@ -103,12 +103,15 @@ class CameraNode(Node):
                 'relative to their recorded rate',
             ),
             'replay_image_topic': declare(
-                self, 'replay_image_topic', topics.IMAGE_RAW, 'image topic read from a recording'
+                self,
+                'replay_image_topic',
+                self.resolve_topic_name(topics.IMAGE_RAW),
+                'image topic read from a recording (default: this namespace\'s image topic)',
             ),
             'replay_topics': declare(
                 self,
                 'replay_topics',
-                [topics.ROBOT_TAP_EVENT],
+                [self.resolve_topic_name(topics.ROBOT_TAP_EVENT)],
                 'other topics of a recording republished at their recorded times, so the '
                 'tracker sees the taps again; [\'\'] for none',
             ),

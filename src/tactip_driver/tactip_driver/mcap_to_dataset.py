@@ -32,6 +32,9 @@ from .mcap_io import McapIoError, McapRecording, decode
 
 OBSERVATION_TYPE = 'tactile_msgs/msg/TapObservation'
 POSE_TYPE = 'geometry_msgs/msg/PoseStamped'
+#: Topics as a recording of the default namespace names them.
+TAP_TOPIC = topics.resolved(topics.TAP_OBSERVATION)
+POSE_TOPIC = topics.resolved(topics.ROBOT_POSE)
 
 
 class ConversionError(Exception):
@@ -66,8 +69,8 @@ def _pose_of(pose) -> tuple | None:
 
 def read_observations(
     path: str,
-    tap_topic: str = topics.TAP_OBSERVATION,
-    pose_topic: str = topics.ROBOT_POSE,
+    tap_topic: str = TAP_TOPIC,
+    pose_topic: str = POSE_TOPIC,
     report: Report | None = None,
     progress: bool = True,
 ) -> list[Observation]:
@@ -199,8 +202,8 @@ def convert(
     out: str,
     labels: str | None = None,
     scene_path: str | None = None,
-    tap_topic: str = topics.TAP_OBSERVATION,
-    pose_topic: str = topics.ROBOT_POSE,
+    tap_topic: str = TAP_TOPIC,
+    pose_topic: str = POSE_TOPIC,
     contact_threshold_px: float = 1.0,
     overwrite: bool = False,
     progress: bool = True,
@@ -276,10 +279,10 @@ def main(args=None) -> int:
         help='scene YAML of the stimulus plate for pose labels (default: the one installed '
         'with tactile_common, share/tactile_common/config/sim_scene.yaml)',
     )
-    parser.add_argument('--tap-topic', default=topics.TAP_OBSERVATION)
+    parser.add_argument('--tap-topic', default=TAP_TOPIC)
     parser.add_argument(
         '--pose-topic',
-        default=topics.ROBOT_POSE,
+        default=POSE_TOPIC,
         help='robot pose topic used for taps whose observation carries no sensor pose',
     )
     parser.add_argument(

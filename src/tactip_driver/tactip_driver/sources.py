@@ -19,11 +19,17 @@ import numpy as np
 from tactile_common.conversions import stamp_to_ns
 from tactile_common.image_conversion import ImageConversionError, image_to_numpy
 
+from tactile_common import topics
+
 from .mcap_io import McapIoError, McapRecording, decode
 
 IMAGE_TYPE = 'sensor_msgs/msg/Image'
 IMAGE_EXTENSIONS = ('.png', '.jpg', '.jpeg', '.bmp', '.tif', '.tiff', '.pgm', '.ppm')
 BACKEND_NAMES = {cv2.CAP_V4L2: 'V4L2', cv2.CAP_ANY: 'any OpenCV backend'}
+
+
+#: The image topic as a recording of the default namespace names it.
+RECORDED_IMAGE_TOPIC = topics.resolved(topics.IMAGE_RAW)
 
 
 class SourceError(Exception):
@@ -276,7 +282,7 @@ class McapSource:
     live = False
 
     def __init__(
-        self, path, image_topic='/tactip/image_raw', passthrough_topics=(), clock=time.time_ns
+        self, path, image_topic=RECORDED_IMAGE_TOPIC, passthrough_topics=(), clock=time.time_ns
     ):
         self.path = os.fspath(path)
         self.description = f'recording {self.path} ({image_topic})'
@@ -355,7 +361,7 @@ def open_source(
     exposure=float('nan'),
     brightness=float('nan'),
     contrast=float('nan'),
-    image_topic='/tactip/image_raw',
+    image_topic=RECORDED_IMAGE_TOPIC,
     passthrough_topics=(),
     clock=time.time_ns,
 ):
