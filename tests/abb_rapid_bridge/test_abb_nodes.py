@@ -261,6 +261,35 @@ def test_move_to_outside_workspace_is_refused_with_reason(graph, ros):
     ros.wait_for(lambda: abs(probe.last_sim_z() - 0.02) < 1e-6, timeout=5)
 
 
+def test_a_limit_set_with_ros2_param_is_the_one_the_next_tap_is_checked_against(graph, ros):
+    """ros2 param set on the running bridge: get shows the new workspace and a tap beyond it is
+    refused with that limit's reason; a read-only parameter refuses the set."""
+    import subprocess
+
+    env = dict(os.environ, ROS_DOMAIN_ID=str(DOMAIN_ID))
+
+    def ros2(*args):
+        return subprocess.run(
+            ['ros2', *args], env=env, capture_output=True, text=True, timeout=60
+        ).stdout.strip()
+
+    probe = Probe(ros)
+    narrow = '[-0.2, 0.2, -0.1, 0.1, 0.005, 0.1]'
+    assert ros2('param', 'set', '/bridge', 'workspace', narrow) == 'Set parameter successful'
+    try:
+        assert ros2('param', 'get', '/bridge', 'workspace') == (
+            'Double values are: [-0.2, 0.2, -0.1, 0.1, 0.005, 0.1]'
+        )
+        result = probe.send_tap(x=0.25).result
+        assert not result.success and 'x = 250.0 mm is outside the workspace' in result.message
+        assert ros2('param', 'set', '/bridge', 'port', '5001') == (
+            'Setting parameter failed: Trying to set a read-only parameter: port.'
+        )
+    finally:
+        wide = '[-0.33, 0.33, -0.10, 0.10, 0.005, 0.10]'
+        assert ros2('param', 'set', '/bridge', 'workspace', wide) == 'Set parameter successful'
+
+
 def test_tap_cli(graph, tmp_path):
     import subprocess
 
