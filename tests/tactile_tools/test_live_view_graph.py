@@ -3,10 +3,11 @@
 Integration: sim_controller, sim_camera, tracker, bridge and live_view run as processes; the
 test's client subscribes to every channel and checks the advertised schemas and what arrives
 (images as the camera sends them, one annotation per tracked marker, the tip at the bridge's
-pose, a tap in the scene, predictions and decisions, which the test publishes itself because
-the predictor and decision node are not part of this graph). Viewers that connect twice,
-vanish mid-stream or send garbage leave the node running. A second live_view writes the same
-channels to an MCAP file.
+pose, node health). Taps, predictions and decisions are published by the test itself: the
+predictor and decision node are not part of this graph, and the tracker's and bridge's tests
+make real tap observations (on a loaded machine a real tap can miss its frames). Viewers that
+connect twice, vanish mid-stream or send garbage leave the node running. A second live_view
+writes the same channels to an MCAP file.
 """
 
 import json
@@ -49,7 +50,7 @@ class Graph:
                 tmp_path,
                 node_name='sim_controller',
             ),
-            # 15 Hz and a 1 s window at depth: five frames per tap even on a loaded machine.
+            # 15 Hz: half the camera's usual load on a shared machine.
             Process(
                 'sim_tactip',
                 'sim_camera',
@@ -61,7 +62,7 @@ class Graph:
             Process(
                 'marker_tracker',
                 'tracker_node',
-                {'tap_window_s': 1.0},
+                {},
                 DOMAIN_ID,
                 tmp_path,
                 node_name='tracker',
@@ -69,7 +70,7 @@ class Graph:
             Process(
                 'abb_rapid_bridge',
                 'bridge_node',
-                {'port': robot_port, 'dwell': 1.2, 'tap_speed': 0.02, 'travel_speed': 0.05},
+                {'port': robot_port},
                 DOMAIN_ID,
                 tmp_path,
                 node_name='bridge',
@@ -105,31 +106,25 @@ class Probe:
 
     def __init__(self, ros):
         from geometry_msgs.msg import PoseStamped
-        from rclpy.action import ActionClient
         from tactile_common.qos import EVENT_QOS, SENSOR_QOS
 
-        from tactile_msgs.action import Tap
         from tactile_msgs.msg import Decision, MarkerFrame, TactilePrediction, TapObservation
 
         self.ros = ros
         self.node = ros.node('live_view_probe')
         self.lock = threading.Lock()
         self.n_tracked = {}  # marker frame stamp (ns) -> n_tracked
-        self.poses, self.taps = [], []
+        self.poses = []
         self.node.create_subscription(
             MarkerFrame, '/tactip/displacement', self._on_frame, SENSOR_QOS
         )
         self.node.create_subscription(PoseStamped, '/robot/pose', self._on(self.poses), EVENT_QOS)
-        self.node.create_subscription(
-            TapObservation, '/tactip/tap', self._on(self.taps), EVENT_QOS
-        )
+        self.taps = self.node.create_publisher(TapObservation, '/tactip/tap', EVENT_QOS)
         self.predictions = self.node.create_publisher(
             TactilePrediction, '/tactip/prediction', EVENT_QOS
         )
         self.decisions = self.node.create_publisher(Decision, '/tactip/decision', EVENT_QOS)
-        self.tap_client = ActionClient(self.node, Tap, '/robot/tap')
-        self.Tap = Tap
-        ros.wait_for(self.tap_client.server_is_ready, timeout=60)
+        self.TapObservation = TapObservation
         ros.wait_for(lambda: self.poses and self.n_tracked, timeout=60)
 
     def _on(self, store):
@@ -143,15 +138,15 @@ class Probe:
         with self.lock:
             self.n_tracked[stamp_to_ns(msg.header.stamp)] = msg.n_tracked
 
-    def tap(self, x):
-        future = self.tap_client.send_goal_async(
-            self.Tap.Goal(x=x, y=0.0, theta=0.0, depth=0.004, approach_height=0.001)
-        )
-        self.ros.wait_for(future.done, timeout=10)
-        result = future.result().get_result_async()
-        self.ros.wait_for(result.done, timeout=60)
-        assert result.result().result.success, result.result().result.message
-        return result.result().result.tap_id
+    def tap(self, tap_id, x):
+        """A tap observation as the tracker sends it: the sensor 4 mm deep at x, yaw 0."""
+        self.ros.wait_for(lambda: self.taps.get_subscription_count() >= 1, timeout=30)
+        observation = self.TapObservation(tap_id=tap_id, n_markers=127, frames_averaged=5)
+        observation.displacement = [0.0] * 254
+        observation.sensor_pose.position.x, observation.sensor_pose.position.z = x, 0.006
+        observation.sensor_pose.orientation.w = 1.0
+        self.taps.publish(observation)
+        return tap_id
 
     def subscriber_count(self, topic):
         return self.node.count_subscribers(topic)
@@ -256,9 +251,15 @@ def test_viewer_sees_a_tap_its_prediction_and_decision(graph, probe):
         viewer.wait_for_channels(ALL_TOPICS)
         watched = [t for t in ALL_TOPICS if t.startswith(('/view/prediction', '/view/density'))]
         viewer.subscribe(watched + ['/view/decision', '/view/scene'])
-        # One tap through the bridge; its prediction and decision come from this test.
-        tap_id = probe.tap(0.001)
-        probe.ros.wait_for(lambda: any(t.tap_id == tap_id for t in probe.taps), timeout=10)
+        tap_id = probe.tap(41, 0.001)
+
+        def taps_in_scene(m):
+            scene = m.get('/view/scene', [])
+            return scene and [e for e in scene[-1]['entities'] if e['id'] == 'taps'][0].get(
+                'spheres'
+            )
+
+        viewer.receive_until(taps_in_scene, timeout=20)  # the view has the tap
         publish_prediction_and_decision(probe, tap_id)
         viewer.receive_until(
             lambda m: m.get('/view/decision') and m.get('/view/density/position'), timeout=20
@@ -373,8 +374,7 @@ def test_mcap_mode_writes_the_same_channels(graph, probe, tmp_path):
     try:
         probe.ros.wait_for(lambda: path.with_suffix('.mcap.partial').exists(), timeout=30)
         probe.ros.wait_for(lambda: probe.subscriber_count('/tactip/image_raw') >= 2, timeout=30)
-        tap_id = probe.tap(-0.002)
-        probe.ros.wait_for(lambda: any(t.tap_id == tap_id for t in probe.taps), timeout=10)
+        tap_id = probe.tap(42, -0.002)
         publish_prediction_and_decision(probe, tap_id)
         time.sleep(1.5)  # a scene and a health update after the decision
     finally:

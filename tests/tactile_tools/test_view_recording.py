@@ -145,6 +145,23 @@ def test_recording_converts_to_the_live_view_channels(tmp_path, capsys):
     assert [(n['topic'], n['values']) for n in health] == [('/tracker/status', {'fps': '30'})]
 
 
+def test_a_namespaced_recording_is_read_in_its_namespace(tmp_path, capsys):
+    from rclpy.serialization import serialize_message
+    from sensor_msgs.msg import Image
+
+    source, output = tmp_path / 'left.mcap', tmp_path / 'left.view.mcap'
+    recorder = McapRecorder(str(source))
+    for topic in ('/left/tactip/image_raw', '/tactip/image_raw'):
+        recorder.add_topic(topic, 'sensor_msgs/msg/Image')
+        image = Image(width=2, height=2, encoding='mono8', step=2, data=bytes(4))
+        recorder.write(topic, serialize_message(image), 5 * SECOND)
+    recorder.close()
+    args = [str(source), '-o', str(output), '--namespace', '/left']
+    assert view_recording.main(args) == 0
+    assert 'skipped./tactip/image_raw: 1' in capsys.readouterr().out  # another pipeline's
+    assert len(read_view(output)['/tactip/image_raw']) == 1
+
+
 def test_a_missing_recording_is_a_clear_error(tmp_path, capsys):
     assert view_recording.main([str(tmp_path / 'none.mcap'), '-o', str(tmp_path / 'o')]) == 1
     assert 'no recording at' in capsys.readouterr().err

@@ -24,37 +24,47 @@ from tactile_common import topics
 from . import live_view_core as core
 from .plate_geometry import load_plate_geometry
 
-_IMAGE_CHANNELS = {
-    topics.IMAGE_RAW: '/tactip/image_raw',
-    topics.DEBUG_IMAGE: '/tactip/debug_image',
-}
+
+def dispatcher(view: core.LiveView, namespace: str = '/'):
+    """A function (topic, message, now_s) -> the view's outputs, or None for a topic it does not
+    show. Recorded topic names are resolved ones: the graph's names in ``namespace``."""
+
+    def name(relative: str) -> str:
+        return topics.resolved(relative, namespace)
+
+    handlers = {
+        name(topics.IMAGE_RAW): lambda msg: view.image('/tactip/image_raw', msg),
+        name(topics.DEBUG_IMAGE): lambda msg: view.image('/tactip/debug_image', msg),
+        name(topics.DISPLACEMENT): lambda msg: view.markers(msg),
+        name(topics.TAP_OBSERVATION): lambda msg: view.tap(msg),
+        name(topics.PREDICTION): lambda msg: view.prediction(msg),
+        name(topics.DECISION): lambda msg: view.decision(msg),
+        name(topics.ROBOT_POSE): lambda msg: view.pose(msg),
+    }
+
+    def handle(topic: str, msg, now_s: float):
+        if topic in handlers:
+            return handlers[topic](msg)
+        if topic.endswith('/status'):
+            return view.status(topic, msg, now_s)
+        return None
+
+    return handle
 
 
-def _handler(view: core.LiveView, topic: str, msg, now_s: float):
-    """The view's outputs for one recorded message; None for a topic the view does not show."""
-    if topic in _IMAGE_CHANNELS:
-        return view.image(_IMAGE_CHANNELS[topic], msg)
-    if topic == topics.DISPLACEMENT:
-        return view.markers(msg)
-    if topic == topics.TAP_OBSERVATION:
-        return view.tap(msg)
-    if topic == topics.PREDICTION:
-        return view.prediction(msg)
-    if topic == topics.DECISION:
-        return view.decision(msg)
-    if topic == topics.ROBOT_POSE:
-        return view.pose(msg)
-    if topic.endswith('/status'):
-        return view.status(topic, msg, now_s)
-    return None
-
-
-def convert(source: str, output: str, view: core.LiveView, scene_period_s: float = 0.2) -> dict:
+def convert(
+    source: str,
+    output: str,
+    view: core.LiveView,
+    scene_period_s: float = 0.2,
+    namespace: str = '/',
+) -> dict:
     """Write ``source``'s messages as the live view's channels to ``output``; counts by outcome."""
     recording = McapRecording(source)
     context = foxglove.Context()
     channels = core.make_channels(context)
     writer = core.open_mcap_file(output, context)
+    handle = dispatcher(view, namespace)
     counts = Counter()
     next_scene = next_health = last_ns = None
     try:
@@ -62,7 +72,7 @@ def convert(source: str, output: str, view: core.LiveView, scene_period_s: float
             now_s = message.log_time_ns * 1e-9
             last_ns = message.log_time_ns
             try:
-                outputs = _handler(view, message.topic, decode(message), now_s)
+                outputs = handle(message.topic, decode(message), now_s)
             except core.ViewInputError as error:
                 counts[f'rejected.{error.reason}'] += 1
                 continue
@@ -101,12 +111,17 @@ def main(argv=None) -> int:
     parser.add_argument('-o', '--output', required=True, help='Foxglove MCAP file to write')
     parser.add_argument('--scene-period', type=float, default=0.2, help='seconds per scene')
     parser.add_argument('--scene-file', help='stimulus plate layout (default: sim_scene.yaml)')
+    parser.add_argument(
+        '--namespace', default='/', help="the recorded graph's namespace (e.g. /left)"
+    )
     options = parser.parse_args(argv)
     if not options.scene_period > 0:
         parser.error('--scene-period must be > 0')
     try:
         view = core.LiveView(load_plate_geometry(options.scene_file))
-        counts = convert(options.recording, options.output, view, options.scene_period)
+        counts = convert(
+            options.recording, options.output, view, options.scene_period, options.namespace
+        )
     except (McapIoError, ValueError, OSError) as error:
         print(f'view_recording: {error}', file=sys.stderr)
         return 1
