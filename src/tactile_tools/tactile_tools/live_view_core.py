@@ -243,10 +243,10 @@ def _timestamp(header) -> Timestamp:
     return Timestamp(sec=int(header.stamp.sec), nsec=int(header.stamp.nanosec))
 
 
-def magnitude_color(fraction: float, alpha: float = 1.0) -> Color:
+def magnitude_color(fraction: float) -> Color:
     """Blue (0) through green to red (1) for a value scaled to [0, 1]."""
     f = min(1.0, max(0.0, fraction))
-    return Color(r=f, g=1.0 - abs(2.0 * f - 1.0), b=1.0 - f, a=alpha)
+    return Color(r=f, g=1.0 - abs(2.0 * f - 1.0), b=1.0 - f, a=1.0)
 
 
 def _finite(values, reason: str, what: str) -> np.ndarray:
@@ -549,18 +549,19 @@ class SceneModel:
 
     # --- output -------------------------------------------------------------------------
 
-    def update(self, stamp: Timestamp | None = None) -> SceneUpdate:
-        entities = [self._plate_entity(stamp), self._taps_entity(stamp)]
+    def update(self) -> SceneUpdate:
+        entities = [self._plate_entity(), self._taps_entity()]
         if self.pose is not None:
-            entities.append(self._tip_entity(stamp))
+            entities.append(self._tip_entity())
         if self.crest is not None:
-            entities.append(self._crest_entity(stamp))
+            entities.append(self._crest_entity())
         return SceneUpdate(entities=entities)
 
-    def _entity(self, name, stamp, **primitives) -> SceneEntity:
-        return SceneEntity(timestamp=stamp, frame_id=WORK_FRAME, id=name, **primitives)
+    @staticmethod
+    def _entity(name, **primitives) -> SceneEntity:
+        return SceneEntity(frame_id=WORK_FRAME, id=name, **primitives)
 
-    def _plate_entity(self, stamp) -> SceneEntity:
+    def _plate_entity(self) -> SceneEntity:
         g = self.plate
         height = g.crest_z - g.plate_top_z
         span = max(g.crest_x) - min(g.crest_x) + 2 * g.half_width + 0.02
@@ -606,16 +607,15 @@ class SceneModel:
                     text=f'{k}: {shape}, LROC {lroc:.2f}',
                 )
             )
-        return self._entity('plate', stamp, cubes=cubes, lines=lines, texts=texts)
+        return self._entity('plate', cubes=cubes, lines=lines, texts=texts)
 
-    def _tip_entity(self, stamp) -> SceneEntity:
+    def _tip_entity(self) -> SceneEntity:
         """The tip: a hemisphere-sized sphere above its apex, and the apex at the exact pose."""
         p, q = self.pose.position, self.pose.orientation
         r = self.plate.tip_radius
         orientation = Quaternion(x=q.x, y=q.y, z=q.z, w=q.w)
         return self._entity(
             'tip',
-            stamp,
             spheres=[
                 SpherePrimitive(
                     pose=Pose(position=Vector3(x=p.x, y=p.y, z=p.z + r), orientation=orientation),
@@ -630,7 +630,7 @@ class SceneModel:
             ],
         )
 
-    def _taps_entity(self, stamp) -> SceneEntity:
+    def _taps_entity(self) -> SceneEntity:
         known = [t.entropy for t in self.taps.values() if t.entropy is not None]
         low, high = (min(known), max(known)) if known else (0.0, 0.0)
         spheres = []
@@ -647,14 +647,13 @@ class SceneModel:
                     color=color,
                 )
             )
-        return self._entity('taps', stamp, spheres=spheres)
+        return self._entity('taps', spheres=spheres)
 
-    def _crest_entity(self, stamp) -> SceneEntity:
+    def _crest_entity(self) -> SceneEntity:
         (x0, y0), (x1, y1) = self.crest
         z = self.plate.crest_z + 0.001
         return self._entity(
             'estimated_crest',
-            stamp,
             lines=[
                 LinePrimitive(
                     type=LinePrimitiveLineType.LineStrip,
