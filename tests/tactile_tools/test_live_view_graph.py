@@ -151,6 +151,20 @@ class Probe:
     def subscriber_count(self, topic):
         return self.node.count_subscribers(topic)
 
+    def status_of(self, topic) -> dict:
+        """A dict that holds the latest key/values of a node's status topic."""
+        from diagnostic_msgs.msg import DiagnosticStatus
+        from tactile_common.qos import STATUS_QOS
+
+        latest = {}
+        self.node.create_subscription(
+            DiagnosticStatus,
+            topic,
+            lambda msg: latest.update({kv.key: kv.value for kv in msg.values}),
+            STATUS_QOS,
+        )
+        return latest
+
 
 @pytest.fixture
 def probe(ros, graph):
@@ -371,11 +385,15 @@ def test_mcap_mode_writes_the_same_channels(graph, probe, tmp_path):
         tmp_path,
         node_name='live_view_file',
     )
+    status = probe.status_of('/live_view_file/status')
     try:
-        probe.ros.wait_for(lambda: path.with_suffix('.mcap.partial').exists(), timeout=30)
-        probe.ros.wait_for(lambda: probe.subscriber_count('/tactip/image_raw') >= 2, timeout=30)
+        # The file watches every channel: the view takes images, and hears the test's topics.
+        probe.ros.wait_for(lambda: int(status.get('accepted./tactip/image_raw', 0)), timeout=60)
+        for topic in ('/tactip/tap', '/tactip/prediction', '/tactip/decision'):
+            probe.ros.wait_for(lambda t=topic: probe.subscriber_count(t) >= 2, timeout=30)
         tap_id = probe.tap(42, -0.002)
         publish_prediction_and_decision(probe, tap_id)
+        probe.ros.wait_for(lambda: int(status.get('accepted.decisions', 0)), timeout=30)
         time.sleep(1.5)  # a scene and a health update after the decision
     finally:
         assert recorder.stop() == 0, recorder.log()
