@@ -322,6 +322,8 @@ def publish_prediction_and_decision(probe, tap_id):
         estimate('position', 'm', 0.001, 0.0004, 0.3),
         estimate('orientation', 'rad', math.radians(20.0), 0.02, -1.0),
     ]
+    for publisher in (probe.predictions, probe.decisions):  # best effort: matched first
+        probe.ros.wait_for(lambda p=publisher: p.get_subscription_count() >= 1, timeout=30)
     # The tip was at yaw 0, 1 mm beside the crest, and perceives the ridge at 20 deg: the
     # estimated crest runs through x = 0 at 20 deg from the y axis.
     probe.predictions.publish(
