@@ -144,3 +144,20 @@ def test_settable_without_on_change_is_a_programming_error(context):
             declare(node, 'x', 1.0, 'x', read_only=False)
     finally:
         node.destroy_node()
+
+
+def test_an_on_change_that_fails_is_logged_and_the_node_keeps_running(context):
+    from rclpy.node import Node
+    from tactile_common.node_support import declare
+
+    node = Node('declare_failing_apply', context=context)
+    try:
+
+        def broken(_value):
+            raise RuntimeError('bug')
+
+        declare(node, 'x', 1.0, 'x', on_change=broken)
+        assert set_one(node, 'x', 2.0).successful
+        assert set_one(node, 'x', 3.0).successful  # still answering
+    finally:
+        node.destroy_node()

@@ -195,7 +195,13 @@ def _registry(node) -> _Registry:
             for parameter in parameters:
                 entry = registry.entries.get(parameter.name)
                 if entry and entry.on_change:
-                    entry.on_change(parameter.value)
+                    try:
+                        entry.on_change(parameter.value)
+                    except Exception as error:  # a bug in a node must not kill it mid-run
+                        node.get_logger().error(
+                            f'parameter {parameter.name}: applying {parameter.value!r} failed: '
+                            f'{error!r} (validate should have refused it)'
+                        )
 
         node.add_on_set_parameters_callback(check)
         node.add_post_set_parameters_callback(apply)
