@@ -136,3 +136,47 @@ def test_a_press_beyond_the_gate_in_one_frame_never_swaps_identities(
     result = tracker.update(pressed)
     assert result.n_tracked == 127
     np.testing.assert_allclose(result.positions, pressed)
+
+
+def test_frames_of_random_noise_never_become_the_reference():
+    """Five noise frames used to become the reference (0 of 127 tracked after); now the tracker
+    keeps waiting and says why."""
+    from marker_tracker.detection import MarkerDetector
+
+    rng = np.random.default_rng(0)
+    detector, tracker = MarkerDetector(), MarkerTracker(127, reference_frames=5)
+    results = []
+    for _ in range(10):
+        frame = rng.integers(0, 256, (480, 640), dtype=np.uint8)
+        results.append(tracker.update(detector.detect(frame)))
+    assert max(r.n_detected for r in results) >= 127  # enough blobs to have fooled it before
+    assert all(r.state == 'waiting' for r in results)
+    assert not tracker.reference_ready
+    refused = [r.message for r in results if 'lattice' in r.message]
+    assert refused and 'do not form the 127-marker lattice' in refused[0]
+    assert tracker.reference_rejections['not_a_lattice'] == len(refused)
+
+
+def test_a_lattice_that_moves_during_the_reference_frames_is_refused(lattice):
+    tracker = MarkerTracker(127, reference_frames=3)
+    assert tracker.update(lattice).state == 'building'
+    moved = tracker.update(lattice + [9.0, 0.0])  # 0.3 spacings: the tip touched or moved
+    assert moved.state == 'waiting' and 'moved more than 0.25 spacings' in moved.message
+    assert tracker.reference_rejections == {'moved': 1}
+    for _ in range(3):
+        result = tracker.update(lattice + [9.0, 0.0])
+    assert result.state == 'tracking'  # still again: accepted
+
+
+def test_a_reference_frame_with_markers_missing_is_refused(lattice):
+    tracker = MarkerTracker(127, reference_frames=2)
+    tracker.update(lattice)
+    result = tracker.update(lattice[:120])
+    assert result.state == 'waiting' and 'matched only 120 of 127' in result.message
+
+
+def test_a_lattice_with_a_ring_gap_is_not_a_reference(lattice):
+    tracker = MarkerTracker(120, reference_frames=1)
+    holes = np.delete(lattice, [8, 9, 10, 11, 12, 13, 14], axis=0)  # seven pins of ring 2
+    result = tracker.update(holes)
+    assert result.state == 'waiting' and 'ring 2 has' in result.message

@@ -16,9 +16,9 @@ restart, so the order is defined by the lattice itself, not by detection order:
    axis (ring-corner direction) nearest ``start_angle_deg`` (0 = image +x, 90 =
    image up). This is sim_tactip's order (docs/sim_tactip.md: start at the
    sensor +x corner, go towards sensor +y, which the camera shows as image up),
-   so simulated data sets and live tracking agree index for index. The cut is placed half a pin gap before that direction, so
-   no pin sits near it and noise cannot move a pin from the end of a ring to its
-   start.
+   so simulated data sets and live tracking agree index for index. The cut is
+   placed half a pin gap before that direction, so no pin sits near it and noise
+   cannot move a pin from the end of a ring to its start.
 
 When there are more detections than ``n_markers`` (glare, dust), the reference
 keeps the ``n_markers`` with the fewest hops, ties broken by distance from the
@@ -121,3 +121,36 @@ def canonical_order(
         half_gap = np.pi / members.sum()
         key[members] = np.mod(angle[members] - theta0 + half_gap, 2 * np.pi)
     return chosen[np.lexsort((key, ring_chosen))]
+
+
+def lattice_defect(points: np.ndarray) -> str | None:
+    """Why ``points`` (canonical order, centre pin first) are not a hexagonal pin lattice, or None.
+
+    A TacTip's pins form hexagonal rings around the centre pin: ring k of the
+    neighbour graph holds 6k pins, every ring inside the outermost is full, and the pin
+    spacing varies smoothly (the dome compresses it towards the rim, never by a
+    factor of two between neighbours). Blobs of noise, glare or dust almost never
+    pass all three, so a reference is only built from frames that do.
+    """
+    points = np.asarray(points, dtype=np.float64)
+    hops = ring_indices(points, 0)
+    if (hops < 0).any():
+        return f'{int((hops < 0).sum())} of {len(points)} markers are not linked to the lattice'
+    full = 0  # the last ring inside the outermost: 1 + 3 k (k + 1) pins fill rings 0..k
+    while 1 + 3 * (full + 1) * (full + 2) < len(points):
+        full += 1
+    counts = np.bincount(hops, minlength=full + 1)
+    # Rings inside the outermost must be full; the dome compresses the outermost ring so much
+    # that its pins' links can break and a pin count one hop further out.
+    for ring in range(full + 1):
+        expected = 1 if ring == 0 else 6 * ring
+        if counts[ring] != expected:
+            return f'ring {ring} has {counts[ring]} markers, a hexagonal lattice has {expected}'
+    spacing = nearest_neighbour_distances(points)
+    ratio = spacing / np.median(spacing)
+    if ratio.min() < 0.5 or ratio.max() > 2.0:
+        return (
+            f'marker spacing varies from {ratio.min():.2f} to {ratio.max():.2f} times the '
+            'median, a pin lattice varies smoothly'
+        )
+    return None
