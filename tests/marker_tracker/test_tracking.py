@@ -10,7 +10,7 @@ def test_assign_is_one_to_one_and_gated():
     predicted = np.array([[0.0, 0.0], [10.0, 0.0], [20.0, 0.0]])
     detections = np.array([[10.4, 0.0], [0.2, 0.0], [0.5, 0.0], [50.0, 0.0]])
     rows, cols = assign(predicted, detections, gate=3.0)
-    pairs = dict(zip(rows.tolist(), cols.tolist()))
+    pairs = dict(zip(rows.tolist(), cols.tolist(), strict=True))
     assert pairs == {0: 1, 1: 0}  # marker 2 has nothing within the gate; detection 3 is nobody's
     assert len(set(cols.tolist())) == len(cols)
 
@@ -20,7 +20,7 @@ def test_assign_prefers_more_pairs_over_a_shorter_total():
     detections = np.array([[2.0, 0.0], [6.5, 0.0]])
     # Greedy nearest would give marker 1 -> detection 0 and lose marker 0; two gated pairs exist.
     rows, cols = assign(predicted, detections, gate=3.0)
-    assert dict(zip(rows.tolist(), cols.tolist())) == {0: 0, 1: 1}
+    assert dict(zip(rows.tolist(), cols.tolist(), strict=True)) == {0: 0, 1: 1}
 
 
 def test_assign_handles_empty_inputs():
