@@ -145,3 +145,58 @@ def test_params_json_is_valid_json(tmp_path):
         writer.finish()
     data = load_dataset(path)
     assert len(data) == 0 and data.params == {'a': [1, 2]}
+
+
+EXTRAS = {'pose_1': 'float', 'n_matched': 'int', 'image_name': 'str'}
+
+
+def extra(rows, start=0):
+    return {
+        'pose_1': np.arange(start, start + rows) * 0.25,
+        'n_matched': np.full(rows, 127),
+        'image_name': [f'frame_{i:03d}.png' for i in range(start, start + rows)],
+    }
+
+
+def test_extra_columns_and_batch_attributes_round_trip_and_resume(tmp_path):
+    path = tmp_path / 'rig.h5'
+    with DatasetWriter(path, attrs={'source': 'images'}, extra_columns=EXTRAS) as writer:
+        writer.append(**batch(4), extra=extra(4), attrs={'rows_done': 5})
+    with DatasetWriter(
+        path, attrs={'source': 'images'}, extra_columns=EXTRAS, resume=True
+    ) as writer:
+        assert writer.n_written == 4 and writer.attrs['rows_done'] == 5
+        empty = {key: value[:0] for key, value in batch(1).items()}
+        empty['displacement'] = np.empty((0, 2 * N_MARKERS))
+        writer.append(**empty, extra=extra(0), attrs={'rows_done': 6})  # a batch of refusals
+        writer.append(**batch(2, start=4), extra=extra(2, start=4), attrs={'rows_done': 8})
+        writer.finish()
+    data = load_dataset(path)
+    assert len(data) == 6 and data.attrs['rows_done'] == 8 and data.attrs['source'] == 'images'
+    assert sorted(data.extra) == sorted(EXTRAS)
+    np.testing.assert_allclose(data.extra['pose_1'], np.arange(6) * 0.25)
+    assert data.extra['n_matched'].dtype == np.int64
+    assert list(data.extra['image_name']) == [f'frame_{i:03d}.png' for i in range(6)]
+
+
+def test_extra_columns_are_checked(tmp_path):
+    path = tmp_path / 'rig.h5'
+    with pytest.raises(DatasetError, match='kind must be one of'):
+        DatasetWriter(path, extra_columns={'x': 'complex'})
+    with DatasetWriter(path, extra_columns=EXTRAS) as writer:
+        with pytest.raises(DatasetError, match='extra columns must be exactly'):
+            writer.append(**batch(2))
+        with pytest.raises(DatasetError, match='must have shape'):
+            writer.append(**batch(2), extra=extra(3))
+    with pytest.raises(DatasetError, match='extra columns'):
+        DatasetWriter(path, extra_columns={'pose_1': 'float'}, resume=True)
+
+
+def test_a_file_without_extra_columns_reads_as_none(tmp_path):
+    path = tmp_path / 'old.h5'
+    with DatasetWriter(path) as writer:
+        writer.append(**batch(3))
+        writer.finish()
+    with h5py.File(path, 'r') as handle:
+        assert 'extra' not in handle  # the layout of files written before extra columns
+    assert load_dataset(path).extra == {}

@@ -26,8 +26,11 @@ loses markers or pairs a marker with its neighbour's detection. Coarse to fine:
    gate, three times: it takes up the global part of a press (a flat stimulus
    spreads the whole lattice outwards).
 4. Local motion (a press): the tracker's gated one-to-one assignment with its
-   neighbour-consistency check and further passes (``tracking.Lattice.match``),
-   from the rigidly moved reference.
+   neighbour-consistency check and further passes (``tracking.Lattice.match``)
+   from the affinely moved reference, pass 1 narrowed to a third of a spacing.
+5. Verification: every marker predicted from its matched neighbours'
+   displacement (itself left out), assigned once more, consistency-checked,
+   and a pair kept only when no other detection is nearly as close.
 
 Unmatched markers are reported lost; none is ever placed where no detection is.
 """
@@ -41,7 +44,7 @@ from scipy.spatial import cKDTree
 from scipy.spatial.distance import cdist
 
 from .ordering import NEIGHBOUR_FACTOR
-from .tracking import Lattice
+from .tracking import Lattice, assign
 
 #: Placements tried at most, and how many pairs below the best-scoring one a placement may
 #: score and still be tried.
@@ -57,6 +60,9 @@ _PASSES = 8
 #: Only unambiguous pairs (nearest detection nearer than this fraction of the second nearest)
 #: enter the affine fit, so a region pushed half a spacing cannot drag the fit after it.
 _RATIO = 0.5
+#: A final pair is kept only when its detection is nearer than this fraction of the distance to
+#: any other detection: a pin between its own blob and a stray one is lost, not guessed.
+_CLEAR = 0.6
 #: Histogram bin of the shift vote, in marker spacings.
 _BIN = 0.25
 
@@ -268,6 +274,27 @@ class ReferenceMatcher:
             first_gate=_FIRST_GATE * spacing,
             passes=_PASSES,
         )
+        # Check every pair against its neighbours: predicted from their matched displacement
+        # (leaving itself out), the assignment is made again. A pin the affine fit placed
+        # between its own blob and a stray one (glare at the rim) then takes its own.
+        matched = np.zeros(self.lattice.n_markers, bool)
+        matched[rows] = True
+        estimate = predicted.copy()
+        estimate[rows] = detections[cols]
+        which, local = self.lattice.neighbour_prediction(
+            estimate, predicted, matched, np.arange(self.lattice.n_markers)
+        )
+        around = predicted.copy()
+        around[which] = local
+        rows, cols = self.lattice.consistent(
+            *assign(around, detections, self.gate * spacing), around, known, detections
+        )
+        if len(rows) and len(detections) > 1:
+            distance = cdist(around[rows], detections)
+            own = distance[np.arange(len(rows)), cols]
+            distance[np.arange(len(rows)), cols] = np.inf
+            clear = own < _CLEAR * distance.min(axis=1)
+            rows, cols = rows[clear], cols[clear]
         return rows, cols, predicted, shift
 
     def match(self, detections: np.ndarray) -> Correspondence:

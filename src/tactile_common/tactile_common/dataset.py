@@ -2,9 +2,13 @@
 
 One row per tap: ``displacement`` (N, 2*n_markers) float32 pixels (x0, y0,
 x1, y1, ...), labels ``position_mm``, ``orientation_deg``, ``lroc`` (float32),
-``stimulus`` (int16, 1..9, 0 = unknown) and ``contact`` (bool). File
-attributes: ``format_version``, ``n_markers``, ``source`` ('sim' or
-'recording'), ``params_json``, ``seed``, ``complete``.
+``stimulus`` (int16, 1..9, 0 = unknown) and ``contact`` (bool). Optional extra
+per-row columns live in the group ``extra/``, each of kind 'float' (float64),
+'int' (int64) or 'str' (UTF-8): further labels of a lab's table, the number of
+markers matched, source file names. Files without the group (written before it
+existed) read as having no extra columns. File attributes: ``format_version``,
+``n_markers``, ``source`` ('sim', 'recording' or 'images'), ``params_json``,
+``seed``, ``complete``.
 
 A writer fills ``PATH.partial``; only ``finish()`` marks it complete, fsyncs
 it and renames it to ``PATH``. So a file at ``PATH`` is always whole, and an
@@ -32,7 +36,13 @@ DTYPES = {
     'stimulus': np.int16,
     'contact': np.bool_,
 }
-SOURCES = ('sim', 'recording')
+SOURCES = ('sim', 'recording', 'images')
+EXTRA_GROUP = 'extra'
+EXTRA_KINDS = {
+    'float': np.dtype(np.float64),
+    'int': np.dtype(np.int64),
+    'str': h5py.string_dtype('utf-8'),
+}
 
 
 class DatasetError(Exception):
@@ -71,15 +81,31 @@ class DatasetWriter:
     ``attrs`` may set ``source``, ``params_json`` (a JSON string, or a dict that
     is serialised), ``seed`` and any other scalar attribute. With
     ``resume=True`` an existing ``.partial`` is continued (its attributes must
-    agree with ``attrs`` and ``n_markers``); without one a new file is started.
+    agree with ``attrs``, ``n_markers`` and ``extra_columns``); without one a new
+    file is started. ``extra_columns`` maps the names of extra per-row columns
+    to their kind ('float', 'int' or 'str'); every ``append`` then gives them.
     Leaving the ``with`` block without ``finish()`` keeps the ``.partial``.
     """
 
     def __init__(
-        self, path, n_markers: int = 127, attrs: dict | None = None, resume: bool = False
+        self,
+        path,
+        n_markers: int = 127,
+        attrs: dict | None = None,
+        resume: bool = False,
+        extra_columns: dict[str, str] | None = None,
     ):
         if n_markers <= 0:
             raise DatasetError(f'n_markers must be positive, got {n_markers}')
+        self.extra_columns = dict(extra_columns or {})
+        for name, kind in self.extra_columns.items():
+            if kind not in EXTRA_KINDS:
+                raise DatasetError(
+                    f'extra column {name!r}: kind must be one of {sorted(EXTRA_KINDS)}, '
+                    f'got {kind!r}'
+                )
+            if not name or '/' in name or name == '.':
+                raise DatasetError(f'extra column name {name!r} is not a valid HDF5 name')
         self.path = os.fspath(path)
         self.partial = partial_path(self.path)
         self.n_markers = int(n_markers)
@@ -119,6 +145,12 @@ class DatasetWriter:
             handle.create_dataset(
                 name, shape=(0,), maxshape=(None,), dtype=DTYPES[name], chunks=(4096,)
             )
+        if self.extra_columns:
+            group = handle.create_group(EXTRA_GROUP)
+            for name, kind in self.extra_columns.items():
+                group.create_dataset(
+                    name, shape=(0,), maxshape=(None,), dtype=EXTRA_KINDS[kind], chunks=(4096,)
+                )
         handle.flush()
         return handle
 
@@ -144,9 +176,17 @@ class DatasetWriter:
                         f'cannot resume {self.partial}: attribute {key!r} is {stored[key]!r} '
                         f'in the file but {value!r} in this run; delete it to start again'
                     )
+            present = _extra_kinds(handle)
+            if present != self.extra_columns:
+                raise DatasetError(
+                    f'cannot resume {self.partial}: its extra columns are {present}, this '
+                    f'run writes {self.extra_columns}; delete it to start again'
+                )
             rows = int(stored.get('n_rows', 0))
             for name in ('displacement',) + LABELS:
                 handle[name].resize(rows, axis=0)
+            for name in self.extra_columns:
+                handle[EXTRA_GROUP][name].resize(rows, axis=0)
         except Exception:
             handle.close()
             raise
@@ -157,10 +197,31 @@ class DatasetWriter:
         """Rows safely in the file (including those of a resumed run)."""
         return int(self._file.attrs['n_rows'])
 
-    def append(self, displacement, position_mm, orientation_deg, lroc, stimulus, contact) -> None:
-        """Append one batch of rows and flush it to disk."""
+    @property
+    def attrs(self) -> dict:
+        """The file's attributes as plain values (a resumed run reads its progress here)."""
+        return {key: _plain(value) for key, value in self._file.attrs.items()}
+
+    def append(
+        self,
+        displacement,
+        position_mm,
+        orientation_deg,
+        lroc,
+        stimulus,
+        contact,
+        extra: dict | None = None,
+        attrs: dict | None = None,
+    ) -> None:
+        """Append one batch of rows (possibly none) and flush it to disk.
+
+        ``extra`` gives every extra column's values for the batch; ``attrs`` are
+        scalar attributes written with it (a converter's progress), on disk before
+        the row count that commits the batch.
+        """
         columns = {'displacement': np.asarray(displacement, dtype=np.float32)}
-        for name, values in zip(LABELS, (position_mm, orientation_deg, lroc, stimulus, contact)):
+        labels = (position_mm, orientation_deg, lroc, stimulus, contact)
+        for name, values in zip(LABELS, labels, strict=True):
             columns[name] = np.atleast_1d(np.asarray(values)).astype(DTYPES[name])
         batch = columns['displacement']
         if batch.ndim == 1:
@@ -174,11 +235,32 @@ class DatasetWriter:
         for name in LABELS:
             if columns[name].shape != (rows,):
                 raise DatasetError(f'{name} must have shape ({rows},), got {columns[name].shape}')
+        extra = dict(extra or {})
+        if set(extra) != set(self.extra_columns):
+            raise DatasetError(
+                f'extra columns must be exactly {sorted(self.extra_columns)}, got {sorted(extra)}'
+            )
+        for name, values in extra.items():
+            kind = self.extra_columns[name]
+            values = np.atleast_1d(np.asarray(values, dtype=object if kind == 'str' else None))
+            if values.shape != (rows,):
+                raise DatasetError(
+                    f'extra column {name} must have shape ({rows},), got {values.shape}'
+                )
+            columns[f'{EXTRA_GROUP}/{name}'] = (
+                np.array([str(v) for v in values], dtype=object)
+                if kind == 'str'
+                else values.astype(EXTRA_KINDS[kind])
+            )
         start = self.n_written
         for name, values in columns.items():
             dataset = self._file[name]
             dataset.resize(start + rows, axis=0)
             dataset[start : start + rows] = values
+        for key, value in (attrs or {}).items():
+            if key in _default_attrs(self.n_markers):
+                raise DatasetError(f'attribute {key!r} is the writer\'s own')
+            self._file.attrs[key] = value
         self._file.flush()
         self._file.attrs['n_rows'] = start + rows
         self._file.flush()
@@ -222,6 +304,8 @@ class Dataset:
     stimulus: np.ndarray
     contact: np.ndarray
     attrs: dict = field(default_factory=dict)
+    #: Extra per-row columns by name (strings as an object array of str); {} when none.
+    extra: dict = field(default_factory=dict)
 
     def __len__(self) -> int:
         return int(self.displacement.shape[0])
@@ -234,6 +318,19 @@ class Dataset:
     def params(self) -> dict:
         """``params_json`` decoded."""
         return json.loads(self.attrs.get('params_json', '{}'))
+
+
+def _extra_kinds(handle: h5py.File) -> dict[str, str]:
+    """The extra columns of an open file and their kinds."""
+    if EXTRA_GROUP not in handle:
+        return {}
+    kinds = {}
+    for name, dataset in handle[EXTRA_GROUP].items():
+        if h5py.check_string_dtype(dataset.dtype) is not None:
+            kinds[name] = 'str'
+        else:
+            kinds[name] = 'float' if dataset.dtype.kind == 'f' else 'int'
+    return kinds
 
 
 def _check_layout(handle: h5py.File, path: str) -> None:
@@ -279,6 +376,12 @@ def load_dataset(path, allow_incomplete: bool = False) -> Dataset:
         if not bool(attrs['complete']) and not allow_incomplete:
             raise DatasetError(f'data set {path} is incomplete (complete flag not set)')
         columns = {name: handle[name][...] for name in ('displacement',) + LABELS}
+        extra = {}
+        for name, kind in _extra_kinds(handle).items():
+            dataset = handle[EXTRA_GROUP][name]
+            extra[name] = (
+                np.array(dataset.asstr()[...], dtype=object) if kind == 'str' else dataset[...]
+            )
     rows = columns['displacement'].shape[0]
     if 'n_rows' in attrs:
         rows = min(rows, int(attrs['n_rows']))
@@ -288,4 +391,10 @@ def load_dataset(path, allow_incomplete: bool = False) -> Dataset:
                 f'{path}: column {name} has {values.shape[0]} rows, displacement has {rows}'
             )
         columns[name] = values[:rows]
-    return Dataset(attrs=attrs, **columns)
+    for name, values in extra.items():
+        if values.shape[0] < rows:
+            raise DatasetError(
+                f'{path}: extra column {name} has {values.shape[0]} rows, displacement has {rows}'
+            )
+        extra[name] = values[:rows]
+    return Dataset(attrs=attrs, extra=extra, **columns)
