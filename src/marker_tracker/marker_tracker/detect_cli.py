@@ -4,6 +4,10 @@ Prints the number of markers found (and whether it matches --markers); with
 --json, the sub-pixel centres as a JSON list of [x, y] in the canonical order
 when the count allows a reference, else in detection order. --out saves an
 annotated image (green circles: detections; numbers: canonical indices).
+--suggest finds a detector configuration (ROI, mask, threshold, area limits,
+inversion) from a no-contact reference frame and prints it as YAML;
+--write-config FILE saves it (the node's ``detector_file``, ``images_to_dataset
+--detector`` and ``detect --detector`` read it). Flags override --detector.
 Exit status: 0 when the count matches --markers, 1 when it does not, 2 on bad input.
 """
 
@@ -18,8 +22,16 @@ from dataclasses import fields
 import cv2
 
 from .annotate import annotate
-from .detection import DetectionError, DetectorConfig, MarkerDetector
+from .detection import (
+    DetectionError,
+    DetectorConfig,
+    MarkerDetector,
+    detector_config_yaml,
+    load_detector_config,
+    save_detector_config,
+)
 from .ordering import OrderingError, canonical_order
+from .suggest import SuggestError, suggest_config
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -41,6 +53,17 @@ def _parser() -> argparse.ArgumentParser:
         default=0.0,
         help='canonical order starts at the ring-1 direction nearest this angle, deg (0 = +x)',
     )
+    parser.add_argument(
+        '--detector', metavar='CFG.yaml', help='detector configuration file (from --suggest)'
+    )
+    parser.add_argument(
+        '--suggest',
+        action='store_true',
+        help='find a detector configuration from this no-contact frame and print it as YAML',
+    )
+    parser.add_argument(
+        '--write-config', metavar='CFG.yaml', help='with --suggest: also save it to this file'
+    )
     for field in fields(DetectorConfig):
         if field.name in ('crop', 'mask_center'):
             continue
@@ -48,11 +71,11 @@ def _parser() -> argparse.ArgumentParser:
         kind = {bool: None, int: int, float: float}[type(value)]
         flag = '--' + field.name.replace('_', '-')
         if kind is None:
-            parser.add_argument(flag, action='store_true', help=f'detector {field.name}')
-        else:
             parser.add_argument(
-                flag, type=kind, default=value, help=f'detector {field.name} (default {value})'
+                flag, action='store_true', default=None, help=f'detector {field.name}'
             )
+        else:
+            parser.add_argument(flag, type=kind, help=f'detector {field.name} (default {value})')
     parser.add_argument(
         '--crop', type=int, nargs=4, metavar=('X', 'Y', 'W', 'H'), help='region of interest, px'
     )
@@ -64,11 +87,21 @@ def _parser() -> argparse.ArgumentParser:
 
 def main(argv=None) -> int:
     args = _parser().parse_args(argv)
+    if args.write_config and not args.suggest:
+        print('error: --write-config needs --suggest', file=sys.stderr)
+        return 2
     try:
-        values = {f.name: getattr(args, f.name) for f in fields(DetectorConfig)}
-        values['crop'] = tuple(args.crop) if args.crop else None
-        values['mask_center'] = tuple(args.mask_center) if args.mask_center else None
-        detector = MarkerDetector(DetectorConfig(**values))
+        base = load_detector_config(args.detector) if args.detector else DetectorConfig()
+        values = {
+            f.name: getattr(args, f.name)
+            for f in fields(DetectorConfig)
+            if getattr(args, f.name, None) is not None
+        }
+        if args.crop:
+            values['crop'] = tuple(args.crop)
+        if args.mask_center:
+            values['mask_center'] = tuple(args.mask_center)
+        detector = MarkerDetector(base.updated(**values))
     except ValueError as error:
         print(f'error: {error}', file=sys.stderr)
         return 2
@@ -79,6 +112,8 @@ def main(argv=None) -> int:
     if image is None:
         print(f'error: cannot read {args.image} as an image', file=sys.stderr)
         return 2
+    if args.suggest:
+        return _suggest(image, args)
     try:
         centres = detector.detect(image)
     except DetectionError as error:
@@ -115,6 +150,30 @@ def main(argv=None) -> int:
             print(f'error: cannot write {args.out}', file=sys.stderr)
             return 2
     return 0 if len(centres) == args.markers else 1
+
+
+def _suggest(image, args) -> int:
+    """Print (and with --write-config save) a configuration found from the reference frame."""
+    try:
+        found = suggest_config(image, args.markers, args.start_angle)
+    except SuggestError as error:
+        print(f'error: {error}', file=sys.stderr)
+        return 1
+    kind = 'binary (0/255)' if found.binary else 'grey'
+    comment = (
+        f'marker_tracker detector configuration suggested by `detect --suggest` from\n'
+        f'{os.path.basename(args.image)} ({image.shape[1]}x{image.shape[0]} {kind}): '
+        f'{found.found} of {args.markers} markers found, {found.unmasked} blobs before the mask'
+    )
+    print(detector_config_yaml(found.config, comment), end='')
+    if args.write_config:
+        try:
+            save_detector_config(found.config, args.write_config, comment)
+        except OSError as error:
+            print(f'error: cannot write {args.write_config}: {error}', file=sys.stderr)
+            return 2
+        print(f'wrote {args.write_config}', file=sys.stderr)
+    return 0 if found.found == args.markers else 1
 
 
 if __name__ == '__main__':

@@ -1,8 +1,9 @@
 """Marker detection in one TacTip frame: bright blobs on dark gel, sub-pixel centres.
 
 Pipeline (all OpenCV, one pass over the image):
-gray -> optional crop -> optional 2x2 averaging (``downscale``) -> Gaussian pre-blur -> subtract the local mean (box filter,
-which flattens uneven LED lighting) -> threshold at ``threshold`` gray levels above
+gray -> optional crop -> optional 2x2 averaging (``downscale``) -> Gaussian
+pre-blur -> subtract the local mean (box filter, which flattens uneven LED
+lighting) -> threshold at ``threshold`` gray levels above
 it -> optional circular mask -> connected components -> shape filter (area,
 compactness, elongation: rejects rim glare arcs and noise specks) ->
 intensity-weighted centroids over each blob's pixels, weighted by their height
@@ -10,14 +11,22 @@ above the local mean (sub-pixel, unbiased for a symmetric blob).
 
 The detector never assumes a marker count: it returns every blob that passes
 the filters. Choosing the reference set of ``n_markers`` is ``ordering``'s job.
+
+A configuration is saved as a YAML mapping of the field names
+(``save_detector_config``, written by ``detect --suggest``) and read back by
+``load_detector_config`` (the node's ``detector_file``, ``images_to_dataset
+--detector``, ``detect --detector``).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields, replace
+import os
+import tempfile
+from dataclasses import asdict, dataclass, fields, replace
 
 import cv2
 import numpy as np
+import yaml
 
 
 @dataclass(frozen=True)
@@ -125,7 +134,7 @@ class MarkerDetector:
         return gray[y : y + h, x : x + w], x, y
 
     def _circular_mask(self, shape, roi_shape) -> np.ndarray | None:
-        """The mask for the (possibly downscaled) working image ``shape`` of an ROI ``roi_shape``."""
+        """The mask for the (possibly downscaled) working image ``shape`` of ROI ``roi_shape``."""
         cfg = self.config
         if cfg.mask_radius <= 0.0:
             return None
@@ -211,7 +220,7 @@ class MarkerDetector:
         total = np.maximum(per_blob(weight), 1e-12)
         wx, wy = weight * xs, weight * ys
         cx, cy = per_blob(wx) / total, per_blob(wy) / total
-        # Intensity-weighted second moments about the centroid, plus the 1/12 px^2 of a pixel's extent.
+        # Intensity-weighted second moments about the centroid, plus a pixel's own 1/12 px^2.
         sxx = per_blob(wx * xs) / total - cx * cx + 1.0 / 12.0
         syy = per_blob(wy * ys) / total - cy * cy + 1.0 / 12.0
         sxy = per_blob(wx * ys) / total - cx * cy
@@ -234,3 +243,74 @@ class MarkerDetector:
         # A working pixel i covers full-resolution pixels scale*i ... scale*i + scale - 1.
         cx, cy = (cx[keep] + 0.5) * scale - 0.5, (cy[keep] + 0.5) * scale - 0.5
         return np.column_stack([cx + x0, cy + y0]), area[keep].astype(np.float64)
+
+
+def detector_config_yaml(config: DetectorConfig, comment: str = '') -> str:
+    """The YAML text of ``config`` (one key per field; crop and mask_center as lists or null)."""
+    values = asdict(config.validated())
+    for key in ('crop', 'mask_center'):
+        if values[key] is not None:
+            values[key] = [v if isinstance(v, int) else round(float(v), 2) for v in values[key]]
+    header = ''.join(f'# {line}\n' for line in comment.splitlines())
+    return header + yaml.safe_dump(values, sort_keys=False, default_flow_style=None)
+
+
+def save_detector_config(config: DetectorConfig, path, comment: str = '') -> None:
+    """Write ``config`` as YAML to ``path`` atomically (temp file, fsync, rename)."""
+    path = os.fspath(path)
+    directory = os.path.dirname(os.path.abspath(path))
+    handle, temporary = tempfile.mkstemp(prefix='.detector-', suffix='.yaml', dir=directory)
+    try:
+        with os.fdopen(handle, 'w') as out:
+            out.write(detector_config_yaml(config, comment))
+            out.flush()
+            os.fsync(out.fileno())
+        os.replace(temporary, path)
+    except BaseException:
+        if os.path.exists(temporary):
+            os.unlink(temporary)
+        raise
+
+
+def load_detector_config(path) -> DetectorConfig:
+    """Read a detector configuration YAML; ValueError naming the file and what is wrong."""
+    path = os.fspath(path)
+    try:
+        with open(path) as handle:
+            values = yaml.safe_load(handle)
+    except OSError as error:
+        raise ValueError(f'cannot read detector configuration {path}: {error.strerror}') from error
+    except yaml.YAMLError as error:
+        raise ValueError(f'detector configuration {path} is not valid YAML: {error}') from error
+    if not isinstance(values, dict):
+        raise ValueError(f'detector configuration {path} must be a mapping of parameter: value')
+    known = {f.name: f for f in fields(DetectorConfig)}
+    unknown = sorted(set(values) - set(known))
+    if unknown:
+        raise ValueError(f'detector configuration {path}: unknown key(s) {", ".join(unknown)}')
+    defaults = DetectorConfig()
+    typed = {}
+    for key, value in values.items():
+        default = getattr(defaults, key)
+        if key in ('crop', 'mask_center'):
+            if value is not None:
+                if not isinstance(value, list | tuple):
+                    raise ValueError(f'detector configuration {path}: {key} must be a list')
+                cast = int if key == 'crop' else float
+                value = tuple(cast(v) for v in value)
+        elif isinstance(default, bool):
+            if not isinstance(value, bool):
+                raise ValueError(f'detector configuration {path}: {key} must be true or false')
+        elif isinstance(value, bool) or not isinstance(value, int | float):
+            raise ValueError(f'detector configuration {path}: {key} must be a number')
+        elif isinstance(default, int):
+            if value != int(value):
+                raise ValueError(f'detector configuration {path}: {key} must be an integer')
+            value = int(value)
+        else:
+            value = float(value)
+        typed[key] = value
+    try:
+        return DetectorConfig(**typed).validated()
+    except ValueError as error:
+        raise ValueError(f'detector configuration {path}: {error}') from error

@@ -8,6 +8,9 @@ and gain. ``realistic_frame`` imitates a real TacTip image: bright pins on dark
 gel, LED-ring lighting that brightens towards the rim and is uneven across the
 tip, a glare crescent at the rim, a dark housing outside the tip, and pins
 smaller and dimmer near the edge where the dome foreshortens them.
+``colour_rig_frame`` and ``binary_frame`` imitate the two kinds of lab data
+sets: 640x480 colour camera frames with glare and bright spots on the housing
+rim, and small frames already thresholded to 0/255 by a collection pipeline.
 """
 
 from __future__ import annotations
@@ -75,7 +78,7 @@ def render(
     half = int(np.ceil(radius.max() + 2)) if n else 0
     offsets = np.arange(-half, half + 1)
     height, width = shape
-    for (x, y), r, a in zip(positions, radius, amplitude):
+    for (x, y), r, a in zip(positions, radius, amplitude, strict=True):
         ix, iy = int(np.floor(x)), int(np.floor(y))
         xs, ys = ix + offsets, iy + offsets
         xin, yin = (xs >= 0) & (xs < width), (ys >= 0) & (ys < height)
@@ -125,4 +128,63 @@ def realistic_frame(
     image = render(
         positions, shape, radius, amplitude, background, blur_sigma=1.2, noise_sigma=3.0, rng=rng
     )
+    return image, positions
+
+
+def rim_spots(centre, radius: float, count: int, phase: float = 0.3) -> np.ndarray:
+    """(count, 2) points evenly round a circle: bright spots on the housing rim."""
+    angles = phase + 2 * np.pi * np.arange(count) / max(count, 1)
+    return np.asarray(centre) + radius * np.column_stack([np.cos(angles), np.sin(angles)])
+
+
+def colour_rig_frame(
+    n_markers: int = 127, rim_blobs: int = 3, rng: np.random.Generator | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """A 640x480 BGR frame like a USB camera's: the realistic frame (glare crescent), tinted,
+    with ``rim_blobs`` marker-like bright spots on the housing rim; (image, true pins)."""
+    rng = rng if rng is not None else np.random.default_rng(0)
+    grey, truth = realistic_frame(n_markers, rng=rng)
+    centre = np.array([314.0, 244.0])  # realistic_frame's tip centre
+    spots = rim_spots(centre, 190.0, rim_blobs)
+    grey = render(
+        spots, grey.shape, 4.0, 160.0, grey.astype(np.float32), blur_sigma=0.0, noise_sigma=0.0
+    )
+    gains = np.array([0.85, 1.0, 0.7], np.float32)  # B, G, R: a greenish LED tint
+    return np.clip(grey[..., None] * gains, 0, 255).astype(np.uint8), truth
+
+
+def binary_frame(
+    n_markers: int = 331,
+    size: int = 256,
+    rim_blobs: int = 8,
+    rng: np.random.Generator | None = None,
+    positions: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """A size x size frame thresholded to 0/255, white pins on black, white housing in the
+    corners and ``rim_blobs`` white spots on the rim; (image, true pins)."""
+    rng = rng if rng is not None else np.random.default_rng(0)
+    rings = 0
+    while 1 + 3 * rings * (rings + 1) < n_markers:
+        rings += 1
+    centre = np.array([size / 2.0, size / 2.0])
+    outer = 0.38 * size  # outermost ring's radius (px)
+    dome = 1.6 * outer
+    spacing = dome * np.arcsin(outer / dome) / rings  # the flat spacing that wraps to ``outer``
+    if positions is None:
+        positions = dome_positions(n_markers, centre, spacing, dome_radius=dome)
+    radius = 0.25 * spacing
+    spots = rim_spots(centre, outer + 1.1 * spacing, rim_blobs)
+    grey = render(
+        np.vstack([positions, spots]),
+        (size, size),
+        radius,
+        180.0,
+        30.0,
+        blur_sigma=0.8,
+        noise_sigma=2.0,
+        rng=rng,
+    )
+    yy, xx = np.mgrid[0:size, 0:size]
+    housing = np.hypot(xx - centre[0], yy - centre[1]) > 0.49 * size
+    image = np.where((grey > 105) | housing, 255, 0).astype(np.uint8)
     return image, positions
