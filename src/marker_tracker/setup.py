@@ -20,6 +20,7 @@ setup(
         'console_scripts': [
             'tracker_node = marker_tracker.tracker_node:main',
             'detect = marker_tracker.detect_cli:main',
+            'images_to_dataset = marker_tracker.images_to_dataset:main',
         ],
     },
 )

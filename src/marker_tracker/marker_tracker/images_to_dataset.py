@@ -1,0 +1,452 @@
+"""``images_to_dataset``: a folder of tap frames and a labels table -> a tap data set (HDF5).
+
+The way labs collect TacTip data: one image per tap at the bottom of the press,
+a no-contact reference image, and a CSV table with one row per tap (for example
+``image_name, pose_1 ... pose_6, move_1 ... move_6``). Every row's frame is
+detected and matched straight to the reference (``correspondence``: the frames
+are isolated, not a stream), and written in the project's data-set format
+(``tactile_common.dataset``): the displacement, the labels mapped with ``--map
+LABEL=COLUMN``, every other numeric column as an extra label, the markers
+matched and the source file per tap. Rows whose frame is missing, unreadable,
+of another size than the reference, or with too few markers matched are
+refused with their name and reason; the rest converts. Like generate_dataset
+the output is written to ``OUT.partial`` batch by batch and renamed when
+complete; an interrupted run resumes with the same command. A quality report
+is printed and saved beside the output (``OUT.report.json``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+import os
+import sys
+import tempfile
+from collections import Counter
+from dataclasses import asdict, dataclass
+
+import cv2
+import numpy as np
+from tactile_common.dataset import (
+    LABELS,
+    DatasetError,
+    DatasetWriter,
+    load_dataset,
+    partial_path,
+)
+from tqdm import tqdm
+
+from .correspondence import ReferenceMatcher
+from .detection import DetectionError, DetectorConfig, MarkerDetector, load_detector_config
+from .tracking import MarkerTracker
+
+VERSION = 1
+IMAGE_COLUMNS = ('image_name', 'sensor_image')
+#: Extra columns the converter itself writes.
+OWN_COLUMNS = {'n_matched': 'int', 'source_image': 'str', 'source_row': 'int'}
+REASONS = ('missing_file', 'unreadable_image', 'wrong_size', 'bad_label', 'too_few_markers')
+
+
+class ConversionError(ValueError):
+    """The arguments, the table or the reference do not allow a conversion."""
+
+
+def _parse_map(text: str) -> tuple[str, str]:
+    label, sep, column = text.partition('=')
+    if not sep or not column:
+        raise argparse.ArgumentTypeError(f'expected LABEL=COLUMN, got {text!r}')
+    if label not in LABELS:
+        raise argparse.ArgumentTypeError(
+            f'LABEL must be one of {", ".join(LABELS)}, got {label!r}'
+        )
+    return label, column
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog='images_to_dataset', description=__doc__.split('\n')[0].strip('`')
+    )
+    parser.add_argument('--images', required=True, help='folder of the tap frames')
+    parser.add_argument('--labels', required=True, help='CSV table, one row per tap')
+    parser.add_argument(
+        '--reference',
+        required=True,
+        nargs='+',
+        help='no-contact reference frame(s); several must agree (the tip still)',
+    )
+    parser.add_argument('--markers', type=int, default=127, help='markers per frame (127)')
+    parser.add_argument(
+        '--map',
+        type=_parse_map,
+        action='append',
+        default=[],
+        metavar='LABEL=COLUMN',
+        help='data-set label from a table column, e.g. position_mm=pose_2 (repeatable)',
+    )
+    parser.add_argument('--detector', help='detector configuration YAML (detect --suggest)')
+    parser.add_argument(
+        '--image-column',
+        help=f'the column naming each frame (default: the first of {", ".join(IMAGE_COLUMNS)})',
+    )
+    parser.add_argument('--out', required=True, help='the .h5 data set to write')
+    parser.add_argument(
+        '--min-matched',
+        type=int,
+        help='refuse taps with fewer markers matched (default: all of --markers; lost '
+        'markers of accepted taps are NaN in the displacement)',
+    )
+    parser.add_argument(
+        '--contact-threshold-px',
+        type=float,
+        default=1.0,
+        help='contact = largest marker displacement above this, px, unless --map gives it',
+    )
+    parser.add_argument(
+        '--start-angle',
+        type=float,
+        default=0.0,
+        help='canonical order: rings start at the lattice axis nearest this image angle, deg',
+    )
+    parser.add_argument('--batch', type=int, default=64, help='taps per written batch (64)')
+    parser.add_argument('--report', help='where to save the quality report (OUT.report.json)')
+    parser.add_argument(
+        '--restart', action='store_true', help='discard an unfinished run instead of resuming'
+    )
+    parser.add_argument('--overwrite', action='store_true', help='replace an existing --out')
+    parser.add_argument('--quiet', action='store_true', help='no progress bar')
+    return parser
+
+
+def _number(text: str) -> float:
+    """A table cell as a number; NaN for an empty cell; ValueError otherwise."""
+    text = text.strip()
+    if not text:
+        return math.nan
+    if text.lower() in ('true', 'false'):
+        return float(text.lower() == 'true')
+    return float(text)
+
+
+def read_table(path: str) -> tuple[list[str], list[dict]]:
+    """The CSV's columns and rows; ConversionError when it cannot be read."""
+    try:
+        with open(path, newline='') as handle:
+            reader = csv.DictReader(handle)
+            rows = list(reader)
+            columns = list(reader.fieldnames or [])
+    except (OSError, UnicodeDecodeError, csv.Error) as error:
+        raise ConversionError(f'cannot read the labels table {path}: {error}') from error
+    if not columns:
+        raise ConversionError(f'the labels table {path} has no header row')
+    return [c.strip() for c in columns], [
+        {(k or '').strip(): (v or '') for k, v in row.items()} for row in rows
+    ]
+
+
+def numeric_columns(columns: list[str], rows: list[dict], skip: set[str]) -> list[str]:
+    """Columns (not in ``skip``) whose cells are all numbers or empty, at least one a number."""
+    numeric = []
+    for column in columns:
+        if column in skip:
+            continue
+        try:
+            values = [_number(row.get(column, '')) for row in rows]
+        except ValueError:
+            continue
+        if any(not math.isnan(v) for v in values):
+            numeric.append(column)
+    return numeric
+
+
+def _read_grey(path: str):
+    """The frame as mono8, or (reason, detail) when it cannot be used."""
+    if not os.path.isfile(path):
+        return 'missing_file', 'no such file'
+    image = cv2.imread(path, cv2.IMREAD_GRAYSCALE)
+    if image is None:
+        return 'unreadable_image', 'not an image OpenCV can read (corrupt or another format)'
+    return image
+
+
+def build_reference(paths: list[str], detector: MarkerDetector, n_markers: int, start_angle):
+    """The tracker's reference from the no-contact frame(s): (tracker, frame shape)."""
+    tracker = MarkerTracker(n_markers, reference_frames=len(paths), start_angle_deg=start_angle)
+    shape = None
+    for path in paths:
+        image = _read_grey(path)
+        if isinstance(image, tuple):
+            raise ConversionError(f'reference {path}: {image[1]}')
+        if shape is not None and image.shape != shape:
+            raise ConversionError(
+                f'reference {path} is {image.shape[::-1]}, the first {shape[::-1]}'
+            )
+        shape = image.shape
+        try:
+            result = tracker.update(detector.detect(image))
+        except DetectionError as error:
+            raise ConversionError(f'reference {path}: {error}') from error
+        if result.state == 'waiting':
+            raise ConversionError(
+                f'reference {path}: {result.message} (try --detector with a configuration from '
+                f'`detect {path} --markers {n_markers} --suggest`)'
+            )
+    return tracker, shape
+
+
+def _atomic_write(path: str, text: str) -> None:
+    directory = os.path.dirname(os.path.abspath(path))
+    handle, temporary = tempfile.mkstemp(prefix='.report-', dir=directory)
+    try:
+        with os.fdopen(handle, 'w') as out:
+            out.write(text)
+            out.flush()
+            os.fsync(out.fileno())
+        os.replace(temporary, path)
+    except BaseException:
+        if os.path.exists(temporary):
+            os.unlink(temporary)
+        raise
+
+
+def run(args) -> dict:
+    """Convert as ``args`` say; return the quality report."""
+    if args.markers < 7:
+        raise ConversionError(f'--markers must be >= 7, got {args.markers}')
+    min_matched = args.markers if args.min_matched is None else args.min_matched
+    if not 1 <= min_matched <= args.markers:
+        raise ConversionError(f'--min-matched must be in [1, {args.markers}], got {min_matched}')
+    if args.batch < 1:
+        raise ConversionError(f'--batch must be >= 1, got {args.batch}')
+    if not os.path.isdir(args.images):
+        raise ConversionError(f'--images {args.images} is not a folder')
+    if os.path.exists(args.out) and not args.overwrite:
+        raise ConversionError(f'{args.out} already exists (pass --overwrite to replace it)')
+    columns, rows = read_table(args.labels)
+    image_column = args.image_column or next((c for c in IMAGE_COLUMNS if c in columns), None)
+    if image_column is None or image_column not in columns:
+        raise ConversionError(
+            f'no image column in {args.labels}: give --image-column '
+            f'(columns: {", ".join(columns)})'
+        )
+    maps = dict(args.map)
+    for label, column in maps.items():
+        if column not in columns:
+            raise ConversionError(f'--map {label}={column}: {args.labels} has no column {column}')
+    extras = numeric_columns(columns, rows, {image_column, *maps.values()})
+    clash = sorted(set(extras) & set(OWN_COLUMNS))
+    if clash:
+        raise ConversionError(f'table columns {clash} clash with the converter\'s own columns')
+
+    try:
+        config = load_detector_config(args.detector) if args.detector else DetectorConfig()
+    except ValueError as error:
+        raise ConversionError(str(error)) from error
+    detector = MarkerDetector(config)
+    tracker, shape = build_reference(args.reference, detector, args.markers, args.start_angle)
+    matcher = ReferenceMatcher(tracker.lattice)
+    params = {
+        'converter': f'marker_tracker.images_to_dataset {VERSION}',
+        'images': os.path.abspath(args.images),
+        'labels': os.path.abspath(args.labels),
+        'reference': [os.path.abspath(p) for p in args.reference],
+        'image_column': image_column,
+        'map': maps,
+        'extra_labels': extras,
+        'detector': asdict(config),
+        'min_matched': min_matched,
+        'contact_threshold_px': args.contact_threshold_px,
+        'start_angle_deg': args.start_angle,
+        'unmapped_labels': 'position_mm, orientation_deg, lroc: NaN; stimulus: 0 (unknown); '
+        'contact: largest displacement > contact_threshold_px',
+        'lost_markers': 'NaN in the displacement (only with --min-matched below --markers)',
+        'frame_size': [shape[1], shape[0]],
+    }
+    attrs = {'source': 'images', 'params_json': json.dumps(params, sort_keys=True)}
+    convert = RowConverter(
+        images=args.images,
+        image_column=image_column,
+        maps=maps,
+        extras=extras,
+        shape=shape,
+        detector=detector,
+        matcher=matcher,
+        min_matched=min_matched,
+        contact_threshold_px=args.contact_threshold_px,
+    )
+    extra_columns = {**{c: 'float' for c in extras}, **OWN_COLUMNS}
+    with DatasetWriter(
+        args.out,
+        n_markers=args.markers,
+        attrs=attrs,
+        resume=not args.restart,
+        extra_columns=extra_columns,
+    ) as writer:
+        done = int(writer.attrs.get('rows_done', 0))
+        refused = json.loads(writer.attrs.get('refused_json', '[]'))
+        with tqdm(
+            total=len(rows), initial=done, unit='tap', disable=args.quiet, desc='images'
+        ) as bar:
+            for start in range(done, len(rows), args.batch):
+                stop = min(start + args.batch, len(rows))
+                batch = []
+                for index in range(start, stop):
+                    outcome = convert(rows[index], index)
+                    if 'reason' not in outcome:
+                        batch.append(outcome)
+                    else:
+                        refused.append(outcome)
+                _append(writer, batch, extras, args.markers, stop, refused)
+                bar.update(stop - start)
+        writer.finish()
+    return _report(args, rows, refused, min_matched)
+
+
+@dataclass
+class RowConverter:
+    """Turns one table row into a tap (a dict with displacement, labels, extra) or a refusal
+    (a dict with row, image, reason, detail)."""
+
+    images: str
+    image_column: str
+    maps: dict
+    extras: list
+    shape: tuple
+    detector: MarkerDetector
+    matcher: ReferenceMatcher
+    min_matched: int
+    contact_threshold_px: float
+
+    def __call__(self, row: dict, index: int) -> dict:
+        name = row.get(self.image_column, '').strip()
+
+        def refuse(reason, detail):
+            return {'row': index, 'image': name, 'reason': reason, 'detail': detail}
+
+        if not name:
+            return refuse('missing_file', f'empty {self.image_column} cell')
+        image = _read_grey(os.path.join(self.images, name))
+        if isinstance(image, tuple):
+            return refuse(*image)
+        if image.shape != self.shape:
+            height, width = self.shape
+            return refuse(
+                'wrong_size',
+                f'{image.shape[1]}x{image.shape[0]}, the reference is {width}x{height}',
+            )
+        try:
+            labels = {label: _number(row.get(column, '')) for label, column in self.maps.items()}
+            values = {column: _number(row.get(column, '')) for column in self.extras}
+        except ValueError as error:
+            return refuse('bad_label', str(error))
+        try:
+            detections = self.detector.detect(image)
+        except DetectionError as error:
+            return refuse('unreadable_image', str(error))
+        found = self.matcher.match(detections)
+        matched = len(found.rows)
+        reference = self.matcher.lattice.reference
+        if matched < self.min_matched:
+            why = f': {found.message}' if found.message else ''
+            return refuse('too_few_markers', f'{matched} of {len(reference)} markers matched{why}')
+        displacement = found.positions(detections) - reference
+        if 'contact' not in labels:
+            magnitude = np.nanmax(np.hypot(*displacement.T))
+            labels['contact'] = float(magnitude > self.contact_threshold_px)
+        return {
+            'displacement': displacement.reshape(-1),
+            'labels': labels,
+            'extra': {**values, 'n_matched': matched, 'source_image': name, 'source_row': index},
+        }
+
+
+def _append(writer, batch, extras, n_markers, rows_done, refused) -> None:
+    def label(name, default):
+        return np.array([tap['labels'].get(name, default) for tap in batch], dtype=np.float64)
+
+    stimulus = label('stimulus', 0.0)
+    writer.append(
+        np.array([tap['displacement'] for tap in batch]).reshape(len(batch), 2 * n_markers),
+        label('position_mm', math.nan),
+        label('orientation_deg', math.nan),
+        label('lroc', math.nan),
+        np.where(np.isfinite(stimulus), stimulus, 0).astype(np.int16),
+        label('contact', 0.0) > 0.5,
+        extra={name: [tap['extra'][name] for tap in batch] for name in [*extras, *OWN_COLUMNS]},
+        attrs={'rows_done': rows_done, 'refused_json': json.dumps(refused)},
+    )
+
+
+def _report(args, rows, refused, min_matched) -> dict:
+    data = load_dataset(args.out)
+    matched = data.extra['n_matched']
+    reasons = Counter(r['reason'] for r in refused)
+    report = {
+        'out': os.path.abspath(args.out),
+        'rows': len(rows),
+        'taps_written': len(data),
+        'taps_refused': len(refused),
+        'refused_by_reason': {reason: reasons.get(reason, 0) for reason in REASONS},
+        'refused': refused,
+        'markers': args.markers,
+        'min_matched': min_matched,
+        'markers_matched': {
+            'min': int(matched.min()) if len(matched) else None,
+            'median': float(np.median(matched)) if len(matched) else None,
+            'max': int(matched.max()) if len(matched) else None,
+            'taps_with_all': int((matched == args.markers).sum()),
+            'histogram': {str(k): int(v) for k, v in sorted(Counter(matched.tolist()).items())},
+        },
+    }
+    path = args.report or f'{args.out}.report.json'
+    _atomic_write(path, json.dumps(report, indent=2) + '\n')
+    report['report_path'] = path
+    return report
+
+
+def print_report(report: dict) -> None:
+    print(
+        f'wrote {report["taps_written"]} of {report["rows"]} taps to {report["out"]}; '
+        f'refused {report["taps_refused"]}'
+    )
+    for reason, count in report['refused_by_reason'].items():
+        if count:
+            print(f'  refused, {reason}: {count}')
+    for refusal in report['refused'][:20]:
+        print(
+            f'    row {refusal["row"]} {refusal["image"]}: {refusal["reason"]} '
+            f'({refusal["detail"]})'
+        )
+    if len(report['refused']) > 20:
+        print(f'    ... {len(report["refused"]) - 20} more in the report')
+    stats = report['markers_matched']
+    if stats['min'] is not None:
+        print(
+            f'  markers matched per tap: min {stats["min"]}, median {stats["median"]:g}, '
+            f'max {stats["max"]} of {report["markers"]}; all matched in '
+            f'{stats["taps_with_all"]} taps'
+        )
+    print(f'  report: {report["report_path"]}')
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        report = run(args)
+    except (ConversionError, DatasetError) as error:
+        print(f'images_to_dataset: error: {error}', file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(
+            f'images_to_dataset: interrupted; {partial_path(args.out)} keeps the taps written '
+            'so far: run the same command again to resume',
+            file=sys.stderr,
+        )
+        return 130
+    print_report(report)
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
