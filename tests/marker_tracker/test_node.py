@@ -68,9 +68,14 @@ class Harness:
     def now(self):
         return self.peer.get_clock().now().to_msg()
 
-    def send_until_tracked(self, positions, seed=0, **kwargs):
-        """Publish one frame (re-sending if best effort dropped it) until its MarkerFrame comes back."""
-        msg = image_msg(positions, self.now(), seed, **kwargs)
+    def send_until_tracked(self, positions, seed=0, stamp=None, **kwargs):
+        """Publish one frame (re-sent if best effort drops it) until its MarkerFrame comes back;
+        ``stamp``: its capture time in seconds (default now)."""
+        if stamp is not None:
+            from builtin_interfaces.msg import Time
+
+            stamp = Time(sec=int(stamp), nanosec=int(round((stamp % 1) * 1e9)))
+        msg = image_msg(positions, stamp or self.now(), seed, **kwargs)
         stamp = (msg.header.stamp.sec, msg.header.stamp.nanosec)
 
         def echoed():
@@ -249,3 +254,58 @@ def test_reset_reference_service(ros):
     np.testing.assert_allclose(
         np.array(frame.displacement), 0.0, atol=0.3
     )  # new reference = new rest pose
+
+
+@pytest.mark.parametrize('max_gap_s,relocated', [(0.5, True), (0.0, False)])
+def test_a_frame_after_a_gap_is_matched_straight_to_the_reference(ros, max_gap_s, relocated):
+    from marker_tracker.correspondence import rotation_matrix
+
+    h = Harness(ros, reference_frames=1, max_gap_s=max_gap_s)
+    h.send_until_tracked(REFERENCE, stamp=100.0)
+    angle = np.deg2rad(8.0)
+    jumped = (REFERENCE - [320, 240]) @ rotation_matrix(angle).T + [320 + 36.0, 240 + 10.0]
+    frame = h.send_until_tracked(jumped, seed=1, stamp=102.0)  # 2 s later, slid 1.2 spacings
+    positions = np.array(frame.positions).reshape(-1, 2)
+    right = frame.n_tracked == N and np.allclose(positions, jumped, atol=0.5)
+    assert right == relocated
+    if relocated:
+        h.ros.wait_for(lambda: h.status_value('frames_relocated') == '1', timeout=5.0)
+
+
+def test_noise_frames_keep_it_waiting_and_the_status_says_why(ros):
+    h = Harness(ros)
+    rng = np.random.default_rng(0)
+    from tactile_common.image_conversion import numpy_to_image
+
+    def refused():
+        noise = rng.integers(0, 256, (480, 640), dtype=np.uint8)
+        h.image_pub.publish(numpy_to_image(noise, 'mono8', h.now(), 'tactip_camera'))
+        return int(h.status_value('reference_rejections.not_a_lattice') or 0) >= 2
+
+    h.ros.wait_for(refused, timeout=15.0, period=0.1)
+    latest = h.status[-1]
+    assert 'do not form the 127-marker lattice' in latest.message
+    assert h.status_value('state') == 'waiting' and not h.frames
+
+
+def test_detector_file_gives_the_detector_parameters(ros, tmp_path):
+    from marker_tracker.detection import DetectorConfig, save_detector_config
+    from marker_tracker.tracker_node import TrackerNode
+    from rclpy.parameter import Parameter
+
+    path = tmp_path / 'cfg.yaml'
+    save_detector_config(
+        DetectorConfig(threshold=12.0, mask_radius=1.2, crop=(0, 0, 640, 480)), path
+    )
+    h = Harness(ros, detector_file=str(path), block_size=29)
+    assert h.node.get_parameter('threshold').value == 12.0
+    assert h.node.get_parameter('block_size').value == 29  # an explicit override still wins
+    assert list(h.node.get_parameter('crop').value) == [0, 0, 640, 480]
+    config = h.node._detector.config
+    assert config.threshold == 12.0 and config.mask_radius == 1.2 and config.block_size == 29
+    h.build_reference()
+    with pytest.raises(ValueError, match='cannot read detector configuration'):
+        TrackerNode(
+            context=ros.context,
+            parameter_overrides=[Parameter('detector_file', value=str(tmp_path / 'no.yaml'))],
+        )

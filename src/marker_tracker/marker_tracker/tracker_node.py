@@ -7,7 +7,11 @@ Publishes: /tactip/displacement (tactile_msgs/MarkerFrame, every frame),
 ~/status (diagnostic_msgs/DiagnosticStatus, about once a second).
 Service: ~/reset_reference (std_srvs/Trigger): rebuild the reference from the next
 frames (the sensor must be out of contact).
-The logic lives in the ROS-free modules detection, ordering, tracking and taps.
+A frame that comes more than ``max_gap_s`` after the previous one (dropped frames,
+a replay with gaps) is matched straight to the reference (``correspondence``)
+instead of frame to frame.
+The logic lives in the ROS-free modules detection, ordering, tracking,
+correspondence and taps.
 """
 
 from __future__ import annotations
@@ -38,7 +42,8 @@ from tactile_common import topics
 from tactile_msgs.msg import MarkerFrame, TapEvent, TapObservation
 
 from .annotate import annotate
-from .detection import DetectionError, DetectorConfig, MarkerDetector
+from .correspondence import ReferenceMatcher
+from .detection import DetectionError, DetectorConfig, MarkerDetector, load_detector_config
 from .taps import TapAggregator, TapFailure
 from .tracking import MarkerTracker
 
@@ -52,8 +57,8 @@ _DETECTOR_DOC = {
     'max_aspect': 'maximum blob elongation (long/short axis)',
     'mask_radius': 'circular mask radius as a fraction of half the shorter ROI side (0 = no mask)',
     'invert': 'true for dark markers on a bright background',
-    'downscale': 'detect on 2x2-averaged pixels (2, ~3x faster) or at full resolution (1, for markers '
-    'under ~5 px across)',
+    'downscale': 'detect on 2x2-averaged pixels (2, ~3x faster) or at full resolution (1, for '
+    'markers under ~5 px across)',
 }
 _TRACKER_PARAMS = ('n_markers', 'reference_frames', 'max_jump', 'start_angle_deg')
 _TAP_PARAMS = ('tap_frames', 'tap_timeout_s', 'tap_window_s', 'min_tracked_fraction')
@@ -75,7 +80,15 @@ class TrackerNode(Node):
 
     def __init__(self, **kwargs):
         super().__init__('marker_tracker', **kwargs)
-        defaults = DetectorConfig()
+        detector_file = declare(
+            self,
+            'detector_file',
+            '',
+            'detector configuration YAML (from `detect REFERENCE.png --suggest`); its values '
+            'are the detector parameters\' defaults, -p overrides still win; \'\' = none',
+            read_only=True,
+        )
+        defaults = load_detector_config(detector_file) if detector_file else DetectorConfig()
         self._values = {
             'n_markers': declare(
                 self,
@@ -102,7 +115,8 @@ class TrackerNode(Node):
                 'start_angle_deg',
                 0.0,
                 'canonical order: rings start at the ring-1 direction nearest this '
-                'image angle, deg (0 = image +x, 90 = image up; rings run counter-clockwise on screen)',
+                'image angle, deg (0 = image +x, 90 = image up; rings run counter-clockwise on '
+                'screen)',
             ),
             'tap_frames': declare(self, 'tap_frames', 5, 'frames averaged per tap after AT_DEPTH'),
             'tap_timeout_s': declare(
@@ -147,14 +161,22 @@ class TrackerNode(Node):
             'crop': declare(
                 self,
                 'crop',
-                [0, 0, 0, 0],
+                list(defaults.crop) if defaults.crop else [0, 0, 0, 0],
                 'region of interest [x, y, width, height], px; all zero = whole frame',
             ),
             'mask_center': declare(
                 self,
                 'mask_center',
-                [-1.0, -1.0],
+                [float(v) for v in defaults.mask_center] if defaults.mask_center else [-1.0, -1.0],
                 'circular mask centre [x, y] in ROI px; negative = ROI centre',
+            ),
+            'max_gap_s': declare(
+                self,
+                'max_gap_s',
+                0.5,
+                'a frame captured more than this many seconds after the previous one is matched '
+                'straight to the reference (whole-skin shift up to 2 spacings, rotation up to '
+                '15 deg) instead of frame to frame; 0 = never',
             ),
         }
         for name, doc in _DETECTOR_DOC.items():
@@ -188,6 +210,9 @@ class TrackerNode(Node):
         self._pose = None
         self._taps_emitted = 0
         self._tap_failures = {}
+        self._last_stamp = None
+        self._matcher = None
+        self._relocated = 0
 
         self._pub_frame = self.create_publisher(MarkerFrame, topics.DISPLACEMENT, SENSOR_QOS)
         self._pub_tap = self.create_publisher(TapObservation, topics.TAP_OBSERVATION, EVENT_QOS)
@@ -214,6 +239,8 @@ class TrackerNode(Node):
             crop=None if not any(crop) else tuple(crop),
             mask_center=None if min(centre) < 0 else tuple(centre),
         ).validated()
+        if values['max_gap_s'] < 0:
+            raise ValueError(f'max_gap_s must be >= 0, got {values["max_gap_s"]}')
         for name in ('expected_width', 'expected_height', 'debug_every_n'):
             if values[name] < 0:
                 raise ValueError(f'{name} must be >= 0, got {values[name]}')
@@ -308,7 +335,19 @@ class TrackerNode(Node):
         except DetectionError as error:
             self._reject('wrong_size', str(error))
             return
-        result = self._tracker.update(detections)
+        stamp = _stamp_s(msg.header.stamp) or self.get_clock().now().nanoseconds * 1e-9
+        gap = self._values['max_gap_s']
+        if (
+            gap > 0
+            and self._tracker.reference_ready
+            and self._last_stamp is not None
+            and stamp - self._last_stamp > gap
+        ):
+            result = self._tracker.relocate(detections, self._reference_matcher())
+            self._relocated += 1
+        else:
+            result = self._tracker.update(detections)
+        self._last_stamp = stamp
         if result.state != 'waiting':
             self._frame_shape = gray.shape
         self._latency.append(time.perf_counter() - start)
@@ -327,7 +366,6 @@ class TrackerNode(Node):
             tracked=result.tracked.tolist(),
         )
         self._pub_frame.publish(frame)
-        stamp = _stamp_s(msg.header.stamp) or self.get_clock().now().nanoseconds * 1e-9
         outcome = self._taps.on_frame(result.displacement, result.tracked, stamp, time.monotonic())
         if isinstance(outcome, TapFailure):
             self._report_failure(outcome)
@@ -345,6 +383,12 @@ class TrackerNode(Node):
             self._pub_debug.publish(
                 numpy_to_image(image, 'bgr8', msg.header.stamp, msg.header.frame_id)
             )
+
+    def _reference_matcher(self) -> ReferenceMatcher:
+        """The single-frame matcher for the current reference (rebuilt when it changes)."""
+        if self._matcher is None or self._matcher.lattice is not self._tracker.lattice:
+            self._matcher = ReferenceMatcher(self._tracker.lattice)
+        return self._matcher
 
     def _publish_tap(self, observation, header) -> None:
         msg = TapObservation(
@@ -412,6 +456,11 @@ class TrackerNode(Node):
             'markers_tracked': result.n_tracked if result else 0,
             'n_markers': self._tracker.n_markers,
             'taps_emitted': self._taps_emitted,
+            'frames_relocated': self._relocated,
+            **{
+                f'reference_rejections.{k}': v
+                for k, v in sorted(self._tracker.reference_rejections.items())
+            },
             **{f'tap_failures.{k}': v for k, v in sorted(self._tap_failures.items())},
             **self._health.snapshot(),
         }
