@@ -57,3 +57,16 @@ def test_installed_executable(snapshot):
     )
     assert result.returncode == 0, result.stderr
     assert result.stdout.startswith('127 markers found')
+
+
+def test_images_to_dataset_is_installed():
+    exe = os.path.join(
+        ROOT, 'install', 'marker_tracker', 'lib', 'marker_tracker', 'images_to_dataset'
+    )
+    command = (
+        [exe]
+        if os.path.exists(exe)
+        else [sys.executable, '-m', 'marker_tracker.images_to_dataset']
+    )
+    result = subprocess.run(command + ['--help'], capture_output=True, text=True, timeout=60)
+    assert result.returncode == 0 and '--image-column' in result.stdout
