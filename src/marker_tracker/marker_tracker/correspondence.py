@@ -30,7 +30,9 @@ loses markers or pairs a marker with its neighbour's detection. Coarse to fine:
    from the affinely moved reference, pass 1 narrowed to a third of a spacing.
 5. Verification: every marker predicted from its matched neighbours'
    displacement (itself left out), assigned once more, consistency-checked,
-   and a pair kept only when no other detection is nearly as close.
+   and a pair kept only when no other detection is nearly as close, no other
+   marker's prediction is closer to its detection, and two matched neighbours
+   moved alike (a lone pair among lost markers has nothing to confirm it).
 
 Unmatched markers are reported lost; none is ever placed where no detection is.
 """
@@ -44,7 +46,7 @@ from scipy.spatial import cKDTree
 from scipy.spatial.distance import cdist
 
 from .ordering import NEIGHBOUR_FACTOR
-from .tracking import Lattice, assign
+from .tracking import CONSISTENCY, Lattice, assign
 
 #: Placements tried at most, and how many pairs below the best-scoring one a placement may
 #: score and still be tried.
@@ -63,6 +65,8 @@ _RATIO = 0.5
 #: A final pair is kept only when its detection is nearer than this fraction of the distance to
 #: any other detection: a pin between its own blob and a stray one is lost, not guessed.
 _CLEAR = 0.6
+#: Matched neighbours that must move alike for a final pair to stand.
+_SUPPORT = 2
 #: Histogram bin of the shift vote, in marker spacings.
 _BIN = 0.25
 
@@ -262,7 +266,11 @@ class ReferenceMatcher:
                 close &= first < _RATIO * two[:, 1]
             if close.sum() < 6:
                 break
-            transform = np.linalg.lstsq(design[close], detections[nearest[close]], rcond=None)[0]
+            rows = design[close]
+            try:
+                transform = np.linalg.solve(rows.T @ rows, rows.T @ detections[nearest[close]])
+            except np.linalg.LinAlgError:  # the pairs lie on a line: keep the rigid placement
+                break
             predicted = design @ transform
         known = np.ones(self.lattice.n_markers, bool)
         rows, cols = self.lattice.match(
@@ -274,9 +282,16 @@ class ReferenceMatcher:
             first_gate=_FIRST_GATE * spacing,
             passes=_PASSES,
         )
-        # Check every pair against its neighbours: predicted from their matched displacement
-        # (leaving itself out), the assignment is made again. A pin the affine fit placed
-        # between its own blob and a stray one (glare at the rim) then takes its own.
+        for _ in range(2):
+            rows, cols = self._verify(rows, cols, predicted, detections)
+        return rows, cols, predicted, shift
+
+    def _verify(self, rows, cols, predicted, detections):
+        """Check every pair against its neighbours: each marker predicted from their matched
+        displacement (leaving itself out), the assignment made again. A pin the affine fit
+        placed between its own blob and a stray one (glare at the rim) then takes its own."""
+        spacing = self.lattice.spacing
+        known = np.ones(self.lattice.n_markers, bool)
         matched = np.zeros(self.lattice.n_markers, bool)
         matched[rows] = True
         estimate = predicted.copy()
@@ -294,8 +309,27 @@ class ReferenceMatcher:
             own = distance[np.arange(len(rows)), cols]
             distance[np.arange(len(rows)), cols] = np.inf
             clear = own < _CLEAR * distance.min(axis=1)
+            # and no other marker's prediction (matched or lost) is nearer to the detection
+            claim = cdist(detections[cols], around).argmin(axis=1)
+            clear &= claim == rows
             rows, cols = rows[clear], cols[clear]
-        return rows, cols, predicted, shift
+        return self._supported(rows, cols, around, detections)
+
+    def _supported(self, rows, cols, around, detections):
+        """Keep pairs with at least ``_SUPPORT`` matched neighbours that moved alike (within the
+        consistency tolerance): where the neighbours are lost (markers merged under a sharp
+        edge) a lone pair has nothing to confirm it and may be a neighbour's blob."""
+        tolerance = CONSISTENCY * self.lattice.spacing
+        for _ in range(3):
+            motion = np.full((self.lattice.n_markers, 2), np.nan)
+            motion[rows] = detections[cols] - around[rows]
+            around_motion = motion[self.lattice.neighbours[rows]]
+            agree = np.hypot(*(around_motion - motion[rows][:, None, :]).transpose(2, 0, 1))
+            keep = (agree <= tolerance).sum(axis=1) >= _SUPPORT
+            if keep.all():
+                break
+            rows, cols = rows[keep], cols[keep]
+        return rows, cols
 
     def match(self, detections: np.ndarray) -> Correspondence:
         """Match one frame's detections ((M, 2) px) to the reference markers."""
