@@ -55,3 +55,31 @@ def test_random_images_from_scratch_never_crash(image):
     for _ in range(3):
         result = tracker.update(MarkerDetector().detect(image))
         assert result.state in ('waiting', 'building', 'tracking')
+
+
+points = st.one_of(
+    arrays(
+        np.float64,
+        st.tuples(st.integers(0, 60), st.just(2)),
+        elements=st.one_of(st.floats(-50, 200), st.just(np.nan)),
+    ),
+    st.builds(
+        lambda seed, n: LATTICE[:n] + np.random.default_rng(seed).normal(0, 6, (n, 2)),
+        st.integers(0, 2**32 - 1),
+        st.integers(0, N_MARKERS),
+    ),
+)
+
+
+@settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(points)
+def test_any_detections_give_a_one_to_one_correspondence(detections):
+    from marker_tracker.correspondence import ReferenceMatcher
+
+    found = ReferenceMatcher(LATTICE).match(detections)
+    assert len(set(found.rows.tolist())) == len(found.rows) == len(found.cols)
+    assert len(set(found.cols.tolist())) == len(found.cols)
+    assert found.predicted.shape == LATTICE.shape
+    positions = found.positions(detections)
+    assert np.isnan(positions[~found.matched]).all()
+    np.testing.assert_array_equal(positions[found.rows], detections[found.cols])

@@ -332,9 +332,11 @@ class ReferenceMatcher:
         return rows, cols
 
     def match(self, detections: np.ndarray) -> Correspondence:
-        """Match one frame's detections ((M, 2) px) to the reference markers."""
+        """Match one frame's detections ((M, 2) px; non-finite rows are ignored) to the
+        reference markers; ``cols`` index the detections as given."""
         detections = np.asarray(detections, dtype=np.float64).reshape(-1, 2)
-        detections = detections[np.isfinite(detections).all(axis=1)]
+        given = np.flatnonzero(np.isfinite(detections).all(axis=1))
+        detections = detections[given]
         if len(detections) < 3:
             return self._refused(f'only {len(detections)} detections')
         angle = self.rotation(detections)
@@ -380,4 +382,4 @@ class ReferenceMatcher:
         if len(lost) and len(rows):
             idx, guess = self.lattice.neighbour_prediction(estimate, predicted, matched, lost)
             estimate[idx] = guess
-        return Correspondence(rows, cols, estimate, float(np.rad2deg(angle)), shift)
+        return Correspondence(rows, given[cols], estimate, float(np.rad2deg(angle)), shift)
