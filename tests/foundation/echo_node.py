@@ -6,7 +6,7 @@ usage: python echo_node.py TYPE TOPIC [TYPE TOPIC ...]   (TYPE like tactile_msgs
 import sys
 
 from rclpy.node import Node
-from tactile_common.cli import import_type
+from tactile_common.interfaces import import_type
 from tactile_common.node_support import spin_node
 from tactile_common.qos import EVENT_QOS
 
@@ -25,4 +25,4 @@ class EchoNode(Node):
 
 if __name__ == '__main__':
     argv = sys.argv[1:]
-    sys.exit(spin_node(lambda: EchoNode(list(zip(argv[0::2], argv[1::2])))))
+    sys.exit(spin_node(lambda: EchoNode(list(zip(argv[0::2], argv[1::2], strict=True)))))

@@ -12,7 +12,8 @@ import argparse
 import sys
 import time
 
-from tactile_common.cli import GraphClient, import_type, matching_qos
+from tactile_common.cli import GraphClient, matching_qos
+from tactile_common.interfaces import import_type
 
 
 def _split(text: str) -> list[str]:
@@ -86,7 +87,7 @@ def main(argv=None) -> int:
             missing = wait_for_graph(graph, _split(args.nodes), _split(args.topics), args.timeout)
             if missing:
                 print(
-                    'still missing after %.0f s: %s' % (args.timeout, ', '.join(missing)),
+                    f'still missing after {args.timeout:.0f} s: {", ".join(missing)}',
                     file=sys.stderr,
                 )
                 return 1

@@ -220,8 +220,9 @@ class DatasetWriter:
         the row count that commits the batch.
         """
         columns = {'displacement': np.asarray(displacement, dtype=np.float32)}
-        labels = (position_mm, orientation_deg, lroc, stimulus, contact)
-        for name, values in zip(LABELS, labels, strict=True):
+        for name, values in zip(
+            LABELS, (position_mm, orientation_deg, lroc, stimulus, contact), strict=True
+        ):
             columns[name] = np.atleast_1d(np.asarray(values)).astype(DTYPES[name])
         batch = columns['displacement']
         if batch.ndim == 1:

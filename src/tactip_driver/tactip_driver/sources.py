@@ -1,4 +1,5 @@
-"""Where TacTip frames come from: a camera (V4L2), a video file, an image folder, or an MCAP recording.
+"""Where TacTip frames come from: a camera (V4L2), a video file, an image folder, or an MCAP
+recording.
 
 ROS-free. Every source has ``open()`` (raises SourceError naming what was
 tried), ``read()`` (a Frame, a Passthrough message, or None at the end of a
@@ -15,6 +16,7 @@ from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
+from tactile_common.conversions import stamp_to_ns
 from tactile_common.image_conversion import ImageConversionError, image_to_numpy
 
 from .mcap_io import McapIoError, McapRecording, decode
@@ -33,7 +35,8 @@ class ReadError(Exception):
 
 
 class BadFrame(Exception):
-    """One frame cannot be used (unreadable image file, undecodable message); the next may be fine."""
+    """One frame cannot be used (unreadable image file, undecodable message); the next may be
+    fine."""
 
 
 @dataclass
@@ -241,7 +244,8 @@ class ImageFolderSource:
         )
         if not self._files:
             raise SourceError(
-                f'cannot open image folder {self.path}: no {"/".join(IMAGE_EXTENSIONS)} files in it'
+                f'cannot open image folder {self.path}: no {"/".join(IMAGE_EXTENSIONS)} files in '
+                'it'
             )
         self._index = 0
 
@@ -265,12 +269,9 @@ class ImageFolderSource:
         self._files = []
 
 
-def _stamp_ns(header) -> int:
-    return int(header.stamp.sec) * 1_000_000_000 + int(header.stamp.nanosec)
-
-
 class McapSource:
-    """Images of one topic of an MCAP recording, plus chosen other topics, at their recorded times."""
+    """Images of one topic of an MCAP recording, plus chosen other topics, at their recorded
+    times."""
 
     live = False
 
@@ -322,7 +323,7 @@ class McapSource:
                 f'{message.topic}: cannot decode a recorded message ({error})'
             ) from error
         header = getattr(decoded, 'header', None)
-        stamp = _stamp_ns(header) if header is not None else None
+        stamp = stamp_to_ns(header.stamp) if header is not None else None
         if message.topic != self.image_topic:
             return Passthrough(
                 message.topic, message.type_name, message.data, message.log_time_ns, stamp
@@ -358,7 +359,8 @@ def open_source(
     passthrough_topics=(),
     clock=time.time_ns,
 ):
-    """Make and open the source ``spec`` names: a device index ('0'), /dev/video*, a folder, a .mcap or a video.
+    """Make and open the source ``spec`` names: a device index ('0'), /dev/video*, a folder, a
+    .mcap or a video.
 
     Raises SourceError naming the interpretation and what was tried.
     """
