@@ -283,7 +283,10 @@ class ReferenceMatcher:
             passes=_PASSES,
         )
         for _ in range(2):
+            before = dict(zip(rows.tolist(), cols.tolist(), strict=True))
             rows, cols = self._verify(rows, cols, predicted, detections)
+            if dict(zip(rows.tolist(), cols.tolist(), strict=True)) == before:
+                break  # nothing changed: a second round would not either
         return rows, cols, predicted, shift
 
     def _verify(self, rows, cols, predicted, detections):
