@@ -10,29 +10,30 @@ loses markers or pairs a marker with its neighbour's detection. Coarse to fine:
    exp(6i * angle) over the neighbour edges, in the reference and in the frame;
    their difference is the skin's rotation (unambiguous within +-30 deg; edges do
    not depend on the shift, so rotation and shift are found apart).
-2. Shift: every (rotated reference marker, detection) offset within
-   ``max_shift`` votes in a 2-D histogram of a quarter spacing, smoothed over
-   3 x 3 bins. The peak fixes the shift up to a lattice vector (the lattice is
-   periodic inside); among the peak plus lattice vectors, the placement that
-   pairs the most reference markers with detections and detections with
-   markers (within the gate) wins: a placement one lattice vector off loses a
-   side of the pin hexagon and the rim, whose spacing the dome compresses. A
-   frame whose runner-up comes within ``min_margin`` pairs of the winner is
-   refused whole (every marker lost) rather than guessed. With about as many
-   detections as markers, the centroids' difference is tried first: a press
-   that spreads the votes (a flat stimulus pushes the whole lattice outwards)
-   moves the centroid little.
-3. An affine fit (least squares) to the mutual nearest detections within the
-   gate, three times: it takes up the global part of a press (a flat stimulus
-   spreads the whole lattice outwards).
+2. Shift: with about as many detections as markers, the centroids' difference
+   (a press that spreads the lattice moves the centroid little). Otherwise, or
+   when that placement leaves markers and detections unpaired, every (rotated
+   reference marker, detection) offset within ``max_shift`` votes in a 2-D
+   histogram of a quarter spacing, smoothed over 3 x 3 bins. The peak fixes the
+   shift up to a lattice vector (the lattice is periodic inside); the peak plus
+   lattice vectors are ranked by the reference markers and detections they
+   pair both ways within the gate (a placement one lattice vector off loses a
+   side of the pin hexagon and the rim, whose spacing the dome compresses).
+   Up to four placements go through steps 3-5; the one that matches the most
+   markers wins, and a runner-up within ``min_margin`` markers of it makes the
+   frame ambiguous: refused whole (every marker lost) rather than guessed.
+3. An affine fit (least squares) to the mutual, unambiguous nearest detections
+   within the gate, three times: it takes up the global part of a press (a
+   flat stimulus spreads the whole lattice outwards).
 4. Local motion (a press): the tracker's gated one-to-one assignment with its
    neighbour-consistency check and further passes (``tracking.Lattice.match``)
-   from the affinely moved reference, pass 1 narrowed to a third of a spacing.
-5. Verification: every marker predicted from its matched neighbours'
-   displacement (itself left out), assigned once more, consistency-checked,
-   and a pair kept only when no other detection is nearly as close, no other
-   marker's prediction is closer to its detection, and two matched neighbours
-   moved alike (a lone pair among lost markers has nothing to confirm it).
+   from the affinely moved reference, pass 1 narrowed to 0.3 spacings.
+5. Verification (again when it changed something): every marker predicted from
+   its matched neighbours' displacement (itself left out), assigned once more,
+   consistency-checked, and a pair kept only when no other detection is nearly
+   as close, no other marker's prediction is closer to its detection, and two
+   matched neighbours moved alike (a lone pair among lost markers, where pins
+   merged under a sharp edge, has nothing to confirm it).
 
 Unmatched markers are reported lost; none is ever placed where no detection is.
 """
@@ -54,7 +55,7 @@ _TRIES = 4
 _SCORE_SPAN = 40
 #: A placement that leaves at most this many markers and detections unpaired is taken at once.
 _COMPLETE = 2
-#: Pass 1 from the rigidly moved reference takes only moves up to this many spacings, and up to
+#: Pass 1 from the affinely moved reference takes only moves up to this many spacings, and up to
 #: ``_PASSES`` passes follow a press inwards from its edge: a region pushed about half a spacing
 #: would otherwise take its inner neighbours' detections, consistently, so no check sees it.
 _FIRST_GATE = 0.3
