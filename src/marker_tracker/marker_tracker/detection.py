@@ -10,14 +10,22 @@ symmetric blob).
 
 The detector never assumes a marker count: it returns every blob that passes
 the filters. Choosing the reference set of ``n_markers`` is ``ordering``'s job.
+
+A configuration is saved as a YAML mapping of the field names
+(``save_detector_config``, written by ``detect --suggest``) and read back by
+``load_detector_config`` (the node's ``detector_file``, ``images_to_dataset
+--detector``, ``detect --detector``).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields, replace
+import os
+import tempfile
+from dataclasses import asdict, dataclass, fields, replace
 
 import cv2
 import numpy as np
+import yaml
 
 
 @dataclass(frozen=True)
@@ -236,3 +244,74 @@ class MarkerDetector:
         # A working pixel i covers full-resolution pixels scale*i ... scale*i + scale - 1.
         cx, cy = (cx[keep] + 0.5) * scale - 0.5, (cy[keep] + 0.5) * scale - 0.5
         return np.column_stack([cx + x0, cy + y0]), area[keep].astype(np.float64)
+
+
+def detector_config_yaml(config: DetectorConfig, comment: str = '') -> str:
+    """The YAML text of ``config`` (one key per field; crop and mask_center as lists or null)."""
+    values = asdict(config.validated())
+    for key in ('crop', 'mask_center'):
+        if values[key] is not None:
+            values[key] = [v if isinstance(v, int) else round(float(v), 2) for v in values[key]]
+    header = ''.join(f'# {line}\n' for line in comment.splitlines())
+    return header + yaml.safe_dump(values, sort_keys=False, default_flow_style=None)
+
+
+def save_detector_config(config: DetectorConfig, path, comment: str = '') -> None:
+    """Write ``config`` as YAML to ``path`` atomically (temp file, fsync, rename)."""
+    path = os.fspath(path)
+    directory = os.path.dirname(os.path.abspath(path))
+    handle, temporary = tempfile.mkstemp(prefix='.detector-', suffix='.yaml', dir=directory)
+    try:
+        with os.fdopen(handle, 'w') as out:
+            out.write(detector_config_yaml(config, comment))
+            out.flush()
+            os.fsync(out.fileno())
+        os.replace(temporary, path)
+    except BaseException:
+        if os.path.exists(temporary):
+            os.unlink(temporary)
+        raise
+
+
+def load_detector_config(path) -> DetectorConfig:
+    """Read a detector configuration YAML; ValueError naming the file and what is wrong."""
+    path = os.fspath(path)
+    try:
+        with open(path) as handle:
+            values = yaml.safe_load(handle)
+    except OSError as error:
+        raise ValueError(f'cannot read detector configuration {path}: {error.strerror}') from error
+    except yaml.YAMLError as error:
+        raise ValueError(f'detector configuration {path} is not valid YAML: {error}') from error
+    if not isinstance(values, dict):
+        raise ValueError(f'detector configuration {path} must be a mapping of parameter: value')
+    known = {f.name: f for f in fields(DetectorConfig)}
+    unknown = sorted(set(values) - set(known))
+    if unknown:
+        raise ValueError(f'detector configuration {path}: unknown key(s) {", ".join(unknown)}')
+    defaults = DetectorConfig()
+    typed = {}
+    for key, value in values.items():
+        default = getattr(defaults, key)
+        if key in ('crop', 'mask_center'):
+            if value is not None:
+                if not isinstance(value, list | tuple):
+                    raise ValueError(f'detector configuration {path}: {key} must be a list')
+                cast = int if key == 'crop' else float
+                value = tuple(cast(v) for v in value)
+        elif isinstance(default, bool):
+            if not isinstance(value, bool):
+                raise ValueError(f'detector configuration {path}: {key} must be true or false')
+        elif isinstance(value, bool) or not isinstance(value, int | float):
+            raise ValueError(f'detector configuration {path}: {key} must be a number')
+        elif isinstance(default, int):
+            if value != int(value):
+                raise ValueError(f'detector configuration {path}: {key} must be an integer')
+            value = int(value)
+        else:
+            value = float(value)
+        typed[key] = value
+    try:
+        return DetectorConfig(**typed).validated()
+    except ValueError as error:
+        raise ValueError(f'detector configuration {path}: {error}') from error
