@@ -1,0 +1,150 @@
+"""Train one model of one quantity on a tap data set and save it as one file.
+
+    ros2 run mdn_perception train --data train.h5 --quantity position --out position.pt \\
+        [--kind mdn|nn] [--subset aliasing|no-aliasing] [--config best.json] [hyperparameters]
+
+Hyperparameters come from TrainConfig's defaults, then ``--config`` (a JSON
+object of TrainConfig fields, or one holding them under "config"), then the
+flags given on the command line. Figures are printed in the paper's units.
+Exit code 2 for unusable input (missing data, bad configuration).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from dataclasses import fields
+
+import numpy as np
+import torch
+from tactile_common.dataset import DatasetError, load_dataset
+
+from .data import QUANTITIES, load_xy, no_aliasing_mask
+from .mixture import difference
+from .model_file import save_model
+from .training import ORIENTATION_MODES, TrainConfig, train_model
+
+#: Flags for the TrainConfig fields a user tunes: (flag, field, type, help).
+HYPERPARAMETERS = (
+    ('--kind', 'kind', str, "model kind: 'mdn' (default) or 'nn'"),
+    ('--hidden-layers', 'hidden_layers', int, 'hidden layers (default 2)'),
+    ('--units', 'units', int, 'units per hidden layer (default 256)'),
+    ('--dropout', 'dropout', float, 'dropout rate, 0-0.5 in the paper (default 0.1)'),
+    ('--l2', 'l2', float, 'L2 coefficient, 0.1-10 in the paper (default 1.0)'),
+    ('--components', 'components', int, 'MDN mixture components (default 5)'),
+    ('--epochs', 'epochs', int, 'most epochs (default 2000)'),
+    ('--patience', 'patience', int, 'early-stopping patience, epochs (default 30)'),
+    ('--batch-size', 'batch_size', int, 'batch size (default 256)'),
+    ('--lr', 'lr', float, 'initial learning rate (default 1e-3)'),
+    ('--val-fraction', 'val_fraction', float, 'validation hold-out (default 0.1)'),
+    ('--seed', 'seed', int, 'random seed (default 0)'),
+    ('--orientation-mode', 'orientation_mode', str, 'linear (as the paper) or wrap (180 deg)'),
+)
+
+
+def add_hyperparameter_arguments(parser: argparse.ArgumentParser) -> None:
+    """The TrainConfig flags (default None: 'not given', so --config values survive)."""
+    group = parser.add_argument_group('hyperparameters (override --config)')
+    for flag, field_name, kind, text in HYPERPARAMETERS:
+        choices = None
+        if field_name == 'kind':
+            choices = ('mdn', 'nn')
+        elif field_name == 'orientation_mode':
+            choices = ORIENTATION_MODES
+        group.add_argument(flag, dest=field_name, type=kind, choices=choices, help=text)
+    group.add_argument('--config', help='JSON file of TrainConfig fields (e.g. from optimize)')
+
+
+def resolve_config(args: argparse.Namespace) -> TrainConfig:
+    """Defaults, then --config, then the flags given; ValueError for a bad file or value."""
+    values = {}
+    if args.config:
+        try:
+            with open(args.config) as source:
+                loaded = json.load(source)
+        except (OSError, json.JSONDecodeError) as error:
+            raise ValueError(f'cannot read --config {args.config}: {error}') from None
+        if isinstance(loaded, dict) and isinstance(loaded.get('config'), dict):
+            loaded = loaded['config']
+        if not isinstance(loaded, dict):
+            raise ValueError(f'--config {args.config} must hold a JSON object')
+        values.update(loaded)
+    names = {f.name for f in fields(TrainConfig)}
+    for _, field_name, _, _ in HYPERPARAMETERS:
+        value = getattr(args, field_name, None)
+        if value is not None and field_name in names:
+            values[field_name] = value
+    return TrainConfig.from_dict(values)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog='ros2 run mdn_perception train',
+        description='Train one MDN or NN model of one quantity and save it as one file.',
+    )
+    parser.add_argument('--data', required=True, help='tap data set (HDF5, tactile_common)')
+    parser.add_argument('--quantity', required=True, choices=tuple(QUANTITIES))
+    parser.add_argument('--out', required=True, help='model file to write (atomically)')
+    parser.add_argument(
+        '--subset',
+        choices=('aliasing', 'no-aliasing'),
+        default='aliasing',
+        help="training rows: every tap (default) or the paper's no-aliasing subset",
+    )
+    parser.add_argument(
+        '--threads', type=int, default=1, help='torch CPU threads (default 1; fastest on 2 cores)'
+    )
+    parser.add_argument('--quiet', action='store_true', help='no progress bar')
+    add_hyperparameter_arguments(parser)
+    return parser
+
+
+def train_and_save(config: TrainConfig, args: argparse.Namespace) -> dict:
+    """Load the data, train, save; returns the printed summary as a dict."""
+    x, y = load_xy(args.data, args.quantity)
+    if args.subset == 'no-aliasing':
+        keep = no_aliasing_mask(load_dataset(args.data), args.quantity)
+        x, y = x[keep], y[keep]
+    started = time.perf_counter()
+    model, history = train_model(config, x, y, args.quantity, progress=not args.quiet)
+    save_model(model, args.out)
+    mixture = model.predict(x)
+    estimate = mixture.mode() if model.kind == 'mdn' else mixture.mean()
+    rms = float(np.sqrt(np.mean(difference(estimate, y, mixture.period) ** 2)))
+    return {
+        'out': args.out,
+        'kind': model.kind,
+        'quantity': model.quantity,
+        'unit': model.unit,
+        'rows': int(len(y)),
+        'epochs_run': history['epochs_run'],
+        'best_epoch': history['best_epoch'],
+        'best_val_loss': min(history['val_loss']) if history['val_loss'] else None,
+        'train_rms': rms,
+        'seconds': time.perf_counter() - started,
+    }
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    torch.set_num_threads(max(1, args.threads))
+    try:
+        config = resolve_config(args)
+        summary = train_and_save(config, args)
+    except (DatasetError, ValueError, OSError) as error:
+        print(f'error: {error}', file=sys.stderr)
+        return 2
+    unit = summary['unit']
+    print(
+        f"{summary['kind']} {summary['quantity']}: {summary['rows']} taps, "
+        f"{summary['epochs_run']} epochs (best {summary['best_epoch']}), "
+        f"{summary['seconds']:.1f} s, training RMS {summary['train_rms']:.3f} {unit} "
+        f"-> {summary['out']}"
+    )
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

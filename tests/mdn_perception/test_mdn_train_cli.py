@@ -1,0 +1,67 @@
+"""The train command: flags over --config over defaults, a saved model, clear errors."""
+
+import json
+
+import numpy as np
+import pytest
+from conftest import ambiguous_problem
+from mdn_perception.model_file import load_model
+from mdn_perception.train_cli import main
+from tactile_common.dataset import DatasetWriter
+
+
+@pytest.fixture(scope='module')
+def data_file(tmp_path_factory):
+    path = tmp_path_factory.mktemp('data') / 'taps.h5'
+    x, y = ambiguous_problem(n=300, inputs=254)
+    stimulus = np.arange(300) % 9 + 1
+    with DatasetWriter(path, n_markers=127) as writer:
+        writer.append(x, y, y * 10, np.full(300, 0.5), stimulus, np.ones(300, bool))
+        writer.finish()
+    return path
+
+
+def test_train_writes_a_model_with_config_and_flags_merged(tmp_path, data_file, capsys):
+    config = tmp_path / 'best.json'
+    config.write_text(json.dumps({'config': {'units': 8, 'hidden_layers': 1, 'dropout': 0.2}}))
+    out = tmp_path / 'orientation.pt'
+    argv = ['--data', str(data_file), '--quantity', 'orientation', '--out', str(out)]
+    argv += ['--config', str(config), '--units', '12', '--epochs', '2', '--kind', 'nn', '--quiet']
+    assert main(argv) == 0
+    model = load_model(out, quantity='orientation', input_length=254)
+    assert model.kind == 'nn'
+    assert (model.config['units'], model.config['hidden_layers'], model.config['dropout']) == (
+        12,
+        1,
+        0.2,
+    )
+    printed = capsys.readouterr().out
+    assert 'nn orientation: 300 taps, 2 epochs' in printed and 'deg' in printed
+
+
+def test_no_aliasing_subset_trains_on_fewer_taps(tmp_path, data_file, capsys):
+    out = tmp_path / 'p.pt'
+    argv = ['--data', str(data_file), '--quantity', 'position', '--out', str(out), '--quiet']
+    assert main(argv + ['--subset', 'no-aliasing', '--epochs', '1', '--units', '4']) == 0
+    taps = int(capsys.readouterr().out.split(': ')[1].split(' taps')[0])
+    assert 0 < taps < 300
+
+
+@pytest.mark.parametrize(
+    'extra, message',
+    [
+        (['--dropout', '2'], 'dropout'),
+        (['--config', '/nonexistent/best.json'], 'cannot read --config'),
+    ],
+)
+def test_bad_input_exits_2_with_the_reason(tmp_path, data_file, capsys, extra, message):
+    argv = ['--data', str(data_file), '--quantity', 'position', '--out', str(tmp_path / 'm.pt')]
+    assert main(argv + extra) == 2
+    assert message in capsys.readouterr().err
+    assert not (tmp_path / 'm.pt').exists()
+
+
+def test_missing_data_exits_2(tmp_path, capsys):
+    argv = ['--data', str(tmp_path / 'none.h5'), '--quantity', 'position', '--out', 'x.pt']
+    assert main(argv) == 2
+    assert 'does not exist' in capsys.readouterr().err
