@@ -22,7 +22,7 @@ component.
 from __future__ import annotations
 
 import numpy as np
-from scipy.special import logsumexp, ndtr
+from scipy.special import ndtr
 
 _LOG_SQRT_2PI = 0.5 * np.log(2.0 * np.pi)
 _BISECTION_STEPS = 60
@@ -41,6 +41,15 @@ def wrap(values, period: float | None):
 def difference(estimate, truth, period: float | None = None):
     """Signed error ``estimate - truth``, taken the short way round the circle with a period."""
     return wrap(np.asarray(estimate, dtype=float) - np.asarray(truth, dtype=float), period)
+
+
+def logsumexp(values: np.ndarray, axis: int) -> np.ndarray:
+    """Stable log(sum(exp(values))) along ``axis`` (scipy's is slow on tiny arrays)."""
+    peak = np.max(values, axis=axis, keepdims=True)
+    peak = np.where(np.isfinite(peak), peak, 0.0)
+    total = np.sum(np.exp(values - peak), axis=axis)
+    with np.errstate(divide='ignore'):
+        return np.log(total) + np.squeeze(peak, axis=axis)
 
 
 def _normal_logpdf(y, mean, sigma):
@@ -118,8 +127,11 @@ class Mixture:
         factor = float(factor)
         if not factor > 0:
             raise ValueError(f'scale factor must be positive, got {factor}')
-        period = None if self.period is None else self.period * factor
-        return Mixture(self.weights, self.means * factor, self.sigmas * factor, period=period)
+        scaled = object.__new__(Mixture)  # already valid: skip the checks of __init__
+        scaled.weights, scaled._log_weights = self.weights, self._log_weights
+        scaled.means, scaled.sigmas = self.means * factor, self.sigmas * factor
+        scaled.period = None if self.period is None else self.period * factor
+        return scaled
 
     # -- densities ------------------------------------------------------------------------------
 

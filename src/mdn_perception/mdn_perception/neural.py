@@ -113,7 +113,8 @@ class NeuralModel(TrainedModel):
 
     def _forward(self, x):
         x = self.check_input(x)
-        self.network.eval()
+        if self.network.training:
+            self.network.eval()
         with torch.inference_mode():
             return self.network(self.standardise_x(torch.from_numpy(x)))
 

@@ -7,7 +7,8 @@ loss has not improved for ``patience`` epochs and keeping the best epoch's
 weights. The loss is the mean NLL (MDN) or MSE (NN) in standardised units plus
 ``l2 * sum(w ** 2) / n_train`` over dense weights and batchnorm gammas (the
 paper's L2 coefficient, 0.1-10, read as a Gaussian prior's precision over the
-whole data set). Deterministic under ``seed`` for a given thread count.
+whole data set; applied through Adam's coupled weight decay, which has the
+same gradient). Deterministic under ``seed`` for a given thread count.
 """
 
 from __future__ import annotations
@@ -141,12 +142,20 @@ def train_model(
     x_val, y_val = x_all[val_rows], y_all[val_rows]
 
     network = model.network
-    optimiser = torch.optim.Adam(network.parameters(), lr=config.lr)
+    # L2 as Adam's (coupled) weight decay: it adds 2 * l2 / n_train * w to the gradient of
+    # each penalised weight, exactly the gradient of the penalty term, without computing it.
+    penalised = {id(p) for p in l2_parameters(network)}
+    groups = [
+        {
+            'params': [p for p in network.parameters() if id(p) in penalised],
+            'weight_decay': 2.0 * config.l2 / len(train_rows),
+        },
+        {'params': [p for p in network.parameters() if id(p) not in penalised]},
+    ]
+    optimiser = torch.optim.Adam(groups, lr=config.lr)
     schedule = torch.optim.lr_scheduler.LambdaLR(
         optimiser, lambda step: config.decay_rate ** (step / config.decay_steps)
     )
-    penalised = l2_parameters(network)
-    l2_scale = config.l2 / len(train_rows)
     generator = torch.Generator().manual_seed(config.seed)
     n_train = len(train_rows)
     batches = max(1, n_train // config.batch_size)  # drop the ragged last batch (batchnorm)
@@ -161,9 +170,8 @@ def train_model(
         for batch in range(batches):
             rows = order[batch * config.batch_size : (batch + 1) * config.batch_size]
             loss = _loss(model, x_train[rows], y_train[rows])
-            penalty = sum(p.square().sum() for p in penalised)
             optimiser.zero_grad(set_to_none=True)
-            (loss + l2_scale * penalty).backward()
+            loss.backward()
             optimiser.step()
             schedule.step()
             steps += 1
