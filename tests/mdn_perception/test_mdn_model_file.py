@@ -33,6 +33,9 @@ def test_round_trip_predicts_the_same(tmp_path, tiny_models, kind):
     np.testing.assert_array_equal(before.sigmas, after.sigmas)
     assert read_header(path)['kind'] == kind
     assert [p.name for p in tmp_path.iterdir()] == [f'{kind}.pt']  # no temporary left behind
+    umask = os.umask(0)
+    os.umask(umask)
+    assert os.stat(path).st_mode & 0o777 == 0o666 & ~umask
 
 
 def test_missing_and_foreign_files(tmp_path):

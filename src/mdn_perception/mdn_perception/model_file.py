@@ -60,6 +60,7 @@ def save_model(model: TrainedModel, path) -> str:
             out.write(payload)
             out.flush()
             os.fsync(out.fileno())
+        os.chmod(temporary, 0o666 & ~_umask())  # mkstemp makes 0600; a model file is shared
         os.replace(temporary, path)
     except BaseException:
         if os.path.exists(temporary):
@@ -71,6 +72,12 @@ def save_model(model: TrainedModel, path) -> str:
     finally:
         os.close(directory_fd)
     return path
+
+
+def _umask() -> int:
+    current = os.umask(0)
+    os.umask(current)
+    return current
 
 
 def read_header(path) -> dict:

@@ -1,0 +1,226 @@
+"""Predictor latency across processes: TapObservation published -> TactilePrediction received.
+
+The predictor runs as its own process (``ros2 run mdn_perception predictor_node``);
+this process publishes one 254-value TapObservation at a time on /tactip/tap and
+times until the TactilePrediction with that tap_id arrives on /tactip/prediction
+(same clock, so the figure includes both DDS hops and the three models).
+Baseline, side by side: an echo process that republishes each TapObservation
+unchanged (on its own topic, so neither process sees the other's taps), i.e. the
+transport round trip alone. Goal (issue 10): <= 2 ms median,
+<= 5 ms p99.
+
+Models: --models DIR (default: models/ of the workspace if it holds *.pt files,
+else three MDNs of the default architecture, untrained, saved to a temporary
+directory: the cost depends on the architecture only).
+
+Usage: .venv/bin/python benchmarks/predictor_latency.py [--taps 500] [--models DIR]
+(re-runs itself under tactile_ws/env.sh; ROS_DOMAIN_ID 37). Last line: one JSON object.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+DOMAIN = 37
+ECHO = """
+import sys
+from rclpy.node import Node
+from tactile_common.node_support import spin_node
+from tactile_common.qos import EVENT_QOS
+from tactile_msgs.msg import TapObservation
+
+class Echo(Node):
+    def __init__(self):
+        super().__init__('latency_echo')
+        pub = self.create_publisher(TapObservation, '/tactip/tap/echo', EVENT_QOS)
+        self.create_subscription(TapObservation, '/latency/tap', pub.publish, EVENT_QOS)
+
+sys.exit(spin_node(Echo))
+"""
+
+
+def under_env_sh() -> None:
+    """Re-exec under tactile_ws/env.sh when the ROS messages are not importable here."""
+    try:
+        import tactile_msgs.msg  # noqa: F401
+    except ImportError:
+        if os.environ.get('PREDICTOR_LATENCY_REEXEC'):
+            raise
+        command = (
+            f'source {ROOT / "tactile_ws/env.sh"} && export PREDICTOR_LATENCY_REEXEC=1 && '
+            f'exec python {Path(__file__).resolve()} ' + ' '.join(map(repr, sys.argv[1:]))
+        )
+        os.execvp('bash', ['bash', '-c', command])
+
+
+def models_dir(requested: str | None, scratch: str) -> str:
+    if requested:
+        return requested
+    default = ROOT / 'models'
+    if default.is_dir() and any(default.glob('*.pt')):
+        return str(default)
+    sys.path.insert(0, str(ROOT / 'benchmarks'))
+    from mdn_inference import default_architecture_models
+    from mdn_perception.model_file import save_model
+
+    for model in default_architecture_models():
+        save_model(model, Path(scratch) / f'{model.quantity}.pt')
+    return scratch
+
+
+def stop(process: subprocess.Popen) -> None:
+    if process.poll() is None:
+        process.send_signal(signal.SIGINT)
+        try:
+            process.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            process.terminate()
+            process.wait(timeout=10)
+
+
+def measure(node, executor, publisher, received: dict, ids: range, label: str, gap_s: float):
+    """Publish observations ``ids`` one at a time; round-trip seconds of each answered one."""
+    import numpy as np
+    from tqdm import tqdm
+
+    from tactile_msgs.msg import TapObservation
+
+    rng = np.random.default_rng(0)
+    times = []
+    for tap_id in tqdm(ids, desc=label, leave=False):
+        msg = TapObservation(tap_id=tap_id, n_markers=127, n_tracked=127, frames_averaged=5)
+        msg.header.stamp = node.get_clock().now().to_msg()
+        msg.displacement = rng.normal(scale=2.0, size=254).astype(np.float32).tolist()
+        sent = time.perf_counter()
+        publisher.publish(msg)
+        deadline = sent + 1.0
+        while tap_id not in received and time.perf_counter() < deadline:
+            executor.spin_once(timeout_sec=0.05)
+        if tap_id in received:
+            times.append(received.pop(tap_id) - sent)
+        time.sleep(gap_s)
+    return times
+
+
+def percentile_ms(times, q):
+    import numpy as np
+
+    return round(float(np.percentile(np.array(times) * 1e3, q)), 3) if times else None
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
+    parser.add_argument('--taps', type=int, default=500, help='taps per measurement')
+    parser.add_argument('--models', help='model files or directory for the predictor')
+    parser.add_argument('--rate', type=float, default=50.0, help='taps per second at most')
+    args = parser.parse_args()
+    under_env_sh()
+    os.environ['ROS_DOMAIN_ID'] = str(DOMAIN)
+    os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+
+    import rclpy
+    from diagnostic_msgs.msg import DiagnosticStatus
+    from rclpy.executors import SingleThreadedExecutor
+    from tactile_common.qos import EVENT_QOS, STATUS_QOS
+
+    from tactile_msgs.msg import TactilePrediction, TapObservation
+
+    scratch = tempfile.mkdtemp(prefix='predictor_latency_')
+    models = models_dir(args.models, scratch)
+    predictor = subprocess.Popen(
+        ['ros2', 'run', 'mdn_perception', 'predictor_node', '--ros-args']
+        + ['-p', f'models:={models}', '-p', 'status_period_s:=0.5'],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
+    echo = subprocess.Popen([sys.executable, '-c', ECHO])
+    rclpy.init()
+    node = rclpy.create_node('predictor_latency_probe')
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    received, echoed, status = {}, {}, []
+    tap_pub = node.create_publisher(TapObservation, '/tactip/tap', EVENT_QOS)
+    echo_pub = node.create_publisher(TapObservation, '/latency/tap', EVENT_QOS)
+    node.create_subscription(
+        TactilePrediction,
+        '/tactip/prediction',
+        lambda m: received.__setitem__(m.tap_id, time.perf_counter()),
+        EVENT_QOS,
+    )
+    node.create_subscription(
+        TapObservation,
+        '/tactip/tap/echo',
+        lambda m: echoed.__setitem__(m.tap_id, time.perf_counter()),
+        EVENT_QOS,
+    )
+    node.create_subscription(DiagnosticStatus, '/predictor/status', status.append, STATUS_QOS)
+    try:
+        deadline = time.monotonic() + 120
+        while not (status and node.count_publishers('/tactip/tap/echo')):
+            if predictor.poll() is not None:
+                print(predictor.stdout.read(), file=sys.stderr)
+                raise SystemExit(f'predictor exited with {predictor.returncode}')
+            if time.monotonic() > deadline:
+                raise SystemExit('predictor or echo did not come up within 120 s')
+            executor.spin_once(timeout_sec=0.1)
+        gap = 1.0 / args.rate
+        n = args.taps
+        measure(node, executor, tap_pub, received, range(1, 21), 'warm-up', gap)
+        measure(node, executor, echo_pub, echoed, range(1, 21), 'warm-up', gap)
+        ids = range(100, 100 + n)
+        predictor_times = measure(node, executor, tap_pub, received, ids, 'predictor', gap)
+        echo_times = measure(node, executor, echo_pub, echoed, ids, 'echo', gap)
+        end = time.monotonic() + 2
+        while time.monotonic() < end:
+            executor.spin_once(timeout_sec=0.1)
+        values = {kv.key: kv.value for kv in status[-1].values}
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown()
+        stop(echo)
+        stop(predictor)
+    figures = {
+        'predictor_median_ms': percentile_ms(predictor_times, 50),
+        'predictor_p99_ms': percentile_ms(predictor_times, 99),
+        'predictor_answered': len(predictor_times),
+        'echo_median_ms': percentile_ms(echo_times, 50),
+        'echo_p99_ms': percentile_ms(echo_times, 99),
+        'echo_answered': len(echo_times),
+        'node_predict_ms_median': float(values.get('predict_ms_median', 'nan')),
+        'taps': args.taps,
+        'models': values.get('models', ''),
+        'goal_median_ms': 2.0,
+        'goal_p99_ms': 5.0,
+    }
+    if figures['echo_median_ms']:
+        figures['predictor_over_echo_median'] = round(
+            figures['predictor_median_ms'] / figures['echo_median_ms'], 2
+        )
+    print(f'models: {figures["models"]}; {args.taps} taps at most {args.rate:g}/s, one at a time')
+    print(
+        f'predictor: median {figures["predictor_median_ms"]} ms, p99 {figures["predictor_p99_ms"]}'
+        f' ms ({len(predictor_times)}/{args.taps} answered); goal <= 2 ms median, <= 5 ms p99'
+    )
+    inside = values.get('predict_ms_median')
+    print(f'  of which inside the node (check, models, message): {inside} ms median')
+    print(
+        f'baseline echo (transport only): median {figures["echo_median_ms"]} ms, '
+        f'p99 {figures["echo_p99_ms"]} ms ({len(echo_times)}/{args.taps} answered)'
+    )
+    print(json.dumps(figures))
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
