@@ -269,7 +269,13 @@ class Mixture:
 
     def entropy(self) -> np.ndarray:
         """Huber's approximation H = -sum_i a_i log sum_j a_j N(mu_i; mu_j, s_j^2), nats."""
-        log_density_at_means = self.log_pdf(self.means)
+        if self.period is None:  # the common case, without the general grid's overhead
+            log_terms = self._log_weights[:, None, :] + _normal_logpdf(
+                self.means[:, :, None], self.means[:, None, :], self.sigmas[:, None, :]
+            )
+            log_density_at_means = logsumexp(log_terms, axis=-1)
+        else:
+            log_density_at_means = self.log_pdf(self.means)
         return -np.sum(self.weights * log_density_at_means, axis=1)
 
     def interval(self, level: float) -> tuple[np.ndarray, np.ndarray]:
