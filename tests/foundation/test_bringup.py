@@ -21,7 +21,7 @@ from isolation import domain, free_port
 
 ROOT = Path(__file__).resolve().parents[2]
 DOMAIN = str(domain(56))
-SIM_NODES = ['sim_controller', 'sim_camera', 'tracker', 'bridge']
+SIM_NODES = ['sim_controller', 'sim_camera', 'tracker', 'bridge', 'predictor']
 
 
 def shm_segments() -> set:
@@ -85,7 +85,7 @@ def test_up_tap_status_down(env, tmp_path):
         timeout=180,
     )
     try:
-        assert 'all 5 nodes are up with their topics' in up.stdout, up.stdout
+        assert 'all 6 nodes are up with their topics' in up.stdout, up.stdout
         current = tmp_path / 'runs' / 'current'
         pids = {
             name: int((current / f'{name}.pid').read_text()) for name in SIM_NODES + ['recorder']
@@ -179,11 +179,11 @@ def orphaned_segments(before: set) -> list:
 
 
 def assert_recorded(path: Path, tap_id: int):
-    """up.sh --record wrote a complete MCAP holding the graph's images, tap events and the observation."""
+    """up.sh --record wrote a complete MCAP: images, tap events, the observation, its prediction."""
     from rclpy.serialization import deserialize_message
     from tactip_driver.mcap_io import McapRecording
 
-    from tactile_msgs.msg import TapObservation
+    from tactile_msgs.msg import TactilePrediction, TapObservation
 
     recording = McapRecording(str(path))
     assert recording.complete
@@ -196,6 +196,15 @@ def assert_recorded(path: Path, tap_id: int):
         deserialize_message(m.data, TapObservation) for m in messages if m.topic == '/tactip/tap'
     ]
     assert [tap.tap_id for tap in taps] == [tap_id]
+    predictions = [
+        deserialize_message(m.data, TactilePrediction)
+        for m in messages
+        if m.topic == '/tactip/prediction'
+    ]
+    # The predictor (default models/) answered that tap with one estimate per quantity.
+    assert [p.tap_id for p in predictions] == [tap_id]
+    assert [e.name for e in predictions[0].estimates] == ['position', 'orientation', 'curvature']
+    assert predictions[0].header.stamp == taps[0].header.stamp
 
 
 def full_tap_displacement(path: Path, tap_id: int):
