@@ -18,18 +18,12 @@ import numpy as np
 from .data import QUANTITIES
 from .mixture import Mixture
 from .model_file import ModelFileError, load_model
-from .trained import TrainedModel
+from .trained import InputRejected, TrainedModel, check_displacements
+
+__all__ = ['Estimate', 'InputRejected', 'PredictorCore', 'model_paths', 'to_si']
 
 #: The order estimates are published in.
 QUANTITY_ORDER = tuple(QUANTITIES)
-
-
-class InputRejected(ValueError):
-    """A tap the models cannot take; ``reason`` is the short code counted on ~/status."""
-
-    def __init__(self, reason: str, message: str):
-        super().__init__(message)
-        self.reason = reason
 
 
 @dataclass
@@ -119,18 +113,7 @@ class PredictorCore:
 
     def check(self, x) -> np.ndarray:
         """``x`` as a float32 (N, input_length) array, or InputRejected with the reason."""
-        x = np.asarray(x, dtype=np.float32)
-        if x.ndim == 1:
-            x = x[None, :]
-        if x.ndim != 2 or x.shape[1] != self.input_length:
-            raise InputRejected(
-                'wrong_length',
-                f'displacement has {x.shape[-1] if x.ndim else 0} values, '
-                f'the models take {self.input_length}',
-            )
-        if not np.all(np.isfinite(x)):
-            raise InputRejected('not_finite', 'displacement contains NaN or inf')
-        return x
+        return check_displacements(x, self.input_length)
 
     def predict(self, x) -> dict[str, Mixture]:
         """The mixture of every quantity for each row of ``x``, in the paper's units."""

@@ -25,6 +25,30 @@ BUILTIN_KIND_MODULES = {
 }
 
 
+class InputRejected(ValueError):
+    """Inputs a model cannot take; ``reason`` is a short code ('wrong_length', 'not_finite')."""
+
+    def __init__(self, reason: str, message: str):
+        super().__init__(message)
+        self.reason = reason
+
+
+def check_displacements(x, input_length: int) -> np.ndarray:
+    """``x`` ((L,) or (N, L) pixels) as float32 (N, L), or InputRejected saying why not."""
+    x = np.asarray(x, dtype=np.float32)
+    if x.ndim == 1:
+        x = x[None, :]
+    if x.ndim != 2 or x.shape[1] != input_length:
+        raise InputRejected(
+            'wrong_length',
+            f'displacement has {x.shape[-1] if x.ndim else 0} values per tap, '
+            f'the models take {input_length}',
+        )
+    if not np.all(np.isfinite(x)):
+        raise InputRejected('not_finite', 'displacement contains NaN or inf')
+    return x
+
+
 class TrainedModel:
     """Base of every kind: metadata, input validation and the predict contract."""
 
@@ -45,18 +69,8 @@ class TrainedModel:
         return None
 
     def check_input(self, x) -> np.ndarray:
-        """``x`` as a float32 (N, input_length) array; ValueError with the reason otherwise."""
-        x = np.asarray(x, dtype=np.float32)
-        if x.ndim == 1:
-            x = x[None, :]
-        if x.ndim != 2 or x.shape[1] != self.input_length:
-            raise ValueError(
-                f'{self.kind} model of {self.quantity} takes (N, {self.input_length}) '
-                f'displacements, got shape {tuple(x.shape)}'
-            )
-        if not np.all(np.isfinite(x)):
-            raise ValueError('displacements contain NaN or inf')
-        return x
+        """``x`` as a float32 (N, input_length) array; InputRejected with the reason otherwise."""
+        return check_displacements(x, self.input_length)
 
     def predict(self, x) -> Mixture:
         """The predicted mixture for each row of ``x`` (N, input_length) pixels, paper units."""
