@@ -110,3 +110,19 @@ def test_bad_configuration_and_data_are_refused():
     y[3] = np.nan
     with pytest.raises(ValueError, match='NaN'):
         train_model(TrainConfig(epochs=1), x, y, 'position', progress=False)
+
+
+@pytest.mark.parametrize('kind, mode', [('mdn', 'linear'), ('mdn', 'wrap'), ('nn', 'linear')])
+def test_folded_small_batch_path_equals_torch(kind, mode):
+    from mdn_perception.neural import SMALL_BATCH
+
+    x, y = ambiguous_problem(n=400, inputs=5)
+    x = x * 30.0 - 7.0  # raw-pixel-like offsets and scales: standardisation is folded in too
+    config = TrainConfig(kind=kind, orientation_mode=mode, hidden_layers=2, units=16, epochs=3)
+    model, _ = train_model(config, x, y * 20.0, 'orientation', progress=False)
+    big = model.predict(x[: SMALL_BATCH + 8])  # torch
+    for rows in (slice(0, 1), slice(3, 3 + SMALL_BATCH)):
+        small = model.predict(x[rows])  # folded numpy
+        np.testing.assert_allclose(small.weights, big.weights[rows], rtol=1e-4, atol=1e-6)
+        np.testing.assert_allclose(small.means, big.means[rows], rtol=1e-4, atol=1e-4)
+        np.testing.assert_allclose(small.sigmas, big.sigmas[rows], rtol=1e-4, atol=1e-6)

@@ -4,6 +4,11 @@ ROS-free. Inputs and targets are standardised inside the model, so a model
 takes raw displacements in pixels and returns the paper's units. With a
 period (wrap-aware orientation) the target is not centred but scaled so that
 its period is 2 pi, and the networks' losses wrap (see ``networks``).
+
+A few taps at a time (the predictor's case) go through a folded numpy copy of
+the network instead of torch: batchnorm and the input standardisation folded
+into the dense layers, the heads in one matrix. Same numbers (float64), about a
+tenth of torch's per-call overhead; batches above SMALL_BATCH use torch.
 """
 
 from __future__ import annotations
@@ -17,6 +22,13 @@ import torch
 from .mixture import Mixture
 from .networks import MixtureDensityNetwork, RegressionNetwork
 from .trained import TrainedModel, register_kind
+
+#: Batches of at most this many taps use the folded numpy forward pass.
+SMALL_BATCH = 32
+
+
+def _elu(h: np.ndarray) -> np.ndarray:
+    return np.where(h > 0.0, h, np.expm1(np.minimum(h, 0.0)))
 
 
 @dataclass
@@ -75,9 +87,22 @@ class NeuralModel(TrainedModel):
         self._x_mean = torch.as_tensor(norm.x_mean, dtype=torch.float32)
         self._x_scale = torch.as_tensor(norm.x_scale, dtype=torch.float32)
         self.network.eval()
+        self._folded = None
 
     def build_network(self) -> torch.nn.Module:
         raise NotImplementedError
+
+    def head_layers(self) -> list[torch.nn.Linear]:
+        """The output layers, in the order ``split_heads`` reads their concatenation."""
+        raise NotImplementedError
+
+    def split_heads(self, z: np.ndarray) -> tuple[np.ndarray, ...]:
+        """The network's outputs from the heads' concatenated pre-activations ``z``."""
+        raise NotImplementedError
+
+    def weights_changed(self) -> None:
+        """Drop the folded copy; call after changing the network's weights."""
+        self._folded = None
 
     @property
     def period(self) -> float | None:
@@ -109,14 +134,47 @@ class NeuralModel(TrainedModel):
         )
         model.network.load_state_dict(state['network'], strict=True)
         model.network.eval()
+        model.weights_changed()
         return model
 
-    def _forward(self, x):
+    def _forward(self, x) -> tuple[np.ndarray, ...]:
+        """The network's outputs (float64 numpy) for raw inputs ``x``."""
         x = self.check_input(x)
+        if len(x) <= SMALL_BATCH:
+            return self._folded_forward(x)
         if self.network.training:
             self.network.eval()
         with torch.inference_mode():
-            return self.network(self.standardise_x(torch.from_numpy(x)))
+            out = self.network(self.standardise_x(torch.from_numpy(x)))
+        out = out if isinstance(out, tuple) else (out,)
+        return tuple(t.double().numpy() for t in out)
+
+    def _fold(self):
+        """Dense layers with batchnorm (eval) and, for the first, standardisation folded in."""
+        body = []
+        modules = list(self.network.body.layers)
+        for linear, norm in zip(modules[0::4], modules[1::4], strict=True):
+            scale = (norm.weight / torch.sqrt(norm.running_var + norm.eps)).double()
+            weight = linear.weight.double() * scale[:, None]
+            bias = (linear.bias.double() - norm.running_mean.double()) * scale
+            body.append([weight.numpy().T.copy(), (bias + norm.bias.double()).numpy()])
+        first, bias = body[0]
+        first = first / self.norm.x_scale[:, None]
+        body[0] = [first, bias - self.norm.x_mean @ first]
+        heads = self.head_layers()
+        weight = np.concatenate([h.weight.double().numpy() for h in heads]).T.copy()
+        bias = np.concatenate([h.bias.double().numpy() for h in heads])
+        return body, weight, bias
+
+    def _folded_forward(self, x: np.ndarray) -> tuple[np.ndarray, ...]:
+        if self._folded is None:
+            with torch.no_grad():
+                self._folded = self._fold()
+        body, head_weight, head_bias = self._folded
+        h = x.astype(np.float64)
+        for weight, bias in body:
+            h = _elu(h @ weight + bias)
+        return self.split_heads(h @ head_weight + head_bias)
 
 
 class MDNModel(NeuralModel):
@@ -133,13 +191,22 @@ class MDNModel(NeuralModel):
             float(c['sigma_floor']),
         )
 
+    def head_layers(self) -> list[torch.nn.Linear]:
+        return [self.network.means, self.network.logits, self.network.sigmas]
+
+    def split_heads(self, z: np.ndarray) -> tuple[np.ndarray, ...]:
+        means, logits, sigmas = np.split(z, 3, axis=1)
+        peak = logits.max(axis=1, keepdims=True)
+        log_weights = logits - peak - np.log(np.exp(logits - peak).sum(axis=1, keepdims=True))
+        return log_weights, means, np.logaddexp(0.0, sigmas) + self.network.sigma_floor
+
     def predict(self, x) -> Mixture:
         log_weights, means, sigmas = self._forward(x)
         scale = self.norm.y_scale
         return Mixture(
-            torch.exp(log_weights).double().numpy(),
-            means.double().numpy() * scale + self.norm.y_center,
-            sigmas.double().numpy() * scale,
+            np.exp(log_weights),
+            means * scale + self.norm.y_center,
+            sigmas * scale,
             period=self.period,
         )
 
@@ -157,8 +224,14 @@ class NNModel(NeuralModel):
             self.input_length, int(c['hidden_layers']), int(c['units']), float(c['dropout'])
         )
 
+    def head_layers(self) -> list[torch.nn.Linear]:
+        return [self.network.output]
+
+    def split_heads(self, z: np.ndarray) -> tuple[np.ndarray, ...]:
+        return (z[:, 0],)
+
     def predict(self, x) -> Mixture:
-        prediction = self._forward(x).double().numpy()
+        (prediction,) = self._forward(x)
         means = prediction * self.norm.y_scale + self.norm.y_center
         ones = np.ones((means.shape[0], 1))
         return Mixture(ones, means[:, None], ones * self.residual_rms, period=self.period)

@@ -193,6 +193,7 @@ def train_model(
     if best[2] is not None:
         network.load_state_dict(best[2])
     network.eval()
+    model.weights_changed()
     if isinstance(model, NNModel):
         rows = val_rows if len(val_rows) else train_rows
         residual = difference(model.predict(x[rows]).mean(), y[rows], model.period)
