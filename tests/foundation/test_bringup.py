@@ -150,7 +150,8 @@ def test_up_tap_status_down(env, tmp_path):
 
 
 def lasting_orphans(before: set, settle_s: float = 3.0) -> list:
-    """Orphaned segments that stay orphaned for ``settle_s`` (a process still exiting elsewhere is not a leak)."""
+    """Orphaned segments that stay orphaned for ``settle_s`` (a process still exiting elsewhere is
+    not a leak)."""
     deadline = time.monotonic() + settle_s
     orphaned = orphaned_segments(before)
     while orphaned and time.monotonic() < deadline:
@@ -179,7 +180,7 @@ def orphaned_segments(before: set) -> list:
 
 
 def assert_recorded(path: Path, tap_id: int):
-    """up.sh --record wrote a complete MCAP: images, tap events, the observation, its prediction."""
+    """up.sh --record wrote a complete MCAP: images, tap events, the observation and prediction."""
     from rclpy.serialization import deserialize_message
     from tactip_driver.mcap_io import McapRecording
 
@@ -230,7 +231,8 @@ def full_tap_displacement(path: Path, tap_id: int):
 
 
 def assert_replay_reproduces_the_tap(path: Path, tap_id: int, live, env):
-    """Record -> replay: camera_node replays the recording into a fresh tracker; the same tap comes out."""
+    """Record -> replay: camera_node replays the recording into a fresh tracker; the same tap comes
+    out."""
     import numpy as np
 
     replay_env = {**env, 'ROS_DOMAIN_ID': str(domain(57))}
