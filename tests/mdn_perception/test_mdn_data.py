@@ -23,7 +23,7 @@ def test_no_aliasing_for_curvature_drops_sharp_stimuli_and_taps_beyond_5_mm():
 
 
 def test_aliasing_set_is_everything_and_unknown_quantity_is_named():
-    assert aliasing_mask(LABELS).all()
+    assert aliasing_mask(LABELS).all() and aliasing_mask(LABELS, 'curvature').all()
     with pytest.raises(ValueError, match='position, orientation, curvature'):
         no_aliasing_mask(LABELS, 'depth')
 

@@ -68,8 +68,10 @@ def _columns(labels):
     return np.asarray(labels['stimulus']), np.asarray(labels['position_mm'])
 
 
-def aliasing_mask(labels) -> np.ndarray:
-    """The aliasing set is every tap: all True."""
+def aliasing_mask(labels, quantity_name: str | None = None) -> np.ndarray:
+    """The aliasing set is every tap, for every quantity: all True."""
+    if quantity_name is not None:
+        quantity(quantity_name)
     stimulus, _ = _columns(labels)
     return np.ones(stimulus.shape, dtype=bool)
 
