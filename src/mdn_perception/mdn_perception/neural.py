@@ -7,8 +7,9 @@ its period is 2 pi, and the networks' losses wrap (see ``networks``).
 
 A few taps at a time (the predictor's case) go through a folded numpy copy of
 the network instead of torch: batchnorm and the input standardisation folded
-into the dense layers, the heads in one matrix. Same numbers (float64), about a
-tenth of torch's per-call overhead; batches above SMALL_BATCH use torch.
+into the dense layers (in float64, stored as float32 like torch's), the heads in
+one matrix. Same numbers, a fraction of torch's per-call overhead; batches above
+SMALL_BATCH use torch.
 """
 
 from __future__ import annotations
@@ -157,24 +158,26 @@ class NeuralModel(TrainedModel):
             scale = (norm.weight / torch.sqrt(norm.running_var + norm.eps)).double()
             weight = linear.weight.double() * scale[:, None]
             bias = (linear.bias.double() - norm.running_mean.double()) * scale
-            body.append([weight.numpy().T.copy(), (bias + norm.bias.double()).numpy()])
+            body.append([weight.numpy().T, (bias + norm.bias.double()).numpy()])
         first, bias = body[0]
         first = first / self.norm.x_scale[:, None]
         body[0] = [first, bias - self.norm.x_mean @ first]
         heads = self.head_layers()
-        weight = np.concatenate([h.weight.double().numpy() for h in heads]).T.copy()
+        weight = np.concatenate([h.weight.double().numpy() for h in heads]).T
         bias = np.concatenate([h.bias.double().numpy() for h in heads])
-        return body, weight, bias
+        # Folded in float64, kept in float32 (torch's precision): half the memory a tap reads.
+        body = [[w.astype(np.float32, order='C'), b.astype(np.float32)] for w, b in body]
+        return body, weight.astype(np.float32, order='C'), bias.astype(np.float32)
 
     def _folded_forward(self, x: np.ndarray) -> tuple[np.ndarray, ...]:
         if self._folded is None:
             with torch.no_grad():
                 self._folded = self._fold()
         body, head_weight, head_bias = self._folded
-        h = x.astype(np.float64)
+        h = x
         for weight, bias in body:
             h = _elu(h @ weight + bias)
-        return self.split_heads(h @ head_weight + head_bias)
+        return self.split_heads((h @ head_weight + head_bias).astype(np.float64))
 
 
 class MDNModel(NeuralModel):
