@@ -5,7 +5,8 @@ import math
 import numpy as np
 import pytest
 import torch
-from mdn_perception.gp import KERNELS, GPConfig, GPError, SparseGP, make_kernel
+from mdn_perception.gp import KERNELS, GPConfig, GPError, SparseGP, make_kernel, train_gp
+from mdn_perception.model_file import load_model, save_model
 
 torch.set_num_threads(1)
 
@@ -134,3 +135,25 @@ def test_bad_config_and_inputs_are_refused():
         gp.predict(np.zeros((2, 3)))
     with pytest.raises(GPError, match='NaN or inf'):
         gp.predict(np.array([[np.inf]]))
+
+
+def test_gp_kind_predicts_a_one_component_mixture_and_round_trips_its_model_file(tmp_path):
+    rng = np.random.default_rng(2)
+    x = rng.normal(size=(80, 254)).astype(np.float32)
+    y = 3.0 * x[:, 0] - x[:, 5] + 0.1 * rng.normal(size=80)
+    config = GPConfig(kernel='matern52', lengthscale=20.0, inducing_points=30)
+    model, history = train_gp(config, x, y, 'position', progress=False)
+    assert history['inducing_points'] == 30 and history['seconds'] > 0
+    mixture = model.predict(x[:7])
+    assert mixture.weights.shape == (7, 1) and np.all(mixture.weights == 1.0)
+    mean, std = model.gp.predict(x[:7])
+    np.testing.assert_allclose(mixture.means[:, 0], mean)
+    np.testing.assert_allclose(mixture.sigmas[:, 0], std)
+    assert np.all(std >= math.sqrt(model.gp.noise_variance) * model.gp.y_std * (1 - 1e-9))
+    path = tmp_path / 'gp.model'
+    save_model(model, path)
+    loaded = load_model(path, quantity='position', input_length=254)
+    assert loaded.kind == 'gp' and loaded.unit == 'mm' and loaded.config['kernel'] == 'matern52'
+    np.testing.assert_array_equal(loaded.predict(x[:7]).means, mixture.means)
+    with pytest.raises(ValueError, match='254'):
+        loaded.predict(x[:2, :10])

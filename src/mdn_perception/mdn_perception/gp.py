@@ -38,6 +38,10 @@ from dataclasses import asdict, dataclass
 import gpytorch
 import numpy as np
 import torch
+from tqdm import tqdm
+
+from .mixture import Mixture
+from .trained import TrainedModel, register_kind
 
 KERNELS = (
     'exponential',
@@ -51,6 +55,9 @@ DEFAULT_INDUCING_POINTS = 2000
 _STD_FLOOR = 1e-8
 _NOISE_FLOOR = 1e-6
 _JITTERS = (1e-8, 1e-6, 1e-4, 1e-2)
+#: What ``SparseGP.fit`` reports to its ``progress`` callback, in order.
+FIT_STAGES = ('kernels', 'factorised', 'inner fit', 'predictive')
+_PREDICT_CHUNK = 2048
 
 
 class GPError(ValueError):
@@ -167,7 +174,12 @@ class SparseGP:
 
     @classmethod
     def fit(cls, config: GPConfig, x, y, progress=None) -> SparseGP:
-        """Fit on raw inputs ``x`` (N, D) and targets ``y`` (N,); ``progress(i, nll)`` per step."""
+        """Fit on raw inputs ``x`` (N, D) and targets ``y`` (N,).
+
+        ``progress(stage, nll=None)`` is called at each of ``FIT_STAGES`` ('inner fit' once
+        per likelihood evaluation, with the negative log marginal likelihood).
+        """
+        progress = progress or (lambda stage, nll=None: None)
         inputs = _as_inputs(x)
         targets = torch.from_numpy(np.asarray(y, dtype=np.float64).reshape(-1))
         n = inputs.shape[0]
@@ -193,14 +205,18 @@ class SparseGP:
         inducing = xs[torch.randperm(n, generator=generator)[:m]].clone()
 
         kernel = make_kernel(config.kernel, config.lengthscale, config.rq_alpha)
-        chol_uu, jitter = _cholesky_with_jitter(_kernel_matrix(kernel, inducing, inducing))
-        v = torch.linalg.solve_triangular(
-            chol_uu, _kernel_matrix(kernel, inducing, xs), upper=False
-        )
+        k_uu = _kernel_matrix(kernel, inducing, inducing)
+        k_uf = _kernel_matrix(kernel, inducing, xs)
+        progress('kernels')
+        chol_uu, jitter = _cholesky_with_jitter(k_uu)
+        v = torch.linalg.solve_triangular(chol_uu, k_uf, upper=False)
+        del k_uf
         eigvals, eigvecs = torch.linalg.eigh(v @ v.T)
         eigvals = eigvals.clamp_min(0.0)
         proj = eigvecs.T @ (v @ ys)  # c = Uᵀ Ṽ y
         yy = float(ys @ ys)
+        del v
+        progress('factorised')
 
         def neg_log_ml(log_s2: torch.Tensor, log_n2: torch.Tensor) -> torch.Tensor:
             s2 = log_s2.exp()
@@ -226,8 +242,7 @@ class SparseGP:
             loss = neg_log_ml(params[0], params[1])
             loss.backward()
             steps[0] += 1
-            if progress is not None:
-                progress(steps[0], float(loss))
+            progress('inner fit', float(loss.detach()))
             return loss
 
         optimiser.step(closure)
@@ -263,19 +278,21 @@ class SparseGP:
             'log_marginal_likelihood': -nll,
             'inner_steps': steps[0],
         }
+        progress('predictive')
         return cls(config, tensors, fitted)
 
     def predict(self, x) -> tuple[np.ndarray, np.ndarray]:
         """Predictive mean and std (noise included) in target units, each shape (N,)."""
         xs = (_as_inputs(x, self.input_length) - self._x_mean) / self._x_std
-        k = _kernel_matrix(self._kernel, xs, self._inducing)
-        mean = k @ self._weights
-        var_f = self.noise_variance * self.signal_variance * (k @ self._var_root.T).square().sum(1)
-        std = (var_f + self.noise_variance).sqrt()
-        return (
-            (mean * self.y_std + self.y_mean).numpy(),
-            (std * self.y_std).numpy(),
-        )
+        means, stds = [], []
+        for rows in torch.split(xs, _PREDICT_CHUNK):  # bounds memory to chunk x m
+            k = _kernel_matrix(self._kernel, rows, self._inducing)
+            reduced = self.signal_variance * (k @ self._var_root.T).square().sum(1)
+            means.append(k @ self._weights)
+            stds.append((self.noise_variance * (reduced + 1.0)).sqrt())  # var_f + σ²
+        mean = torch.cat(means) if means else torch.zeros(0, dtype=torch.float64)
+        std = torch.cat(stds) if stds else torch.zeros(0, dtype=torch.float64)
+        return (mean * self.y_std + self.y_mean).numpy(), (std * self.y_std).numpy()
 
     def state(self) -> dict:
         """Tensors and plain values only, so ``torch.load(weights_only=True)`` reads it back."""
@@ -337,17 +354,72 @@ class SparseGP:
         return cls(config, tensors, fitted)
 
 
-def fit_timed(config: GPConfig, x, y, progress=None) -> tuple[SparseGP, dict]:
-    """Fit and return the model with a history dict (fit seconds, inner steps, fitted levels)."""
-    start = time.perf_counter()
-    model = SparseGP.fit(config, x, y, progress=progress)
+class GPModel(TrainedModel):
+    """The 'gp' kind: a SoR sparse GP of one quantity, predicting a one-component Mixture.
+
+    The component's sigma is the predictive std including the fitted noise level.
+    """
+
+    def __init__(self, quantity: str, input_length: int, config: dict, gp: SparseGP):
+        super().__init__(quantity, input_length, config)
+        if gp.input_length != self.input_length:
+            raise GPError(f'GP takes {gp.input_length} inputs, model says {self.input_length}')
+        self.gp = gp
+
+    def predict(self, x) -> Mixture:
+        mean, std = self.gp.predict(self.check_input(x))
+        return Mixture(np.ones((len(mean), 1)), mean[:, None], std[:, None])
+
+    def state(self) -> dict:
+        return {**self.metadata(), 'gp': self.gp.state()}
+
+    @classmethod
+    def from_state(cls, state: dict) -> GPModel:
+        try:
+            quantity, input_length, config = (
+                state['quantity'],
+                state['input_length'],
+                state['config'],
+            )
+            gp_state = state['gp']
+        except (KeyError, TypeError) as exc:
+            raise GPError(f'GP model state is incomplete: {exc!r}') from exc
+        return cls(quantity, input_length, config, SparseGP.from_state(gp_state))
+
+
+register_kind('gp', GPModel)
+
+
+def train_gp(config: GPConfig, x, y, quantity: str, progress: bool = True) -> tuple[GPModel, dict]:
+    """Fit a GP model of ``quantity`` on ``x`` (N, L) pixels, ``y`` (N,) paper units.
+
+    Returns the model and a history dict: ``seconds``, ``inner_steps``, ``inducing_points``,
+    the fitted ``signal_variance`` and ``noise_variance`` (standardised units), ``jitter``
+    and ``log_marginal_likelihood``.
+    """
+    started = time.perf_counter()
+    bar = tqdm(total=len(FIT_STAGES), desc=f'gp {quantity}', disable=not progress)
+
+    seen = set()
+
+    def report(stage: str, nll: float | None = None):
+        if stage not in seen:
+            seen.add(stage)
+            bar.update(1)
+        bar.set_postfix_str(stage if nll is None else f'{stage}: -log ML {nll:.1f}')
+
+    try:
+        gp = SparseGP.fit(config, x, y, progress=report)
+    finally:
+        bar.close()
+    model = GPModel(quantity, gp.input_length, {'kind': 'gp', **asdict(config)}, gp)
     history = {
-        'fit_s': time.perf_counter() - start,
-        'inner_steps': model.inner_steps,
-        'inducing_points': model.inducing_points,
-        'signal_variance': model.signal_variance,
-        'noise_variance': model.noise_variance,
-        'jitter': model.jitter,
-        'log_marginal_likelihood': model.log_marginal_likelihood,
+        'seconds': time.perf_counter() - started,
+        'inner_steps': gp.inner_steps,
+        'inducing_points': gp.inducing_points,
+        'signal_variance': gp.signal_variance,
+        'noise_variance': gp.noise_variance,
+        'jitter': gp.jitter,
+        'log_marginal_likelihood': gp.log_marginal_likelihood,
     }
     return model, history

@@ -22,6 +22,7 @@ _KINDS: dict[str, type[TrainedModel]] = {}
 BUILTIN_KIND_MODULES = {
     'mdn': 'mdn_perception.neural',
     'nn': 'mdn_perception.neural',
+    'gp': 'mdn_perception.gp',
 }
 
 
