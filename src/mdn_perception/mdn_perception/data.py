@@ -39,6 +39,8 @@ SHARP_STIMULI = (1, 2, 3)
 #: |position| limits (mm) of the no-aliasing subsets: position/orientation, curvature.
 POSITION_LIMIT_MM = 10.0
 CURVATURE_POSITION_LIMIT_MM = 5.0
+#: The training/test sets the paper uses: every tap, or the no-aliasing subset.
+SUBSETS = ('aliasing', 'no-aliasing')
 
 
 def quantity(name: str) -> Quantity:
@@ -51,14 +53,22 @@ def quantity(name: str) -> Quantity:
         ) from None
 
 
-def load_xy(path, quantity_name: str) -> tuple[np.ndarray, np.ndarray]:
+def load_xy(path, quantity_name: str, subset: str = 'aliasing') -> tuple[np.ndarray, np.ndarray]:
     """Inputs (N, 2 * n_markers) float32 pixels and labels (N,) float64 in the paper's unit.
 
-    Raises tactile_common.dataset.DatasetError for a missing or malformed file.
+    ``subset``: 'aliasing' (every tap) or 'no-aliasing' (``no_aliasing_mask``). Raises
+    tactile_common.dataset.DatasetError for a missing or malformed file.
     """
+    if subset not in SUBSETS:
+        raise ValueError(f'unknown subset {subset!r}: choose one of {", ".join(SUBSETS)}')
     column = quantity(quantity_name).column
     data = load_dataset(path)
-    return data.displacement.astype(np.float32), getattr(data, column).astype(np.float64)
+    x = data.displacement.astype(np.float32)
+    y = getattr(data, column).astype(np.float64)
+    if subset == 'no-aliasing':
+        keep = no_aliasing_mask(data, quantity_name)
+        x, y = x[keep], y[keep]
+    return x, y
 
 
 def _columns(labels):

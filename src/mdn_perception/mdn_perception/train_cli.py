@@ -2,11 +2,14 @@
 
     ros2 run mdn_perception train --data train.h5 --quantity position --out position.pt \\
         [--kind mdn|nn] [--subset aliasing|no-aliasing] [--config best.json] [hyperparameters]
+    ros2 run mdn_perception train ... --optimize [--kind mdn|nn|gp] [--storage URL] [--trials N]
 
 Hyperparameters come from TrainConfig's defaults, then ``--config`` (a JSON
 object of TrainConfig fields, or one holding them under "config"), then the
-flags given on the command line. Figures are printed in the paper's units.
-Exit code 2 for unusable input (missing data, bad configuration).
+flags given on the command line. With ``--optimize`` the searched ones come from
+a Bayesian optimisation instead (``optimize``'s study options; the given ones stay
+fixed) and the best is retrained on all the data. Figures are printed in the
+paper's units. Exit code 2 for unusable input (missing data, bad configuration).
 """
 
 from __future__ import annotations
@@ -19,16 +22,18 @@ from dataclasses import fields
 
 import numpy as np
 import torch
-from tactile_common.dataset import DatasetError, load_dataset
+from tactile_common.dataset import DatasetError
 
-from .data import QUANTITIES, load_xy, no_aliasing_mask
+from .data import QUANTITIES, SUBSETS, load_xy
 from .mixture import difference
 from .model_file import save_model
+from .optimize import OptimizeError
+from .optimize_cli import add_study_arguments, optimise_and_save
 from .training import ORIENTATION_MODES, TrainConfig, train_model
 
 #: Flags for the TrainConfig fields a user tunes: (flag, field, type, help).
 HYPERPARAMETERS = (
-    ('--kind', 'kind', str, "model kind: 'mdn' (default) or 'nn'"),
+    ('--kind', 'kind', str, "model kind: 'mdn' (default), 'nn', or with --optimize 'gp'"),
     ('--hidden-layers', 'hidden_layers', int, 'hidden layers (default 2)'),
     ('--units', 'units', int, 'units per hidden layer (default 256)'),
     ('--dropout', 'dropout', float, 'dropout rate, 0-0.5 in the paper (default 0.1)'),
@@ -50,15 +55,15 @@ def add_hyperparameter_arguments(parser: argparse.ArgumentParser) -> None:
     for flag, field_name, kind, text in HYPERPARAMETERS:
         choices = None
         if field_name == 'kind':
-            choices = ('mdn', 'nn')
+            choices = ('mdn', 'nn', 'gp')
         elif field_name == 'orientation_mode':
             choices = ORIENTATION_MODES
         group.add_argument(flag, dest=field_name, type=kind, choices=choices, help=text)
     group.add_argument('--config', help='JSON file of TrainConfig fields (e.g. from optimize)')
 
 
-def resolve_config(args: argparse.Namespace) -> TrainConfig:
-    """Defaults, then --config, then the flags given; ValueError for a bad file or value."""
+def given_settings(args: argparse.Namespace) -> dict:
+    """The settings --config and the flags give (flags win); ValueError for a bad file."""
     values = {}
     if args.config:
         try:
@@ -76,7 +81,12 @@ def resolve_config(args: argparse.Namespace) -> TrainConfig:
         value = getattr(args, field_name, None)
         if value is not None and field_name in names:
             values[field_name] = value
-    return TrainConfig.from_dict(values)
+    return values
+
+
+def resolve_config(args: argparse.Namespace) -> TrainConfig:
+    """Defaults, then --config, then the flags given; ValueError for a bad file or value."""
+    return TrainConfig.from_dict(given_settings(args))
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -89,7 +99,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument('--out', required=True, help='model file to write (atomically)')
     parser.add_argument(
         '--subset',
-        choices=('aliasing', 'no-aliasing'),
+        choices=SUBSETS,
         default='aliasing',
         help="training rows: every tap (default) or the paper's no-aliasing subset",
     )
@@ -98,15 +108,18 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument('--quiet', action='store_true', help='no progress bar')
     add_hyperparameter_arguments(parser)
+    parser.add_argument(
+        '--optimize',
+        action='store_true',
+        help='choose the searched hyperparameters by Bayesian optimisation first (see optimize)',
+    )
+    add_study_arguments(parser, fixed_settings=False)
     return parser
 
 
 def train_and_save(config: TrainConfig, args: argparse.Namespace) -> dict:
     """Load the data, train, save; returns the printed summary as a dict."""
-    x, y = load_xy(args.data, args.quantity)
-    if args.subset == 'no-aliasing':
-        keep = no_aliasing_mask(load_dataset(args.data), args.quantity)
-        x, y = x[keep], y[keep]
+    x, y = load_xy(args.data, args.quantity, args.subset)
     started = time.perf_counter()
     model, history = train_model(config, x, y, args.quantity, progress=not args.quiet)
     save_model(model, args.out)
@@ -131,9 +144,17 @@ def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     torch.set_num_threads(max(1, args.threads))
     try:
+        if args.optimize:
+            base = given_settings(args)
+            kind = base.pop('kind', 'mdn')
+            x, y = load_xy(args.data, args.quantity, args.subset)
+            optimise_and_save(args, kind, base, x, y, progress=not args.quiet)
+            return 0
+        if args.kind == 'gp':
+            raise ValueError('a GP is trained with --optimize (kernel and length scale)')
         config = resolve_config(args)
         summary = train_and_save(config, args)
-    except (DatasetError, ValueError, OSError) as error:
+    except (DatasetError, OptimizeError, ValueError, OSError) as error:
         print(f'error: {error}', file=sys.stderr)
         return 2
     unit = summary['unit']
