@@ -1,4 +1,9 @@
-"""The experiment's core: the paper's sets, the summary over runs, the table and the goals."""
+"""The experiment: the paper's sets, the summary over runs, the table and the goals, and an
+`experiment --quick`-style smoke run on a tiny simulated data set (tiny epochs and trials):
+every file written, atomically, with finite and sane numbers."""
+
+import json
+import os
 
 import numpy as np
 import pytest
@@ -7,7 +12,10 @@ from sim_tactip.generate_dataset import main as generate
 from tactile_common.dataset import load_dataset
 
 from mdn_perception import experiment as ex
-from mdn_perception import experiment_report
+from mdn_perception import experiment_cli, experiment_report
+
+TINY = ['--trials', '1', '--epochs', '3', '--trial-epochs', '2', '--patience', '2']
+TINY += ['--inducing-points', '40', '--threads', '1', '--no-progress']
 
 
 @pytest.fixture(scope='module')
@@ -96,3 +104,89 @@ def test_table_and_goals_from_a_summary():
     assert coverage['met'] is True
     assert goals[next(n for n in goals if 'curvature RMS' in n)]['met'] is None
     assert [g for n, g in goals.items() if n.startswith('batch inference')][0]['met'] is True
+
+
+def _finite_numbers(value):
+    if isinstance(value, dict):
+        for item in value.values():
+            yield from _finite_numbers(item)
+    elif isinstance(value, list):
+        for item in value:
+            yield from _finite_numbers(item)
+    elif isinstance(value, float):
+        yield value
+
+
+def test_quick_experiment_writes_every_file_with_sane_numbers(tiny_sets, tmp_path):
+    out = tmp_path / 'results' / 'tiny'
+    arguments = ['--train', tiny_sets['train'], '--test', tiny_sets['test'], '--out', str(out)]
+    assert experiment_cli.main(arguments + ['--quick', '--runs', '2'] + TINY) == 0
+    names = set(os.listdir(out))
+    pngs = {
+        'gp_predictions.png',
+        'nn_predictions.png',
+        'mdn5_predictions_entropy.png',
+        'mdn5_predictions_std.png',
+        'decision_curves.png',
+        'uncertainty_histograms.png',
+    }
+    assert pngs | {'README.md', 'table.csv', 'results.json', 'hyperparameters'} <= names
+    assert os.listdir(out.parent) == ['tiny']  # no partial folder left beside it
+    for png in pngs:
+        assert (out / png).read_bytes()[:8] == b'\x89PNG\r\n\x1a\n'
+    hyper = sorted(os.listdir(out / 'hyperparameters'))
+    assert len(hyper) == 18 and 'orientation-mdn-aliasing.json' in hyper
+    params = json.loads((out / 'hyperparameters' / 'position-nn-aliasing.json').read_text())
+    assert {'hidden_layers', 'units', 'dropout', 'l2'} <= set(params['params'])
+
+    results = json.loads((out / 'results.json').read_text())
+    assert len(results['runs']) == 3 * 3 * 2 * 2
+    table = experiment_report.table_rows(results['summary'])
+    assert len(table) == 4 * 3 * 3  # 4 error rows x 3 models x 3 evaluations
+    limits = {'position': 30.0, 'orientation': 180.0, 'curvature': 3.0}
+    for row in table:
+        assert row['runs'] == 2
+        assert 0.0 < row['rms_mean'] < limits[row['quantity']], row
+        assert np.isfinite(row['rms_std'])
+    for record in results['runs']:
+        for scores in record['tests'].values():
+            assert 0.0 <= scores['coverage_50'] <= scores['coverage_90'] <= 1.0
+            assert np.isfinite(scores['nll'])
+            if 'auc_entropy' in scores:
+                assert 0.0 <= scores['auc_entropy'] <= 1.0 and 0.0 <= scores['auc_std'] <= 1.0
+    assert len(results['goals']) == 27
+    assert all(isinstance(g['met'], bool | type(None)) for g in results['goals'])
+    assert results['inference_taps_per_s_mdn_three_models'] > 0
+    assert set(results['decision_curves_run0']) == set(ex.QUANTITY_NAMES)
+    assert all(np.isfinite(v) or np.isnan(v) for v in _finite_numbers(results['summary']))
+
+    readme = (out / 'README.md').read_text()
+    assert readme.count('| position (mm) |') == 3 and '## Issue 10 goals' in readme
+    assert 'ros2 run mdn_perception experiment --train' in readme
+    csv_lines = (out / 'table.csv').read_text().splitlines()
+    assert len(csv_lines) == 1 + len(table)
+
+    # an existing results folder is never overwritten without --overwrite
+    before = (out / 'results.json').read_bytes()
+    assert experiment_cli.main(arguments + ['--quick'] + TINY) == 1
+    assert (out / 'results.json').read_bytes() == before
+
+
+def test_an_interrupted_experiment_leaves_nothing_behind(tiny_sets, tmp_path, monkeypatch):
+    def interrupt(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(experiment_cli.figures, 'prediction_grid', interrupt)
+    out = tmp_path / 'results' / 'cut'
+    arguments = ['--train', tiny_sets['train'], '--test', tiny_sets['test'], '--out', str(out)]
+    small = ['--quantities', 'position', '--models', 'nn', '--runs', '1', '--trials', '0']
+    assert experiment_cli.main(arguments + small + TINY[2:]) == 130
+    assert os.listdir(out.parent) == []
+
+
+def test_bad_arguments_and_data_are_refused_clearly(tiny_sets, tmp_path, capsys):
+    arguments = ['--train', str(tmp_path / 'missing.h5'), '--test', tiny_sets['test']]
+    assert experiment_cli.main(arguments + ['--out', str(tmp_path / 'r')] + TINY) == 1
+    assert 'does not exist' in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        experiment_cli.main(['--train', 'a', '--test', 'b', '--out', 'c', '--models', 'svm'])
