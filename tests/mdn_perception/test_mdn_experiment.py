@@ -6,15 +6,17 @@ import json
 import os
 
 import numpy as np
+import optuna
 import pytest
 from mdn_perception.data import no_aliasing_mask
+from mdn_perception.experiment_learner import DEFAULT_PARAMS
 from sim_tactip.generate_dataset import main as generate
 from tactile_common.dataset import load_dataset
 
 from mdn_perception import experiment as ex
 from mdn_perception import experiment_cli, experiment_report
 
-TINY = ['--trials', '1', '--epochs', '3', '--trial-epochs', '2', '--patience', '2']
+TINY = ['--trials', '2', '--epochs', '3', '--trial-epochs', '2', '--patience', '2']
 TINY += ['--inducing-points', '40', '--threads', '1', '--no-progress']
 
 
@@ -137,7 +139,11 @@ def test_quick_experiment_writes_every_file_with_sane_numbers(tiny_sets, tmp_pat
     hyper = sorted(os.listdir(out / 'hyperparameters'))
     assert len(hyper) == 18 and 'orientation-mdn-aliasing.json' in hyper
     params = json.loads((out / 'hyperparameters' / 'position-nn-aliasing.json').read_text())
-    assert {'hidden_layers', 'units', 'dropout', 'l2'} <= set(params['params'])
+    assert set(params['params']) == set(DEFAULT_PARAMS['nn']) and params['trials']['complete'] == 2
+    # every study's first trial is the default configuration, the second the sampler's
+    storage = f"sqlite:///{out / 'studies.db'}"
+    study = optuna.load_study(study_name='experiment-curvature-gp-aliasing', storage=storage)
+    assert study.trials[0].params == DEFAULT_PARAMS['gp'] != study.trials[1].params
 
     results = json.loads((out / 'results.json').read_text())
     assert len(results['runs']) == 3 * 3 * 2 * 2

@@ -12,6 +12,16 @@ from dataclasses import dataclass
 import optuna
 
 from . import optimize
+from .gp import GPConfig
+from .training import TrainConfig
+
+#: Every study's first trial is the default configuration (2 x 256 units, the GP's default
+#: kernel), so a short search never ends worse than the untuned defaults.
+DEFAULT_PARAMS = {
+    'gp': {'kernel': GPConfig().kernel, 'lengthscale': GPConfig().lengthscale},
+    'nn': {k: getattr(TrainConfig(), k) for k in ('hidden_layers', 'units', 'dropout', 'l2')},
+}
+DEFAULT_PARAMS['mdn'] = DEFAULT_PARAMS['nn']
 
 
 @dataclass
@@ -49,7 +59,11 @@ class Learner:
         return {'epochs': epochs, 'patience': self.settings.patience}
 
     def tune(self, kind: str, quantity: str, x, y, study_name: str) -> tuple[dict, dict]:
-        """Best hyperparameters by BO on an 80/20 split (``trials`` 0: the defaults)."""
+        """Best hyperparameters by BO on an 80/20 split (``trials`` 0: the defaults).
+
+        A new study of two or more trials gets the defaults as its first trial (enqueued;
+        run_trials counts a waiting trial, so a one-trial study would never run it).
+        """
         if self.settings.trials == 0:
             return {}, {'study': None, 'note': 'no BO: default hyperparameters'}
         spec = optimize.StudySpec(
@@ -62,6 +76,9 @@ class Learner:
         )
         with warnings.catch_warnings():
             warnings.simplefilter('ignore', optuna.exceptions.ExperimentalWarning)
+            study = optimize.open_study(spec, x, y)
+            if not study.trials and self.settings.trials > 1:
+                study.enqueue_trial(DEFAULT_PARAMS[kind])
             study = optimize.run_trials(spec, x, y, progress=self.settings.progress)
         result = optimize.summary(study)
         return dict(result.pop('params')), result
