@@ -196,3 +196,14 @@ def test_bad_arguments_and_data_are_refused_clearly(tiny_sets, tmp_path, capsys)
     assert 'does not exist' in capsys.readouterr().err
     with pytest.raises(SystemExit):
         experiment_cli.main(['--train', 'a', '--test', 'b', '--out', 'c', '--models', 'svm'])
+
+
+def test_a_shared_study_made_for_other_settings_is_refused(tiny_sets, tmp_path, capsys):
+    storage = ['--storage', str(tmp_path / 'studies.db')]
+    arguments = ['--train', tiny_sets['train'], '--test', tiny_sets['test']]
+    arguments += ['--quantities', 'position', '--models', 'nn', '--runs', '1'] + storage
+    assert experiment_cli.main(arguments + ['--out', str(tmp_path / 'a')] + TINY) == 0
+    longer = [*TINY, '--trial-epochs', '3']  # another BO budget: another problem
+    assert experiment_cli.main(arguments + ['--out', str(tmp_path / 'b')] + longer) == 1
+    assert 'made for another problem' in capsys.readouterr().err
+    assert not (tmp_path / 'b').exists()

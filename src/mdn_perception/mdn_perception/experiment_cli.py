@@ -43,6 +43,7 @@ from . import experiment_report as report
 from .evaluation import rejection_curve
 from .experiment_learner import Learner, LearnerSettings
 from .mixture import difference
+from .optimize import OptimizeError
 
 #: The Optuna studies' SQLite file in the results folder when no --storage is given.
 STUDIES_FILE = 'studies.db'
@@ -366,7 +367,7 @@ def main(argv=None) -> int:
     args.argv = argv
     try:
         payload = run(args)
-    except (DatasetError, FileExistsError, ValueError) as error:
+    except (DatasetError, FileExistsError, ValueError, OptimizeError) as error:
         print(f'experiment: {error}', file=sys.stderr)
         return 1
     except KeyboardInterrupt:
