@@ -72,7 +72,7 @@ def build_sets(dataset: Dataset, quantity: str) -> dict[str, Split]:
         ~clean,
     )
     return {
-        'aliasing': everything.subset(quantities.aliasing_mask(dataset)),
+        'aliasing': everything.subset(quantities.aliasing_mask(dataset, quantity)),
         'no_aliasing': everything.subset(clean),
     }
 
