@@ -168,6 +168,8 @@ def test_quick_experiment_writes_every_file_with_sane_numbers(tiny_sets, tmp_pat
 
     readme = (out / 'README.md').read_text()
     assert readme.count('| position (mm) |') == 3 and '## Issue 10 goals' in readme
+    assert readme.count('| curvature | MDN5 |') == 5  # uncertainty, timing, 3 coverage rows
+    assert '## Training and inference times' in readme
     assert 'ros2 run mdn_perception experiment --train' in readme
     csv_lines = (out / 'table.csv').read_text().splitlines()
     assert len(csv_lines) == 1 + len(table)

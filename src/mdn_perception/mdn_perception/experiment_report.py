@@ -298,3 +298,25 @@ def per_stimulus_markdown(summary: dict) -> str:
             continue
         lines.append('| ' + ' | '.join([str(stimulus)] + cells) + ' |')
     return '\n'.join(lines) + '\n'
+
+
+def timing_markdown(summary: dict) -> str:
+    """Training time per run and prediction time per test set, mean ± std over runs (s)."""
+    header = ['quantity', 'model', 'train, no-aliasing (s)', 'train, aliasing (s)']
+    header += ['predict, aliasing test (s)', 'taps']
+    lines = ['| ' + ' | '.join(header) + ' |', '|' + '---|' * len(header)]
+    for quantity in UNITS:
+        for kind, kind_label in KIND_LABELS.items():
+            entry = summary.get(quantity, {}).get(kind)
+            if entry is None:
+                continue
+            predict = score(summary, quantity, kind, ('aliasing', 'aliasing'), 'predict_s')
+            taps = score(summary, quantity, kind, ('aliasing', 'aliasing'), 'n_test')
+            cells = [
+                _cell(entry.get('train_s_no_aliasing'), 1),
+                _cell(entry.get('train_s_aliasing'), 1),
+                _cell(predict, 3),
+                'n/a' if taps is None else f"{taps['mean']:.0f}",
+            ]
+            lines.append('| ' + ' | '.join([quantity, kind_label] + cells) + ' |')
+    return '\n'.join(lines) + '\n'
