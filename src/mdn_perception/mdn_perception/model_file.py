@@ -36,6 +36,30 @@ class ModelFileError(Exception):
     """A model file is missing, truncated, corrupt, of another version, or mismatched."""
 
 
+def write_atomically(path, data: bytes) -> None:
+    """Write ``data`` to a temporary file beside ``path``, fsync it, rename it, fsync the folder.
+
+    So an interruption leaves the old file or the new one, never half of one.
+    """
+    directory = os.path.dirname(os.path.abspath(path))
+    handle, temporary = tempfile.mkstemp(prefix='.' + os.path.basename(path), dir=directory)
+    try:
+        with os.fdopen(handle, 'wb') as out:
+            out.write(data)
+            out.flush()
+            os.fsync(out.fileno())
+        os.replace(temporary, path)
+    except BaseException:
+        if os.path.exists(temporary):
+            os.unlink(temporary)
+        raise
+    directory_fd = os.open(directory, os.O_RDONLY)
+    try:
+        os.fsync(directory_fd)
+    finally:
+        os.close(directory_fd)
+
+
 def save_model(model: TrainedModel, path) -> str:
     """Write ``model`` atomically to ``path``; returns the path."""
     path = os.fspath(path)
@@ -51,25 +75,7 @@ def save_model(model: TrainedModel, path) -> str:
         'payload_bytes': len(payload),
         'sha256': hashlib.sha256(payload).hexdigest(),
     }
-    directory = os.path.dirname(os.path.abspath(path))
-    handle, temporary = tempfile.mkstemp(prefix='.' + os.path.basename(path), dir=directory)
-    try:
-        with os.fdopen(handle, 'wb') as out:
-            out.write(MAGIC)
-            out.write(json.dumps(header, sort_keys=True).encode() + b'\n')
-            out.write(payload)
-            out.flush()
-            os.fsync(out.fileno())
-        os.replace(temporary, path)
-    except BaseException:
-        if os.path.exists(temporary):
-            os.unlink(temporary)
-        raise
-    directory_fd = os.open(directory, os.O_RDONLY)
-    try:
-        os.fsync(directory_fd)
-    finally:
-        os.close(directory_fd)
+    write_atomically(path, MAGIC + json.dumps(header, sort_keys=True).encode() + b'\n' + payload)
     return path
 
 

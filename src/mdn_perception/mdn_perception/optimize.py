@@ -22,7 +22,6 @@ import json
 import math
 import os
 import socket
-import tempfile
 import time
 import warnings
 from dataclasses import dataclass
@@ -33,6 +32,7 @@ from optuna.trial import TrialState
 from tqdm import tqdm
 
 from .gp import KERNELS, GPConfig, train_gp
+from .model_file import write_atomically
 from .training import TrainConfig, train_model, validation_loss
 
 KINDS = ('mdn', 'nn', 'gp')
@@ -323,19 +323,7 @@ def retrain_best(study: optuna.Study, x, y, progress: bool = True):
 
 
 def write_json_atomic(path, values: dict) -> None:
-    """Write JSON so that an interruption leaves the old file or the new one, never half."""
+    """Write ``values`` as JSON so that an interruption never leaves half a file."""
     path = os.fspath(path)
-    directory = os.path.dirname(os.path.abspath(path))
-    os.makedirs(directory, exist_ok=True)
-    fd, temp = tempfile.mkstemp(prefix='.' + os.path.basename(path), dir=directory)
-    try:
-        with os.fdopen(fd, 'w', encoding='utf-8') as handle:
-            json.dump(values, handle, indent=2, sort_keys=True)
-            handle.write('\n')
-            handle.flush()
-            os.fsync(handle.fileno())
-        os.replace(temp, path)
-    except BaseException:
-        if os.path.exists(temp):
-            os.unlink(temp)
-        raise
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+    write_atomically(path, (json.dumps(values, indent=2, sort_keys=True) + '\n').encode())
