@@ -175,7 +175,7 @@ def optimise_and_save(args, kind: str, base: dict, x, y, progress: bool = True) 
     if args.out:
         model, history, _ = retrain_best(study, x, y, progress=progress)
         save_model(model, args.out)
-        result['model'] = os.path.abspath(args.out)
+        result['model'] = os.fspath(args.out)
         result['retrain_seconds'] = float(history['seconds'])
         print(f'optimize: best configuration retrained on {len(y)} taps -> {args.out}')
     json_path = params_path(args)
@@ -194,6 +194,12 @@ def main(argv=None) -> int:
     except (DatasetError, OptimizeError, ModelFileError, ValueError, OSError) as exc:
         print(f'optimize: error: {exc}', file=sys.stderr)
         return 1
+    except KeyboardInterrupt:
+        print(
+            'optimize: interrupted; the study keeps its finished trials, run it again to go on',
+            file=sys.stderr,
+        )
+        return 130
     return 0
 
 
