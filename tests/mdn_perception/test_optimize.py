@@ -254,3 +254,13 @@ def test_train_optimize_reuses_the_study_and_its_json_feeds_train_config(
     assert 'bad fixed setting' in capsys.readouterr().err
     assert train_main([*argv, '--kind', 'gp']) == 2
     assert '--optimize' in capsys.readouterr().err
+
+
+def test_result_json_is_written_whole_with_ordinary_permissions(tmp_path):
+    path = tmp_path / 'sub' / 'best.json'
+    optimize.write_json_atomic(path, {'params': {'units': 12}})
+    assert json.loads(path.read_text()) == {'params': {'units': 12}}
+    mask = os.umask(0)
+    os.umask(mask)
+    assert path.stat().st_mode & 0o777 == 0o666 & ~mask
+    assert [p.name for p in path.parent.iterdir()] == ['best.json']

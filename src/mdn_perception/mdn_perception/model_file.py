@@ -36,6 +36,12 @@ class ModelFileError(Exception):
     """A model file is missing, truncated, corrupt, of another version, or mismatched."""
 
 
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
 def write_atomically(path, data: bytes) -> None:
     """Write ``data`` to a temporary file beside ``path``, fsync it, rename it, fsync the folder.
 
@@ -48,6 +54,7 @@ def write_atomically(path, data: bytes) -> None:
             out.write(data)
             out.flush()
             os.fsync(out.fileno())
+        os.chmod(temporary, 0o666 & ~_umask())  # mkstemp makes it 0600; a file is 0666 - umask
         os.replace(temporary, path)
     except BaseException:
         if os.path.exists(temporary):
