@@ -140,6 +140,17 @@ def test_trials_count_toward_one_total_across_runs(tmp_path):
     assert len(again.get_trials()) == 3
 
 
+def test_an_enqueued_trial_is_run_and_counts_toward_the_total(tmp_path):
+    x, y = _tiny_xy()
+    spec = _spec(tmp_path, trials=1)
+    study = optimize.open_study(spec, x, y)
+    study.enqueue_trial({'kernel': 'matern32', 'lengthscale': 7.0})
+    study = run_trials(spec, x, y, progress=False)
+    (trial,) = study.get_trials()
+    assert trial.state == TrialState.COMPLETE
+    assert trial.params == {'kernel': 'matern32', 'lengthscale': 7.0}
+
+
 def test_summary_of_a_study_without_a_completed_trial_is_an_error(tmp_path, monkeypatch):
     monkeypatch.setattr(optimize, 'validation_loss', lambda *args: float('nan'))
     x, y = _tiny_xy()

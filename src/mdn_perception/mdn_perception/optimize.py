@@ -227,6 +227,10 @@ def open_study(spec: StudySpec, x, y, sampler_seed: int | None = None) -> optuna
     return study
 
 
+#: Trials that count toward the study's total; a WAITING (enqueued) one is still to be run.
+_TAKEN = (TrialState.COMPLETE, TrialState.FAIL, TrialState.PRUNED, TrialState.RUNNING)
+
+
 def _count(study: optuna.Study, states=None) -> int:
     return len(study.get_trials(deepcopy=False, states=states))
 
@@ -236,7 +240,8 @@ def run_trials(
 ) -> optuna.Study:
     """Run trials of the study until it holds ``spec.trials`` (this and other workers' together).
 
-    A trial that raises or scores NaN is recorded as failed and the worker goes on.
+    Running trials count, enqueued (waiting) ones are run first. A trial that raises or
+    scores NaN is recorded as failed and the worker goes on.
     """
     x = np.asarray(x, dtype=np.float32)
     y = np.asarray(y, dtype=np.float64)
@@ -268,7 +273,7 @@ def run_trials(
     verbosity = optuna.logging.get_verbosity()
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     try:
-        while _count(study) < spec.trials:
+        while _count(study, _TAKEN) < spec.trials:
             study.optimize(objective, n_trials=1, catch=(Exception,))
             bar.n = min(_count(study, finished), spec.trials)
             best = _best_or_none(study)
