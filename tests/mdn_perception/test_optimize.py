@@ -260,11 +260,28 @@ def test_train_optimize_reuses_the_study_and_its_json_feeds_train_config(
     )
     assert load_model(again).config['units'] == result['params']['units']
     capsys.readouterr()
-    # a GP takes no epochs; a GP without --optimize has no kernel or length scale
+    # a GP takes no epochs, with or without --optimize
     assert train_main([*argv, '--optimize', '--kind', 'gp', '--epochs', '2', *study]) == 2
     assert 'bad fixed setting' in capsys.readouterr().err
-    assert train_main([*argv, '--kind', 'gp']) == 2
-    assert '--optimize' in capsys.readouterr().err
+    assert train_main([*argv, '--kind', 'gp', '--epochs', '2']) == 2
+    assert 'unknown field(s) epochs' in capsys.readouterr().err
+
+
+def test_a_gp_optimisation_json_retrains_through_train_config(tiny_h5, tmp_path, capsys):
+    args = ['--data', str(tiny_h5), '--quantity', 'position', '--quiet']
+    study = ['--storage', str(tmp_path / 'gp.db'), '--trials', '2', '--kind', 'gp']
+    params = tmp_path / 'gp.json'
+    fixed = ['--set', 'inducing_points=20']
+    assert optimize_main([*args, *study, *fixed, '--params-out', str(params)]) == 0
+    best = json.loads(params.read_text())['params']
+    out = tmp_path / 'gp.pt'
+    assert train_main([*args, '--config', str(params), '--out', str(out)]) == 0
+    assert 'gp position: 60 taps, 20 inducing points' in capsys.readouterr().out
+    model = load_model(out)
+    assert (model.config['kernel'], model.config['lengthscale']) == (
+        best['kernel'],
+        best['lengthscale'],
+    )
 
 
 def test_result_json_is_written_whole_with_ordinary_permissions(tmp_path):

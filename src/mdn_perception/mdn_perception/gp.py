@@ -33,7 +33,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, fields
 
 import gpytorch
 import numpy as np
@@ -80,6 +80,14 @@ class GPConfig:
     rq_alpha: float = 1.0
     max_iter: int = 100
     seed: int = 0
+
+    @classmethod
+    def from_dict(cls, values: dict) -> GPConfig:
+        """From a dict (e.g. an optimisation's JSON); unknown keys are an error."""
+        unknown = sorted(set(values) - {f.name for f in fields(cls)})
+        if unknown:
+            raise GPError(f'GPConfig: unknown field(s) {", ".join(unknown)}')
+        return cls(**values)
 
     def __post_init__(self):
         if self.kernel not in KERNELS:

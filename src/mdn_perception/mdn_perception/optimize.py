@@ -88,10 +88,10 @@ def check_base(kind: str, base: dict) -> None:
         raise OptimizeError(f'{", ".join(searched)}: chosen by the optimisation, not fixed')
     try:
         if kind == 'gp':
-            GPConfig(**base)
+            GPConfig.from_dict(base)
         else:
             TrainConfig.from_dict({**base, 'kind': kind})
-    except (TypeError, ValueError) as exc:
+    except ValueError as exc:
         raise OptimizeError(f'bad fixed setting for {kind}: {exc}') from exc
 
 
@@ -99,7 +99,7 @@ def train(kind: str, params: dict, base: dict, x, y, quantity: str, progress: bo
     """Train ``kind`` with ``base`` settings overridden by ``params``: (model, history)."""
     settings = {**base, **params}
     if kind == 'gp':
-        return train_gp(GPConfig(**settings), x, y, quantity, progress=progress)
+        return train_gp(GPConfig.from_dict(settings), x, y, quantity, progress=progress)
     return train_model(
         TrainConfig.from_dict({**settings, 'kind': kind}), x, y, quantity, progress=progress
     )

@@ -5,8 +5,9 @@
     ros2 run mdn_perception train ... --optimize [--kind mdn|nn|gp] [--storage URL] [--trials N]
 
 Hyperparameters come from TrainConfig's defaults, then ``--config`` (a JSON
-object of TrainConfig fields, or one holding them under "config"), then the
-flags given on the command line. With ``--optimize`` the searched ones come from
+object of TrainConfig fields, or one holding them under "config", such as the JSON
+``optimize`` writes; with "kind": "gp", GPConfig fields), then the flags given on the
+command line. With ``--optimize`` the searched ones come from
 a Bayesian optimisation instead (``optimize``'s study options; the given ones stay
 fixed) and the best is retrained on all the data. Figures are printed in the
 paper's units. Exit code 2 for unusable input (missing data, bad configuration).
@@ -27,13 +28,13 @@ from tactile_common.dataset import DatasetError
 from .data import QUANTITIES, SUBSETS, load_xy
 from .mixture import difference
 from .model_file import save_model
-from .optimize import OptimizeError
+from .optimize import OptimizeError, train
 from .optimize_cli import add_study_arguments, optimise_and_save
-from .training import ORIENTATION_MODES, TrainConfig, train_model
+from .training import ORIENTATION_MODES, TrainConfig
 
 #: Flags for the TrainConfig fields a user tunes: (flag, field, type, help).
 HYPERPARAMETERS = (
-    ('--kind', 'kind', str, "model kind: 'mdn' (default), 'nn', or with --optimize 'gp'"),
+    ('--kind', 'kind', str, "model kind: 'mdn' (default), 'nn' or 'gp' (see --config)"),
     ('--hidden-layers', 'hidden_layers', int, 'hidden layers (default 2)'),
     ('--units', 'units', int, 'units per hidden layer (default 256)'),
     ('--dropout', 'dropout', float, 'dropout rate, 0-0.5 in the paper (default 0.1)'),
@@ -84,15 +85,10 @@ def given_settings(args: argparse.Namespace) -> dict:
     return values
 
 
-def resolve_config(args: argparse.Namespace) -> TrainConfig:
-    """Defaults, then --config, then the flags given; ValueError for a bad file or value."""
-    return TrainConfig.from_dict(given_settings(args))
-
-
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog='ros2 run mdn_perception train',
-        description='Train one MDN or NN model of one quantity and save it as one file.',
+        description='Train one MDN, NN or GP model of one quantity and save it as one file.',
     )
     parser.add_argument('--data', required=True, help='tap data set (HDF5, tactile_common)')
     parser.add_argument('--quantity', required=True, choices=tuple(QUANTITIES))
@@ -117,11 +113,17 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def train_and_save(config: TrainConfig, args: argparse.Namespace) -> dict:
-    """Load the data, train, save; returns the printed summary as a dict."""
+def train_and_save(settings: dict, args: argparse.Namespace) -> dict:
+    """Load the data, train ``settings``' kind, save; returns the printed summary as a dict.
+
+    A GP takes its settings (kernel, lengthscale, ...) from --config, e.g. the JSON an
+    optimisation wrote.
+    """
     x, y = load_xy(args.data, args.quantity, args.subset)
+    kind = settings.get('kind', 'mdn')
+    fixed = {k: v for k, v in settings.items() if k != 'kind'}
     started = time.perf_counter()
-    model, history = train_model(config, x, y, args.quantity, progress=not args.quiet)
+    model, history = train(kind, {}, fixed, x, y, args.quantity, progress=not args.quiet)
     save_model(model, args.out)
     mixture = model.predict(x)
     estimate = mixture.mode() if model.kind == 'mdn' else mixture.mean()
@@ -132,9 +134,10 @@ def train_and_save(config: TrainConfig, args: argparse.Namespace) -> dict:
         'quantity': model.quantity,
         'unit': model.unit,
         'rows': int(len(y)),
-        'epochs_run': history['epochs_run'],
-        'best_epoch': history['best_epoch'],
-        'best_val_loss': min(history['val_loss']) if history['val_loss'] else None,
+        'epochs_run': history.get('epochs_run'),
+        'best_epoch': history.get('best_epoch'),
+        'best_val_loss': min(history['val_loss']) if history.get('val_loss') else None,
+        'inducing_points': history.get('inducing_points'),
         'train_rms': rms,
         'seconds': time.perf_counter() - started,
     }
@@ -150,17 +153,17 @@ def main(argv=None) -> int:
             x, y = load_xy(args.data, args.quantity, args.subset)
             optimise_and_save(args, kind, base, x, y, progress=not args.quiet)
             return 0
-        if args.kind == 'gp':
-            raise ValueError('a GP is trained with --optimize (kernel and length scale)')
-        config = resolve_config(args)
-        summary = train_and_save(config, args)
+        summary = train_and_save(given_settings(args), args)
     except (DatasetError, OptimizeError, ValueError, OSError) as error:
         print(f'error: {error}', file=sys.stderr)
         return 2
     unit = summary['unit']
+    if summary['kind'] == 'gp':
+        size = f"{summary['inducing_points']} inducing points"
+    else:
+        size = f"{summary['epochs_run']} epochs (best {summary['best_epoch']})"
     print(
-        f"{summary['kind']} {summary['quantity']}: {summary['rows']} taps, "
-        f"{summary['epochs_run']} epochs (best {summary['best_epoch']}), "
+        f"{summary['kind']} {summary['quantity']}: {summary['rows']} taps, {size}, "
         f"{summary['seconds']:.1f} s, training RMS {summary['train_rms']:.3f} {unit} "
         f"-> {summary['out']}"
     )
