@@ -186,8 +186,9 @@ def _worker(h5, db, trials, *extra):
 
 
 def test_two_worker_processes_share_one_sqlite_study(tiny_h5, tmp_path):
+    total = 16  # enough work (6 trials GP-sampled) that neither worker does it all alone
     db = tmp_path / 'shared.db'
-    workers = [_worker(tiny_h5, db, 12, '--sampler-seed', str(seed)) for seed in (1, 2)]
+    workers = [_worker(tiny_h5, db, total, '--sampler-seed', str(seed)) for seed in (1, 2)]
     outputs = [w.communicate(timeout=240)[0].decode() for w in workers]
     for worker, output in zip(workers, outputs, strict=True):
         assert worker.returncode == 0, output
@@ -196,11 +197,14 @@ def test_two_worker_processes_share_one_sqlite_study(tiny_h5, tmp_path):
     numbers = [t.number for t in trials]
     assert len(numbers) == len(set(numbers))
     real = [t for t in trials if not t.user_attrs.get('surplus')]
-    assert sorted(t.number for t in real) == list(range(12))
+    assert sorted(t.number for t in real) == list(range(total))
     assert all(t.state == TrialState.COMPLETE for t in real)
-    # both workers ran trials of the one study, and the parameters they tried differ
-    assert len({t.user_attrs['worker'] for t in real}) == 2
-    assert len({tuple(sorted(t.params.items())) for t in real}) == 12
+    # both workers ran trials of the one study; their random start-up trials differ (later,
+    # GP-sampled ones may well agree on a boundary of the space)
+    ran_by = [t.user_attrs['worker'] for t in real]
+    assert len(set(ran_by)) == 2, f'trial workers in order: {ran_by}'
+    startup = [t for t in real if t.number < optimize.STARTUP_TRIALS]
+    assert len({tuple(sorted(t.params.items())) for t in startup}) == optimize.STARTUP_TRIALS
 
 
 def test_cli_retrains_the_best_and_writes_model_and_params(tiny_h5, tmp_path, capsys):

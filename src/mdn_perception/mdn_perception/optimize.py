@@ -47,8 +47,9 @@ DROPOUT = (0.0, 0.5)
 L2 = (0.1, 10.0)
 #: GP: kernel type and length scale (standardised input units, see gp.GPConfig).
 LENGTHSCALE = (1.0, 300.0)
-#: Settings a study records so that every worker on it optimises the same problem.
-_STUDY_ATTRS = ('kind', 'quantity', 'validation_fraction', 'split_seed', 'n_rows', 'data_sha256')
+#: The study attribute that records its problem (StudySpec.settings), so that every worker
+#: on it optimises the same one.
+_PROBLEM = 'problem'
 
 
 class OptimizeError(RuntimeError):
@@ -213,12 +214,12 @@ def open_study(spec: StudySpec, x, y, sampler_seed: int | None = None) -> optuna
         load_if_exists=True,
     )
     wanted = spec.settings(x, y)
-    recorded = study.user_attrs
-    if not recorded:
-        for key, value in wanted.items():
-            study.set_user_attr(key, value)
-        return study
-    mismatched = [k for k in (*_STUDY_ATTRS, 'base') if recorded.get(k) != wanted[k]]
+    if _PROBLEM not in study.user_attrs:
+        # One attribute, one write: a worker joining meanwhile sees all of it or none. Of two
+        # first workers writing at once, the one whose write lost sees it on reading back.
+        study.set_user_attr(_PROBLEM, wanted)
+    recorded = study.user_attrs[_PROBLEM]
+    mismatched = [k for k in wanted if recorded.get(k) != wanted[k]]
     if mismatched:
         details = '; '.join(
             f'{k}: study {recorded.get(k)!r}, this run {wanted[k]!r}' for k in mismatched
@@ -297,7 +298,7 @@ def summary(study: optuna.Study) -> dict:
     best = _best_or_none(study)
     if best is None:
         raise OptimizeError(f'study {study.study_name!r} has no completed trial')
-    attrs = study.user_attrs
+    attrs = study.user_attrs.get(_PROBLEM, {})
     counts = {state.name.lower(): _count(study, (state,)) for state in TrialState}
     return {
         'study': study.study_name,
