@@ -140,6 +140,17 @@ def test_trials_count_toward_one_total_across_runs(tmp_path):
     assert len(again.get_trials()) == 3
 
 
+def test_an_enqueued_trial_is_run_and_counts_toward_the_total(tmp_path):
+    x, y = _tiny_xy()
+    spec = _spec(tmp_path, trials=1)
+    study = optimize.open_study(spec, x, y)
+    study.enqueue_trial({'kernel': 'matern32', 'lengthscale': 7.0})
+    study = run_trials(spec, x, y, progress=False)
+    (trial,) = study.get_trials()
+    assert trial.state == TrialState.COMPLETE
+    assert trial.params == {'kernel': 'matern32', 'lengthscale': 7.0}
+
+
 def test_summary_of_a_study_without_a_completed_trial_is_an_error(tmp_path, monkeypatch):
     monkeypatch.setattr(optimize, 'validation_loss', lambda *args: float('nan'))
     x, y = _tiny_xy()
@@ -175,8 +186,9 @@ def _worker(h5, db, trials, *extra):
 
 
 def test_two_worker_processes_share_one_sqlite_study(tiny_h5, tmp_path):
+    total = 16  # enough work (6 trials GP-sampled) that neither worker does it all alone
     db = tmp_path / 'shared.db'
-    workers = [_worker(tiny_h5, db, 12, '--sampler-seed', str(seed)) for seed in (1, 2)]
+    workers = [_worker(tiny_h5, db, total, '--sampler-seed', str(seed)) for seed in (1, 2)]
     outputs = [w.communicate(timeout=240)[0].decode() for w in workers]
     for worker, output in zip(workers, outputs, strict=True):
         assert worker.returncode == 0, output
@@ -185,11 +197,14 @@ def test_two_worker_processes_share_one_sqlite_study(tiny_h5, tmp_path):
     numbers = [t.number for t in trials]
     assert len(numbers) == len(set(numbers))
     real = [t for t in trials if not t.user_attrs.get('surplus')]
-    assert sorted(t.number for t in real) == list(range(12))
+    assert sorted(t.number for t in real) == list(range(total))
     assert all(t.state == TrialState.COMPLETE for t in real)
-    # both workers ran trials of the one study, and the parameters they tried differ
-    assert len({t.user_attrs['worker'] for t in real}) == 2
-    assert len({tuple(sorted(t.params.items())) for t in real}) == 12
+    # both workers ran trials of the one study; their random start-up trials differ (later,
+    # GP-sampled ones may well agree on a boundary of the space)
+    ran_by = [t.user_attrs['worker'] for t in real]
+    assert len(set(ran_by)) == 2, f'trial workers in order: {ran_by}'
+    startup = [t for t in real if t.number < optimize.STARTUP_TRIALS]
+    assert len({tuple(sorted(t.params.items())) for t in startup}) == optimize.STARTUP_TRIALS
 
 
 def test_cli_retrains_the_best_and_writes_model_and_params(tiny_h5, tmp_path, capsys):
@@ -249,8 +264,35 @@ def test_train_optimize_reuses_the_study_and_its_json_feeds_train_config(
     )
     assert load_model(again).config['units'] == result['params']['units']
     capsys.readouterr()
-    # a GP takes no epochs; a GP without --optimize has no kernel or length scale
+    # a GP takes no epochs, with or without --optimize
     assert train_main([*argv, '--optimize', '--kind', 'gp', '--epochs', '2', *study]) == 2
     assert 'bad fixed setting' in capsys.readouterr().err
-    assert train_main([*argv, '--kind', 'gp']) == 2
-    assert '--optimize' in capsys.readouterr().err
+    assert train_main([*argv, '--kind', 'gp', '--epochs', '2']) == 2
+    assert 'unknown field(s) epochs' in capsys.readouterr().err
+
+
+def test_a_gp_optimisation_json_retrains_through_train_config(tiny_h5, tmp_path, capsys):
+    args = ['--data', str(tiny_h5), '--quantity', 'position', '--quiet']
+    study = ['--storage', str(tmp_path / 'gp.db'), '--trials', '2', '--kind', 'gp']
+    params = tmp_path / 'gp.json'
+    fixed = ['--set', 'inducing_points=20']
+    assert optimize_main([*args, *study, *fixed, '--params-out', str(params)]) == 0
+    best = json.loads(params.read_text())['params']
+    out = tmp_path / 'gp.pt'
+    assert train_main([*args, '--config', str(params), '--out', str(out)]) == 0
+    assert 'gp position: 60 taps, 20 inducing points' in capsys.readouterr().out
+    model = load_model(out)
+    assert (model.config['kernel'], model.config['lengthscale']) == (
+        best['kernel'],
+        best['lengthscale'],
+    )
+
+
+def test_result_json_is_written_whole_with_ordinary_permissions(tmp_path):
+    path = tmp_path / 'sub' / 'best.json'
+    optimize.write_json_atomic(path, {'params': {'units': 12}})
+    assert json.loads(path.read_text()) == {'params': {'units': 12}}
+    mask = os.umask(0)
+    os.umask(mask)
+    assert path.stat().st_mode & 0o777 == 0o666 & ~mask
+    assert [p.name for p in path.parent.iterdir()] == ['best.json']

@@ -22,7 +22,6 @@ import json
 import math
 import os
 import socket
-import tempfile
 import time
 import warnings
 from dataclasses import dataclass
@@ -33,6 +32,7 @@ from optuna.trial import TrialState
 from tqdm import tqdm
 
 from .gp import KERNELS, GPConfig, train_gp
+from .model_file import write_atomically
 from .training import TrainConfig, train_model, validation_loss
 
 KINDS = ('mdn', 'nn', 'gp')
@@ -47,8 +47,9 @@ DROPOUT = (0.0, 0.5)
 L2 = (0.1, 10.0)
 #: GP: kernel type and length scale (standardised input units, see gp.GPConfig).
 LENGTHSCALE = (1.0, 300.0)
-#: Settings a study records so that every worker on it optimises the same problem.
-_STUDY_ATTRS = ('kind', 'quantity', 'validation_fraction', 'split_seed', 'n_rows', 'data_sha256')
+#: The study attribute that records its problem (StudySpec.settings), so that every worker
+#: on it optimises the same one.
+_PROBLEM = 'problem'
 
 
 class OptimizeError(RuntimeError):
@@ -88,10 +89,10 @@ def check_base(kind: str, base: dict) -> None:
         raise OptimizeError(f'{", ".join(searched)}: chosen by the optimisation, not fixed')
     try:
         if kind == 'gp':
-            GPConfig(**base)
+            GPConfig.from_dict(base)
         else:
             TrainConfig.from_dict({**base, 'kind': kind})
-    except (TypeError, ValueError) as exc:
+    except ValueError as exc:
         raise OptimizeError(f'bad fixed setting for {kind}: {exc}') from exc
 
 
@@ -99,7 +100,7 @@ def train(kind: str, params: dict, base: dict, x, y, quantity: str, progress: bo
     """Train ``kind`` with ``base`` settings overridden by ``params``: (model, history)."""
     settings = {**base, **params}
     if kind == 'gp':
-        return train_gp(GPConfig(**settings), x, y, quantity, progress=progress)
+        return train_gp(GPConfig.from_dict(settings), x, y, quantity, progress=progress)
     return train_model(
         TrainConfig.from_dict({**settings, 'kind': kind}), x, y, quantity, progress=progress
     )
@@ -213,18 +214,22 @@ def open_study(spec: StudySpec, x, y, sampler_seed: int | None = None) -> optuna
         load_if_exists=True,
     )
     wanted = spec.settings(x, y)
-    recorded = study.user_attrs
-    if not recorded:
-        for key, value in wanted.items():
-            study.set_user_attr(key, value)
-        return study
-    mismatched = [k for k in (*_STUDY_ATTRS, 'base') if recorded.get(k) != wanted[k]]
+    if _PROBLEM not in study.user_attrs:
+        # One attribute, one write: a worker joining meanwhile sees all of it or none. Of two
+        # first workers writing at once, the one whose write lost sees it on reading back.
+        study.set_user_attr(_PROBLEM, wanted)
+    recorded = study.user_attrs[_PROBLEM]
+    mismatched = [k for k in wanted if recorded.get(k) != wanted[k]]
     if mismatched:
         details = '; '.join(
             f'{k}: study {recorded.get(k)!r}, this run {wanted[k]!r}' for k in mismatched
         )
         raise OptimizeError(f'study {spec.study_name!r} was made for another problem ({details})')
     return study
+
+
+#: Trials that count toward the study's total; a WAITING (enqueued) one is still to be run.
+_TAKEN = (TrialState.COMPLETE, TrialState.FAIL, TrialState.PRUNED, TrialState.RUNNING)
 
 
 def _count(study: optuna.Study, states=None) -> int:
@@ -236,7 +241,8 @@ def run_trials(
 ) -> optuna.Study:
     """Run trials of the study until it holds ``spec.trials`` (this and other workers' together).
 
-    A trial that raises or scores NaN is recorded as failed and the worker goes on.
+    Running trials count, enqueued (waiting) ones are run first. A trial that raises or
+    scores NaN is recorded as failed and the worker goes on.
     """
     x = np.asarray(x, dtype=np.float32)
     y = np.asarray(y, dtype=np.float64)
@@ -268,7 +274,7 @@ def run_trials(
     verbosity = optuna.logging.get_verbosity()
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     try:
-        while _count(study) < spec.trials:
+        while _count(study, _TAKEN) < spec.trials:
             study.optimize(objective, n_trials=1, catch=(Exception,))
             bar.n = min(_count(study, finished), spec.trials)
             best = _best_or_none(study)
@@ -292,7 +298,7 @@ def summary(study: optuna.Study) -> dict:
     best = _best_or_none(study)
     if best is None:
         raise OptimizeError(f'study {study.study_name!r} has no completed trial')
-    attrs = study.user_attrs
+    attrs = study.user_attrs.get(_PROBLEM, {})
     counts = {state.name.lower(): _count(study, (state,)) for state in TrialState}
     return {
         'study': study.study_name,
@@ -323,19 +329,7 @@ def retrain_best(study: optuna.Study, x, y, progress: bool = True):
 
 
 def write_json_atomic(path, values: dict) -> None:
-    """Write JSON so that an interruption leaves the old file or the new one, never half."""
+    """Write ``values`` as JSON so that an interruption never leaves half a file."""
     path = os.fspath(path)
-    directory = os.path.dirname(os.path.abspath(path))
-    os.makedirs(directory, exist_ok=True)
-    fd, temp = tempfile.mkstemp(prefix='.' + os.path.basename(path), dir=directory)
-    try:
-        with os.fdopen(fd, 'w', encoding='utf-8') as handle:
-            json.dump(values, handle, indent=2, sort_keys=True)
-            handle.write('\n')
-            handle.flush()
-            os.fsync(handle.fileno())
-        os.replace(temp, path)
-    except BaseException:
-        if os.path.exists(temp):
-            os.unlink(temp)
-        raise
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+    write_atomically(path, (json.dumps(values, indent=2, sort_keys=True) + '\n').encode())
