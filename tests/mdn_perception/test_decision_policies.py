@@ -1,0 +1,244 @@
+"""The policies' choices and the episode state machine (ROS-free)."""
+
+import math
+
+import numpy as np
+import pytest
+from mdn_perception.ambiguity import AmbiguityMap, AmbiguityMapError
+from mdn_perception.decision_core import EpisodeRunner, Pose2D, SendTap, TargetLimits, Timeouts
+from mdn_perception.mixture import Mixture
+from mdn_perception.policies import MoveBounds, PolicySettings, TapRecord, decide
+
+BOUNDS = MoveBounds(-5.0, 5.0, -45.0, 45.0)
+
+
+def tap(position, orientation, sigma_p=0.3, sigma_o=1.0, dx=0.0, dtheta=0.0, tap_id=1):
+    """A tap whose mixtures are Gaussians (one component) or lists of means (equal weights)."""
+
+    def mix(means, sigma, period=None):
+        means = np.atleast_1d(means).astype(float)
+        k = len(means)
+        return Mixture([np.full(k, 1 / k)], [means], [np.full(k, sigma)], period=period)
+
+    return TapRecord(
+        tap_id,
+        dx,
+        dtheta,
+        {
+            'position': mix(position, sigma_p),
+            'orientation': mix(orientation, sigma_o, period=180.0),
+            'curvature': mix(1.0, 0.1),
+        },
+    )
+
+
+def settings(policy, **overrides):
+    return PolicySettings(policy=policy, **overrides)
+
+
+def test_paper_policy_accepts_a_sharp_tap_in_the_episode_frame():
+    verdict = decide(settings('paper'), [tap(7.0, 20.0, dx=3.0, dtheta=10.0)], BOUNDS, None)
+    assert verdict.action == 'accept'
+    assert verdict.estimates['position'].mode == pytest.approx(4.0)
+    assert verdict.estimates['orientation'].mode == pytest.approx(10.0)
+    assert 'accepted after 1 tap' in verdict.reason
+
+
+def test_paper_policy_retaps_inside_the_region_then_gives_up():
+    rng = np.random.default_rng(0)
+    aliased = tap([-12.0, 12.0], 0.0, sigma_p=2.0)
+    verdict = decide(settings('paper'), [aliased], BOUNDS, rng)
+    assert verdict.action == 'retap'
+    assert BOUNDS.contains(*verdict.move)
+    assert 'position' in verdict.reason and 'orientation' not in verdict.reason.split(';')[0]
+    given_up = decide(settings('paper', max_taps=3), [aliased] * 3, BOUNDS, rng)
+    assert given_up.action == 'give_up' and 'max_taps' in given_up.reason
+
+
+def test_paper_policy_judges_each_tap_alone_fused_policy_combines_them():
+    # Two moderately uncertain taps that agree: the paper rejects each, fusion accepts both.
+    taps = [tap(2.0, 0.0, sigma_p=1.2), tap(4.0, 0.0, sigma_p=1.2, dx=2.0)]
+    tuned = {'thresholds': {'position': 1.0, 'orientation': 1.5}}
+    tuned['fused_thresholds'] = {'position': 1.5, 'orientation': 2.0}
+    paper = decide(settings('paper', **tuned), taps, BOUNDS, np.random.default_rng(0))
+    fused = decide(settings('fused', **tuned), taps, BOUNDS, np.random.default_rng(0))
+    assert paper.action == 'retap'
+    assert fused.action == 'accept'
+    assert fused.estimates['position'].mode == pytest.approx(2.0, abs=0.1)
+    assert fused.estimates['position'].std < 1.0
+
+
+def ridge_map():
+    """A map where taps within 3 mm of the crest are sharp, everything else aliased."""
+    positions = np.linspace(-14.5, 14.5, 30)
+    lroc = np.zeros_like(positions)
+    entropy = np.where(np.abs(positions) < 3, 0.0, 3.0)
+    return AmbiguityMap.from_predictions(
+        positions, lroc, {'position': entropy, 'orientation': entropy}
+    )
+
+
+def test_active_policy_moves_towards_where_the_model_is_sure():
+    # The first tap says 'about 8 mm from the crest' (broad): the crest is 8 mm back.
+    first = tap(8.0, 0.0, sigma_p=1.5)
+    bounds = MoveBounds(-10.0, 10.0, -45.0, 45.0)
+    verdict = decide(settings('active'), [first], bounds, None, ridge_map())
+    assert verdict.action == 'retap'
+    assert verdict.move[0] == pytest.approx(-8.0, abs=1.0)
+    assert verdict.move[1] == 0.0
+    with pytest.raises(ValueError, match='ambiguity map'):
+        decide(settings('active'), [first], bounds, None, None)
+
+
+def test_ambiguity_map_file_round_trip_and_corrupt_file(tmp_path):
+    original = ridge_map()
+    path = tmp_path / 'ambiguity.json'
+    original.save(path)
+    loaded = AmbiguityMap.load(path)
+    assert np.allclose(loaded.mean_entropy['position'], original.mean_entropy['position'])
+    path.write_text('{"format": "tactile-ambiguity-map/1", "position_edges_mm": [')
+    with pytest.raises(AmbiguityMapError, match='unreadable'):
+        AmbiguityMap.load(path)
+    with pytest.raises(AmbiguityMapError, match='does not exist'):
+        AmbiguityMap.load(tmp_path / 'none.json')
+
+
+def test_settings_are_validated():
+    with pytest.raises(ValueError, match='policy'):
+        PolicySettings(policy='greedy').validate()
+    with pytest.raises(ValueError, match='quantity'):
+        PolicySettings(quantities=('colour',)).validate()
+    with pytest.raises(ValueError, match='max_taps'):
+        PolicySettings(max_taps=0).validate()
+
+
+# -- the episode state machine ----------------------------------------------------------------
+
+LIMITS = TargetLimits(
+    workspace=(-0.33, 0.33, -0.1, 0.1),
+    yaw_limits=(-math.pi / 2, math.pi / 2),
+    blocks=((-0.03, 0.03), (0.04, 0.10)),
+)
+
+
+class Clock:
+    def __init__(self):
+        self.now = 0.0
+
+    def __call__(self):
+        return self.now
+
+
+def runner(policy='paper', clock=None, **overrides):
+    current = settings(policy, **overrides)
+    return EpisodeRunner(
+        1,
+        Pose2D(0.004, 0.0, math.radians(20)),
+        lambda: current,
+        LIMITS,
+        Timeouts(tap_timeout_s=5.0, prediction_timeout_s=1.0, retry_delay_s=0.5),
+        np.random.default_rng(1),
+        clock=clock or Clock(),
+    )
+
+
+def test_an_episode_accepts_on_the_first_sharp_tap():
+    r = runner()
+    [first] = r.begin()
+    assert isinstance(first, SendTap) and first.pose == r.start
+    r.on_tap_id(11)
+    assert r.on_prediction(11, tap(4.0, 20.0).mixtures) == []
+    assert r.done and r.outcome.accepted
+    assert r.outcome.tap_ids == [11]
+    assert r.outcome.estimates['position'].mode == pytest.approx(4.0)
+
+
+def test_a_retap_waits_for_the_bridge_and_stays_in_the_block_and_limits():
+    r = runner()
+    r.begin()
+    r.on_tap_id(1)
+    assert r.on_prediction(1, tap([-12.0, 12.0], 20.0, sigma_p=2.0).mixtures) == []
+    [second] = r.on_tap_result(True, 1, '')  # sent only once the first tap is done
+    assert isinstance(second, SendTap)
+    assert LIMITS.refusal(second.pose, r.block) is None
+    assert abs(second.move[0]) <= 5.0 and abs(second.move[1]) <= 45.0
+
+
+def test_a_prediction_before_the_tap_id_is_claimed_later():
+    r = runner()
+    r.begin()
+    r.on_prediction(3, tap(4.0, 20.0).mixtures)
+    assert not r.done
+    r.on_tap_result(True, 3, '')
+    assert r.done and r.outcome.accepted and r.outcome.tap_ids == [3]
+
+
+def test_a_failed_tap_is_retried_then_given_up_with_the_reason():
+    clock = Clock()
+    r = runner(clock=clock)
+    r.begin()
+    lost = 'connection lost during the move to tap approach pose'
+    assert r.on_tap_result(False, 0, lost) == []
+    clock.now += 0.6
+    [retry] = r.poll()
+    assert retry.pose == r.start and retry.attempt == 1
+    r.on_tap_result(False, 0, lost)
+    clock.now += 0.6
+    r.poll()
+    r.on_tap_result(False, 0, lost)
+    assert r.done and not r.outcome.accepted
+    assert 'connection lost' in r.outcome.reason and '3 attempt(s)' in r.outcome.reason
+
+
+def test_a_refused_tap_is_not_retried():
+    r = runner()
+    r.begin()
+    r.on_tap_result(False, 0, 'refused: tap depth 8.00 mm outside [0, 5.00] mm')
+    assert r.done and 'refused' in r.outcome.reason
+
+
+def test_a_silent_predictor_and_a_stalled_bridge_time_out():
+    clock = Clock()
+    r = runner(clock=clock)
+    r.begin()
+    r.on_tap_result(True, 5, '')
+    clock.now += 1.1
+    assert r.poll() == []  # waiting to retry
+    assert 'no prediction for tap 5' in r.failures[-1]
+    clock.now += 0.6
+    [retry] = r.poll()
+    clock.now += 5.1
+    r.poll()
+    assert 'no tap result within 5 s' in r.failures[-1]
+
+
+def test_targets_outside_the_block_are_never_asked_for():
+    start = Pose2D(0.025, 0.0, 0.0)  # 5 mm inside the block's edge at 30 mm
+    bounds = LIMITS.bounds(start, 10.0, 45.0)
+    assert bounds.dx_hi <= 5.0 and bounds.dx_lo == pytest.approx(-10.0)
+    refusal = LIMITS.refusal(start.moved(6.0, 0.0))
+    assert 'outside the stimulus block' in refusal
+    assert 'yaw' in LIMITS.refusal(start.moved(0.0, 100.0))
+    with pytest.raises(ValueError, match='no stimulus block'):
+        LIMITS.bounds(Pose2D(0.035, 0.0, 0.0), 5.0, 45.0)
+
+
+def test_settings_changed_mid_episode_apply_to_the_next_decision():
+    current = {'s': settings('paper', max_taps=5)}
+    r = EpisodeRunner(
+        1,
+        Pose2D(0.0, 0.0, 0.0),
+        lambda: current['s'],
+        LIMITS,
+        Timeouts(),
+        np.random.default_rng(0),
+        clock=Clock(),
+    )
+    r.begin()
+    r.on_tap_id(1)
+    r.on_prediction(1, tap([-12.0, 12.0], 0.0, sigma_p=2.0).mixtures)
+    r.on_tap_result(True, 1, '')
+    current['s'] = settings('paper', max_taps=2)  # ros2 param set max_taps 2
+    r.on_tap_id(2)
+    r.on_prediction(2, tap([-12.0, 12.0], 0.0, sigma_p=2.0).mixtures)
+    assert r.done and 'gave up after 2 tap(s)' in r.outcome.reason
