@@ -17,6 +17,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/TactilePrediction.msg"
   "msg/Decision.msg"
   "srv/MoveTo.srv"
+  "srv/StartEpisodes.srv"
   "action/Tap.action"
   DEPENDENCIES std_msgs geometry_msgs builtin_interfaces action_msgs
 )
