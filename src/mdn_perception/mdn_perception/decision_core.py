@@ -131,9 +131,6 @@ class EpisodeOutcome:
     start: Pose2D
     policy: str
     failures: list = field(default_factory=list)
-    #: Seconds from each prediction (or tap result, whichever came later) to the next
-    #: tap goal or the decision.
-    reaction_s: list = field(default_factory=list)
 
 
 class EpisodeRunner:
@@ -161,7 +158,9 @@ class EpisodeRunner:
         self.clock = clock
         self.taps: list[TapRecord] = []
         self.failures: list[str] = []
-        self.reaction_s: list[float] = []
+        #: When the latest verdict had all it needed (its prediction and the tap's result):
+        #: the node measures from here to the goal or decision it sends.
+        self.ready_at: float | None = None
         self.outcome: EpisodeOutcome | None = None
         self.state = 'idle'
         self.move = (0.0, 0.0)
@@ -208,7 +207,6 @@ class EpisodeRunner:
             start=self.start,
             policy=self.settings.policy,
             failures=list(self.failures),
-            reaction_s=list(self.reaction_s),
         )
         return []
 
@@ -321,7 +319,7 @@ class EpisodeRunner:
 
     def _after_verdict(self, ready_since: float) -> list:
         verdict = self.last_verdict
-        self.reaction_s.append(self.clock() - max(ready_since, self.prediction[2]))
+        self.ready_at = max(ready_since, self.prediction[2])
         if verdict.action == 'accept':
             return self._finish(True, verdict.reason, verdict.estimates)
         if verdict.action == 'give_up':
