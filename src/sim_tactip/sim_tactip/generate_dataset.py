@@ -47,7 +47,7 @@ def parse_stimuli(text: str) -> list[int]:
         except ValueError:
             raise argparse.ArgumentTypeError(
                 f'bad stimulus list {text!r}: use e.g. 1-9 or 1,3,5-7'
-            )
+            ) from None
     bad = sorted(k for k in chosen if not 1 <= k <= N_STIMULI)
     if bad:
         raise argparse.ArgumentTypeError(f'unknown stimulus {bad[0]}: stimuli are 1..{N_STIMULI}')
@@ -104,7 +104,7 @@ def build_parser() -> argparse.ArgumentParser:
         '--batch', type=_positive_int, default=250, help='taps per written batch (default 250)'
     )
     parser.add_argument(
-        '--scene', default=None, help='scene YAML (default tactile_ws/params/sim_scene.yaml)'
+        '--scene', default=None, help='scene YAML (default: the one installed with tactile_common)'
     )
     parser.add_argument(
         '--restart',
