@@ -1,0 +1,542 @@
+"""ROS 2 node: the sequential decision, taps -> predictions -> accept or re-tap.
+
+    ros2 run mdn_perception decision_node --ros-args -r __node:=decision
+
+Service ``~/start`` (tactile_msgs/StartEpisodes): run N episodes one after
+another. Each episode sends ``Tap`` goals to the bridge (``/robot/tap``),
+takes the predictor's ``/tactip/prediction`` for each tap (matched by the
+tap id of the bridge's AT_DEPTH event on ``/robot/tap_event``), asks the
+policy, and ends in one ``tactile_msgs/Decision`` on ``/tactip/decision``
+(accepted, or given up with the reason). Per-tap progress and counters go
+to ``~/status``. The logic is in the ROS-free ``decision_core`` and
+``policies``; this node maps messages and parameters to them. Policy
+parameters take effect at the next decision when set with ``ros2 param set``.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections import deque
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticStatus
+from geometry_msgs.msg import PoseStamped
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.action import ActionClient
+from rclpy.node import Node
+from tactile_common.health import HealthCounters
+from tactile_common.node_support import declare, spin_node, status_message
+from tactile_common.plate import N_STIMULI, Plate, PlateError
+from tactile_common.qos import EVENT_QOS, STATUS_QOS
+
+from tactile_common import topics
+from tactile_msgs.action import Tap
+from tactile_msgs.msg import (
+    Decision,
+    GaussianMixture,
+    QuantityEstimate,
+    TactilePrediction,
+    TapEvent,
+)
+from tactile_msgs.srv import StartEpisodes
+
+from .ambiguity import AmbiguityMap, AmbiguityMapError
+from .decision_core import EpisodeRunner, Pose2D, SendTap, TargetLimits, Timeouts
+from .fusion import PERIODS, QUANTITIES
+from .mixture import Mixture
+from .policies import HUBER_GAP, POLICIES, PolicySettings, default_thresholds
+
+#: Message (SI) -> paper units, per quantity.
+TO_PAPER_UNITS = {'position': 1e3, 'orientation': 180.0 / math.pi, 'curvature': 1.0}
+SI_UNITS = {'position': 'm', 'orientation': 'rad', 'curvature': 'lroc'}
+POLICY_PARAMS = (
+    'policy',
+    'quantities',
+    'max_taps',
+    'retap_region_mm',
+    'retap_region_deg',
+    *(f'threshold.{q}' for q in QUANTITIES),
+    *(f'fused_threshold.{q}' for q in QUANTITIES),
+)
+TIMEOUT_PARAMS = ('tap_timeout_s', 'prediction_timeout_s', 'retry_delay_s', 'max_tap_retries')
+LATENCY_WINDOW = 2000
+
+
+def mixtures_from_prediction(message: TactilePrediction) -> dict:
+    """The prediction's mixtures in the paper's units; ValueError on a malformed one."""
+    mixtures = {}
+    for estimate in message.estimates:
+        name = estimate.name
+        if name not in QUANTITIES:
+            continue
+        m = estimate.mixture
+        if not (len(m.weights) == len(m.means) == len(m.sigmas) >= 1):
+            raise ValueError(f'{name} mixture has mismatched or empty arrays')
+        scale = TO_PAPER_UNITS[name]
+        mixtures[name] = Mixture(
+            [list(m.weights)],
+            [[v * scale for v in m.means]],
+            [[v * scale for v in m.sigmas]],
+            period=PERIODS[name],
+        )
+    return mixtures
+
+
+def estimate_message(estimate) -> QuantityEstimate:
+    """A fusion.Estimate (paper units) as a QuantityEstimate (SI)."""
+    scale = 1.0 / TO_PAPER_UNITS[estimate.name]
+    # Entropy of the density in SI units: H_SI = H + log(scale).
+    return QuantityEstimate(
+        name=estimate.name,
+        unit=SI_UNITS[estimate.name],
+        mode=estimate.mode * scale,
+        mean=estimate.mean * scale,
+        std=estimate.std * scale,
+        entropy=estimate.entropy + math.log(scale),
+        mixture=GaussianMixture(
+            weights=[float(v) for v in estimate.mixture.weights[0]],
+            means=[float(v) * scale for v in estimate.mixture.means[0]],
+            sigmas=[float(v) * scale for v in estimate.mixture.sigmas[0]],
+        ),
+    )
+
+
+def percentiles_ms(values) -> dict:
+    if not values:
+        return {'n': 0}
+    data = np.asarray(values) * 1e3
+    return {
+        'n': len(data),
+        'p50': round(float(np.percentile(data, 50)), 2),
+        'p99': round(float(np.percentile(data, 99)), 2),
+    }
+
+
+class DecisionNode(Node):
+    """Thin ROS wrapper around EpisodeRunner and the policies."""
+
+    def __init__(self, **kwargs):
+        super().__init__('decision', **kwargs)
+        d = PolicySettings()
+        self._declare_policy_params(d)
+        timeouts = Timeouts()
+        self._timeout_values = {
+            'tap_timeout_s': declare(
+                self,
+                'tap_timeout_s',
+                timeouts.tap_timeout_s,
+                'seconds from a Tap goal to its result',
+            ),
+            'prediction_timeout_s': declare(
+                self,
+                'prediction_timeout_s',
+                timeouts.prediction_timeout_s,
+                "seconds after a tap's result to wait for its prediction",
+            ),
+            'retry_delay_s': declare(
+                self,
+                'retry_delay_s',
+                timeouts.retry_delay_s,
+                'seconds before retrying a failed tap',
+            ),
+            'max_tap_retries': declare(
+                self,
+                'max_tap_retries',
+                timeouts.max_tap_retries,
+                'retries of a failed tap (or a missing prediction) before giving up the episode',
+            ),
+        }
+        self.tap_depth = declare(self, 'tap_depth', 0.004, 'indentation below the crest, m')
+        self.approach_height = declare(
+            self, 'approach_height', 0.001, 'start of the press above the crest, m'
+        )
+        workspace = declare(
+            self,
+            'workspace',
+            [-0.33, 0.33, -0.10, 0.10],
+            'tap targets must lie in this work-frame box x_lo, x_hi, y_lo, y_hi (m)',
+        )
+        yaw = declare(
+            self,
+            'yaw_limits',
+            [-math.pi / 2, math.pi / 2],
+            'tap yaw limits, rad (the models are trained on +/-90 deg)',
+        )
+        self.episode_source = declare(
+            self,
+            'episode_source',
+            'random',
+            "'random': each episode starts at a random stimulus and offset (simulation); "
+            "'current': at the robot's pose on /robot/pose",
+        )
+        self.stimuli = list(
+            declare(self, 'stimuli', list(range(1, 10)), 'stimuli random episodes start over')
+        )
+        self.position_range_mm = declare(
+            self, 'position_range_mm', 15.0, 'random start: +/- offset from the crest, mm'
+        )
+        self.orientation_range_deg = declare(
+            self, 'orientation_range_deg', 90.0, 'random start: +/- yaw, deg'
+        )
+        seed = declare(self, 'seed', 0, 'seed of random starts and re-tap draws', read_only=True)
+        self.ambiguity_path = declare(
+            self,
+            'ambiguity_map',
+            '',
+            'JSON ambiguity map of the trained models (the active policy needs it)',
+            read_only=True,
+        )
+        scene = declare(
+            self, 'scene', '', 'stimulus plate file (default tactile_ws/params/sim_scene.yaml)'
+        )
+        self.plate = Plate.load(scene or None)  # PlateError is a ValueError: exit code 2
+        if len(workspace) != 4 or len(yaw) != 2:
+            raise ValueError('workspace needs 4 values and yaw_limits 2')
+        if not -math.pi / 2 <= yaw[0] < yaw[1] <= math.pi / 2:
+            raise ValueError(
+                'yaw_limits must be an interval inside [-pi/2, pi/2] (the label range)'
+            )
+        blocks = tuple(self.plate.block(k) for k in range(1, N_STIMULI + 1))
+        self.limits = TargetLimits(tuple(workspace), tuple(yaw), blocks)
+        if self.episode_source not in ('random', 'current'):
+            raise ValueError(
+                f"episode_source must be 'random' or 'current', not {self.episode_source!r}"
+            )
+        try:
+            self.stimuli = [self.plate.check_stimulus(k) for k in self.stimuli]
+        except PlateError as error:
+            raise ValueError(f'stimuli: {error}') from error
+        if not self.stimuli:
+            raise ValueError('stimuli must name at least one stimulus')
+        self.ambiguity = None
+        if self.ambiguity_path:
+            try:
+                self.ambiguity = AmbiguityMap.load(self.ambiguity_path)
+            except AmbiguityMapError as error:
+                raise ValueError(str(error)) from error
+        self.settings = self._policy_settings({})
+        self.settings.validate()
+        self._check_active(self.settings)
+        self.timeouts = Timeouts(**self._timeout_values)
+        self.timeouts.validate()
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+
+        self.rng = np.random.default_rng(seed if seed else None)
+        self.health = HealthCounters()
+        self.queue: deque = deque()
+        self.runner: EpisodeRunner | None = None
+        self.next_episode = 1
+        self.goal_seq = 0
+        self.goal_active = False
+        self.goal_handle = None
+        self.robot_pose: Pose2D | None = None
+        self.at_depth_at: dict = {}
+        self.latency = {
+            'reaction': deque(maxlen=LATENCY_WINDOW),
+            'at_depth_to_prediction': deque(maxlen=LATENCY_WINDOW),
+        }
+        self.counts = {'episodes': 0, 'accepted': 0, 'given_up': 0, 'taps': 0, 'failures': 0}
+        self.last_event = 'idle'
+
+        self.decision_pub = self.create_publisher(Decision, topics.DECISION, EVENT_QOS)
+        self.status_pub = self.create_publisher(DiagnosticStatus, topics.STATUS, STATUS_QOS)
+        self.tap_client = ActionClient(self, Tap, topics.ROBOT_TAP_ACTION)
+        self.create_subscription(
+            TactilePrediction, topics.PREDICTION, self._on_prediction, EVENT_QOS
+        )
+        self.create_subscription(TapEvent, topics.ROBOT_TAP_EVENT, self._on_tap_event, EVENT_QOS)
+        self.create_subscription(PoseStamped, topics.ROBOT_POSE, self._on_pose, EVENT_QOS)
+        self.create_service(StartEpisodes, '~/start', self._on_start)
+        self.create_timer(0.02, self._tick)
+        self.create_timer(1.0, self._publish_status)
+        self.get_logger().info(
+            f'decision node ready: policy {self.settings.policy}, quantities '
+            f'{list(self.settings.quantities)}, max_taps {self.settings.max_taps}; '
+            f'call {self.resolve_service_name("~/start")} to run episodes'
+        )
+
+    # -- parameters ------------------------------------------------------------------------
+
+    def _declare_policy_params(self, d: PolicySettings) -> None:
+        self._policy_values = {
+            'policy': declare(self, 'policy', d.policy, f'one of {list(POLICIES)}'),
+            'quantities': declare(
+                self, 'quantities', list(d.quantities), 'quantities whose entropy must be low'
+            ),
+            'max_taps': declare(self, 'max_taps', d.max_taps, 'taps per episode before giving up'),
+            'retap_region_mm': declare(
+                self,
+                'retap_region_mm',
+                d.region_mm,
+                're-taps lie within +/- this of the start across the ridge, mm',
+            ),
+            'retap_region_deg': declare(
+                self, 'retap_region_deg', d.region_deg, 're-taps: +/- yaw from the start, deg'
+            ),
+        }
+        paper = default_thresholds()
+        for q in QUANTITIES:
+            self._policy_values[f'threshold.{q}'] = declare(
+                self,
+                f'threshold.{q}',
+                paper[q],
+                f'paper policy: accept when the tap entropy of {q} is at most this, nats '
+                '(paper units mm/deg/LROC)',
+            )
+            self._policy_values[f'fused_threshold.{q}'] = declare(
+                self,
+                f'fused_threshold.{q}',
+                paper[q] + HUBER_GAP,
+                f'fused/active: accept when the posterior entropy of {q} is at most this, nats',
+            )
+
+    def _policy_settings(self, changes: dict) -> PolicySettings:
+        values = {**self._policy_values, **changes}
+        return PolicySettings(
+            policy=str(values['policy']),
+            quantities=tuple(values['quantities']),
+            thresholds={q: float(values[f'threshold.{q}']) for q in QUANTITIES},
+            fused_thresholds={q: float(values[f'fused_threshold.{q}']) for q in QUANTITIES},
+            max_taps=int(values['max_taps']),
+            region_mm=float(values['retap_region_mm']),
+            region_deg=float(values['retap_region_deg']),
+        )
+
+    def _check_active(self, settings: PolicySettings) -> None:
+        if settings.policy == 'active' and self.ambiguity is None:
+            raise ValueError("the active policy needs the 'ambiguity_map' parameter (a file)")
+
+    def _on_set_parameters(self, params) -> SetParametersResult:
+        policy_changes = {p.name: p.value for p in params if p.name in POLICY_PARAMS}
+        timeout_changes = {p.name: p.value for p in params if p.name in TIMEOUT_PARAMS}
+        fixed = [p.name for p in params if p.name not in POLICY_PARAMS + TIMEOUT_PARAMS]
+        if fixed:
+            return SetParametersResult(
+                successful=False, reason=f'{", ".join(fixed)} can only be set at start'
+            )
+        try:
+            settings = self._policy_settings(policy_changes)
+            settings.validate()
+            self._check_active(settings)
+            timeouts = Timeouts(**{**self._timeout_values, **timeout_changes})
+            timeouts.validate()
+        except (ValueError, TypeError) as error:
+            return SetParametersResult(successful=False, reason=str(error))
+        self._policy_values.update(policy_changes)
+        self._timeout_values.update(timeout_changes)
+        self.settings = settings
+        self.timeouts.__dict__.update(timeouts.__dict__)  # the runner holds this object
+        return SetParametersResult(successful=True)
+
+    # -- episodes ----------------------------------------------------------------------------
+
+    def _on_start(self, request, response):
+        count = max(1, int(request.episodes))
+        if self.runner is not None or self.queue:
+            response.accepted = False
+            response.message = (
+                f'episode {self.runner.episode if self.runner else self.next_episode} '
+                f'is running with {len(self.queue)} queued; wait for them'
+            )
+            return response
+        if self.episode_source == 'current':
+            if self.robot_pose is None:
+                response.accepted = False
+                response.message = f'no robot pose on {topics.ROBOT_POSE} yet'
+                return response
+            starts = [self.robot_pose] * count
+        else:
+            starts = [self._random_start() for _ in range(count)]
+        response.first_episode = self.next_episode
+        for start in starts:
+            self.queue.append((self.next_episode, start))
+            self.next_episode += 1
+        response.accepted = True
+        response.message = f'{count} episode(s) queued, policy {self.settings.policy}'
+        response.start_x = [s.x for s in starts]
+        response.start_y = [s.y for s in starts]
+        response.start_theta = [s.theta for s in starts]
+        return response
+
+    def _random_start(self) -> Pose2D:
+        stimulus = int(self.rng.choice(self.stimuli))
+        offset = self.rng.uniform(-self.position_range_mm, self.position_range_mm) * 1e-3
+        yaw = math.radians(
+            self.rng.uniform(-self.orientation_range_deg, self.orientation_range_deg)
+        )
+        return Pose2D(self.plate.crest_x(stimulus) + offset, 0.0, yaw)
+
+    def _tick(self) -> None:
+        if self.runner is None and self.queue and not self.goal_active:
+            episode, start = self.queue.popleft()
+            self.runner = EpisodeRunner(
+                episode,
+                start,
+                lambda: self.settings,
+                self.limits,
+                self.timeouts,
+                self.rng,
+                self.ambiguity,
+            )
+            self.counts['episodes'] += 1
+            self._dispatch(self.runner.begin())
+        if self.runner is not None:
+            self._dispatch(self.runner.poll())
+
+    def _dispatch(self, actions) -> None:
+        runner = self.runner
+        for action in actions:
+            if isinstance(action, SendTap):
+                self._send_tap(action)
+        if runner is not None and runner.ready_at is not None:
+            self.latency['reaction'].append(time.monotonic() - runner.ready_at)
+            runner.ready_at = None
+        if runner is not None and runner.done:
+            self._publish_decision(runner)
+            self.runner = None
+
+    def _send_tap(self, action: SendTap) -> None:
+        if self.goal_active and self.goal_handle is not None:
+            self.goal_handle.cancel_goal_async()  # a timed-out goal: stop it before the retry
+        self.goal_seq += 1
+        seq = self.goal_seq
+        self.goal_active = True
+        self.goal_handle = None
+        self.counts['taps'] += 1
+        self.last_event = (
+            f'episode {action.episode}: tap at {action.move[0]:+.1f} mm, '
+            f'{action.move[1]:+.1f} deg from the start (attempt {action.attempt + 1})'
+        )
+        self._publish_status()
+        if not self.tap_client.server_is_ready():
+            self._tap_finished(seq, False, 0, f'no Tap action server on {topics.ROBOT_TAP_ACTION}')
+            return
+        goal = Tap.Goal(
+            x=action.pose.x,
+            y=action.pose.y,
+            theta=action.pose.theta,
+            depth=float(self.tap_depth),
+            approach_height=float(self.approach_height),
+        )
+        future = self.tap_client.send_goal_async(goal)
+        future.add_done_callback(lambda f: self._on_goal_response(seq, f))
+
+    def _on_goal_response(self, seq: int, future) -> None:
+        handle = future.result()
+        if seq != self.goal_seq:
+            return
+        if handle is None or not handle.accepted:
+            self._tap_finished(seq, False, 0, 'goal rejected by the bridge (busy or not ready)')
+            return
+        self.goal_handle = handle
+        handle.get_result_async().add_done_callback(lambda f: self._on_goal_result(seq, f))
+
+    def _on_goal_result(self, seq: int, future) -> None:
+        wrapped = future.result()
+        if wrapped is None:
+            self._tap_finished(seq, False, 0, 'no result from the bridge')
+            return
+        result = wrapped.result
+        self._tap_finished(seq, bool(result.success), int(result.tap_id), result.message)
+
+    def _tap_finished(self, seq: int, success: bool, tap_id: int, message: str) -> None:
+        if seq == self.goal_seq:
+            self.goal_active = False
+        if not success:
+            self.counts['failures'] += 1
+        if self.runner is not None and seq == self.goal_seq:
+            self._dispatch(self.runner.on_tap_result(success, tap_id, message))
+
+    def _on_tap_event(self, message: TapEvent) -> None:
+        if message.phase == TapEvent.AT_DEPTH:
+            self.at_depth_at[message.tap_id] = time.monotonic()
+            while len(self.at_depth_at) > 100:
+                self.at_depth_at.pop(next(iter(self.at_depth_at)))
+            if self.runner is not None and self.goal_active:
+                self._dispatch(self.runner.on_tap_id(message.tap_id))
+
+    def _on_pose(self, message: PoseStamped) -> None:
+        q = message.pose.orientation
+        yaw = math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
+        self.robot_pose = Pose2D(message.pose.position.x, message.pose.position.y, yaw)
+
+    def _on_prediction(self, message: TactilePrediction) -> None:
+        received = time.monotonic()
+        try:
+            mixtures = mixtures_from_prediction(message)
+        except ValueError as error:
+            if self.health.reject('malformed_prediction'):
+                self.get_logger().warning(f'prediction for tap {message.tap_id} rejected: {error}')
+            return
+        self.health.accept('predictions')
+        if message.tap_id in self.at_depth_at:
+            self.latency['at_depth_to_prediction'].append(
+                received - self.at_depth_at.pop(message.tap_id)
+            )
+        if self.runner is None:
+            return
+        self.last_event = (
+            f'episode {self.runner.episode}: prediction for tap {message.tap_id}: '
+            + (
+                ', '.join(
+                    f'{name} {m.mode()[0]:+.2f} (H {m.entropy()[0]:.2f})'
+                    for name, m in mixtures.items()
+                )
+            )
+        )
+        self._dispatch(self.runner.on_prediction(message.tap_id, mixtures))
+        self._publish_status()
+
+    def _publish_decision(self, runner: EpisodeRunner) -> None:
+        outcome = runner.outcome
+        self.counts['accepted' if outcome.accepted else 'given_up'] += 1
+        message = Decision(
+            tap_ids=[int(t) for t in outcome.tap_ids],
+            estimates=[estimate_message(e) for e in outcome.estimates.values()],
+            accepted=outcome.accepted,
+            reason=f'episode {outcome.episode} ({outcome.policy}): {outcome.reason}',
+        )
+        message.header.stamp = self.get_clock().now().to_msg()
+        message.header.frame_id = 'episode'
+        self.decision_pub.publish(message)
+        self.last_event = message.reason
+        log = self.get_logger().info if outcome.accepted else self.get_logger().warning
+        log(message.reason)
+        self._publish_status()
+
+    def _publish_status(self) -> None:
+        level = 'ok'
+        if self.runner is None and not self.queue:
+            state = 'idle'
+        else:
+            state = (
+                f'episode {self.runner.episode}: {self.runner.state}'
+                if self.runner
+                else 'starting'
+            )
+        values = {
+            'state': state,
+            'policy': self.settings.policy,
+            'last_event': self.last_event,
+            'queued': len(self.queue),
+            **{f'count.{k}': v for k, v in self.counts.items()},
+            **self.health.snapshot(),
+        }
+        if self.runner is not None:
+            values['episode.taps'] = len(self.runner.taps)
+            values['episode.failures'] = '; '.join(self.runner.failures[-3:])
+        for name, samples in self.latency.items():
+            for key, value in percentiles_ms(list(samples)).items():
+                values[f'latency_ms.{name}.{key}'] = value
+        if self.counts['failures']:
+            level = 'warn'
+        self.status_pub.publish(status_message(self.get_name(), level, state, values))
+
+
+def main(args=None) -> int:
+    return spin_node(DecisionNode, args)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

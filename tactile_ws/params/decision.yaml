@@ -1,0 +1,25 @@
+# The sequential-decision node (mdn_perception decision_node, node name 'decision').
+# Every parameter is described by `ros2 param describe`-style descriptions in the node
+# and in docs/mdn_perception.md; policy parameters can be changed live with
+# `ros2 param set /decision NAME VALUE`.
+decision:
+  ros__parameters:
+    policy: paper                 # paper | fused | active
+    quantities: [position, orientation]
+    threshold.position: 1.0       # paper policy: tap entropy, nats (mm)
+    threshold.orientation: 1.5    # nats (deg)
+    threshold.curvature: 0.0      # nats (LROC); used only when chosen
+    fused_threshold.position: 1.5     # fused/active: posterior entropy, nats (mm)
+    fused_threshold.orientation: 2.0  # nats (deg)
+    fused_threshold.curvature: 0.5
+    max_taps: 8
+    retap_region_mm: 5.0          # re-taps within +/- this of the start, across the ridge
+    retap_region_deg: 45.0        # and +/- this of its yaw
+    tap_timeout_s: 30.0
+    prediction_timeout_s: 3.0
+    retry_delay_s: 1.0
+    max_tap_retries: 2
+    tap_depth: 0.004              # m below the crest (paper)
+    approach_height: 0.001        # m above the crest (paper)
+    episode_source: random        # random (simulation) | current (the rig: start where the robot is)
+    ambiguity_map: ''             # the active policy's map (written next to the trained models)

@@ -1,0 +1,214 @@
+"""decision_node in a private rclpy context, with a fake bridge and a fake predictor.
+
+The fake bridge serves /robot/tap: for each goal it publishes AT_DEPTH with a
+fresh tap id, the fake predictor answers with a prediction made from the
+goal (the truth is the episode's start pose), and the goal succeeds (or
+fails, as each test asks).
+"""
+
+import math
+import threading
+from pathlib import Path
+
+import pytest
+from isolation import domain
+from rclpy.action import ActionServer
+from rclpy.parameter import Parameter
+
+ROOT = Path(__file__).resolve().parents[2]
+SCENE = str(ROOT / 'tactile_ws/params/sim_scene.yaml')
+
+
+@pytest.fixture(autouse=True)
+def _domain(monkeypatch):
+    monkeypatch.setenv('ROS_DOMAIN_ID', str(domain(46)))
+
+
+class FakeRig:
+    """Bridge + predictor stand-in: records goals, answers as ``mode`` says."""
+
+    def __init__(self, ros, plate):
+        from tactile_common.qos import EVENT_QOS
+
+        from tactile_msgs.action import Tap
+        from tactile_msgs.msg import Decision, TactilePrediction, TapEvent
+
+        self.plate = plate
+        self.node = ros.node('fake_rig')
+        self.goals = []
+        self.decisions = []
+        self.mode = 'sharp'  # 'sharp' | 'aliased' | 'silent' | 'fail'
+        self.tap_id = 0
+        self.lock = threading.Lock()
+        self.event_pub = self.node.create_publisher(TapEvent, '/robot/tap_event', EVENT_QOS)
+        self.prediction_pub = self.node.create_publisher(
+            TactilePrediction, '/tactip/prediction', EVENT_QOS
+        )
+        self.node.create_subscription(
+            Decision, '/tactip/decision', self.decisions.append, EVENT_QOS
+        )
+        self.server = ActionServer(self.node, Tap, '/robot/tap', self.execute)
+        self._types = (Tap, TactilePrediction, TapEvent)
+
+    def execute(self, handle):
+        Tap, TactilePrediction, TapEvent = self._types
+        goal = handle.request
+        with self.lock:
+            self.tap_id += 1
+            tap_id = self.tap_id
+            self.goals.append(goal)
+        result = Tap.Result(tap_id=tap_id)
+        if self.mode == 'fail':
+            handle.abort()
+            result.message = 'connection lost during the move to tap approach pose'
+            return result
+        self.event_pub.publish(TapEvent(tap_id=tap_id, phase=TapEvent.AT_DEPTH))
+        if self.mode != 'silent':
+            self.prediction_pub.publish(self.prediction(goal, tap_id))
+        handle.succeed()
+        result.success = True
+        return result
+
+    def prediction(self, goal, tap_id):
+        from tactile_msgs.msg import GaussianMixture, QuantityEstimate, TactilePrediction
+
+        label = self.plate.label(goal.x, goal.theta)
+        p, o = label.position_mm * 1e-3, math.radians(label.orientation_deg)
+        if self.mode == 'sharp':
+            position = GaussianMixture(weights=[1.0], means=[p], sigmas=[0.0003])
+        else:  # which side of the crest? both equally likely
+            position = GaussianMixture(
+                weights=[0.5, 0.5], means=[-0.012, 0.012], sigmas=[0.002] * 2
+            )
+        return TactilePrediction(
+            tap_id=tap_id,
+            model_id='fake',
+            estimates=[
+                QuantityEstimate(name='position', unit='m', mixture=position),
+                QuantityEstimate(
+                    name='orientation',
+                    unit='rad',
+                    mixture=GaussianMixture(weights=[1.0], means=[o], sigmas=[0.02]),
+                ),
+            ],
+        )
+
+
+@pytest.fixture
+def rig(ros):
+    from mdn_perception.decision_node import DecisionNode
+    from tactile_common.plate import Plate
+
+    def make(**params):
+        overrides = [
+            Parameter('scene', value=SCENE),
+            Parameter('seed', value=3),
+            Parameter('retry_delay_s', value=0.1),
+            Parameter('prediction_timeout_s', value=0.5),
+            *(Parameter(k, value=v) for k, v in params.items()),
+        ]
+        node = ros.add(DecisionNode(context=ros.context, parameter_overrides=overrides))
+        fake = FakeRig(ros, Plate.load(SCENE))
+        fake.decision = node
+        return fake
+
+    return make
+
+
+def start(ros, rig_, episodes=1):
+    from tactile_msgs.srv import StartEpisodes
+
+    client = rig_.node.create_client(StartEpisodes, '/decision/start')
+    assert client.wait_for_service(timeout_sec=10)
+    future = client.call_async(StartEpisodes.Request(episodes=episodes))
+    return ros.wait_for(lambda: future.done() and future.result(), timeout=10)
+
+
+def test_an_episode_ends_in_one_decision_with_si_estimates(ros, rig):
+    fake = rig()
+    response = start(ros, fake)
+    assert response.accepted and len(response.start_x) == 1
+    ros.wait_for(lambda: fake.decisions, timeout=20)
+    decision = fake.decisions[0]
+    assert decision.accepted and 'episode 1 (paper)' in decision.reason
+    assert list(decision.tap_ids) == [1]
+    truth = fake.plate.label(response.start_x[0], response.start_theta[0])
+    estimates = {e.name: e for e in decision.estimates}
+    assert estimates['position'].unit == 'm'
+    assert estimates['position'].mode == pytest.approx(truth.position_mm * 1e-3, abs=1e-5)
+    assert estimates['orientation'].mode == pytest.approx(
+        math.radians(truth.orientation_deg), abs=1e-4
+    )
+    goal = fake.goals[0]
+    assert (goal.x, goal.theta) == pytest.approx((response.start_x[0], response.start_theta[0]))
+    assert goal.depth == pytest.approx(0.004) and goal.approach_height == pytest.approx(0.001)
+
+
+def test_aliased_taps_are_retapped_inside_the_block_then_given_up(ros, rig):
+    fake = rig(max_taps=3)
+    fake.mode = 'aliased'
+    response = start(ros, fake)
+    ros.wait_for(lambda: fake.decisions, timeout=30)
+    decision = fake.decisions[0]
+    assert not decision.accepted and 'gave up after 3 tap(s)' in decision.reason
+    assert len(fake.goals) == 3 and list(decision.tap_ids) == [1, 2, 3]
+    start_x = response.start_x[0]
+    low, high = fake.plate.block(fake.plate.stimulus_at(start_x))
+    for goal in fake.goals:
+        assert low <= goal.x <= high and abs(goal.x - start_x) <= 0.005 + 1e-9
+        assert abs(goal.theta) <= math.pi / 2
+
+
+def test_parameters_take_effect_at_once_and_bad_ones_are_refused(ros, rig):
+    fake = rig()
+    node = fake.decision
+    assert node.set_parameters([Parameter('max_taps', value=1)])[0].successful
+    assert node.get_parameter('max_taps').value == 1
+    refused = node.set_parameters([Parameter('policy', value='greedy')])[0]
+    assert not refused.successful and 'policy' in refused.reason
+    refused = node.set_parameters([Parameter('policy', value='active')])[0]
+    assert not refused.successful and 'ambiguity_map' in refused.reason
+    assert node.get_parameter('policy').value == 'paper'  # what is in force
+    assert node.set_parameters([Parameter('policy', value='fused')])[0].successful
+    fake.mode = 'aliased'
+    start(ros, fake)
+    ros.wait_for(lambda: fake.decisions, timeout=20)
+    assert 'episode 1 (fused): gave up after 1 tap(s)' in fake.decisions[0].reason
+
+
+def test_a_failing_bridge_and_a_silent_predictor_end_in_stated_give_ups(ros, rig):
+    fake = rig(max_tap_retries=1)
+    fake.mode = 'fail'
+    start(ros, fake)
+    ros.wait_for(lambda: fake.decisions, timeout=20)
+    failed = fake.decisions[0]
+    assert not failed.accepted and 'connection lost' in failed.reason
+    assert '2 attempt(s)' in failed.reason and len(fake.goals) == 2
+    fake.mode = 'silent'
+    start(ros, fake)
+    ros.wait_for(lambda: len(fake.decisions) == 2, timeout=20)
+    silent = fake.decisions[1]
+    assert 'episode 2' in silent.reason and 'no prediction for tap' in silent.reason
+
+
+def test_a_second_start_while_running_is_refused(ros, rig):
+    fake = rig()
+    fake.mode = 'silent'
+    assert start(ros, fake, episodes=2).accepted
+    busy = start(ros, fake)
+    assert not busy.accepted and 'running' in busy.message
+
+
+def test_invalid_start_parameters_stop_the_node(ros):
+    from mdn_perception.decision_node import DecisionNode
+
+    for bad in (
+        Parameter('policy', value='greedy'),
+        Parameter('stimuli', value=[0, 3]),
+        Parameter('yaw_limits', value=[-3.0, 3.0]),
+        Parameter('ambiguity_map', value='/nonexistent/map.json'),
+    ):
+        with pytest.raises(ValueError):
+            DecisionNode(
+                context=ros.context, parameter_overrides=[Parameter('scene', value=SCENE), bad]
+            )
