@@ -23,6 +23,7 @@ setup(
             'experiment = mdn_perception.experiment_cli:main',
             'predictor_node = mdn_perception.predictor_node:main',
             'decision_node = mdn_perception.decision_node:main',
+            'episodes = mdn_perception.episodes_cli:main',
         ],
     },
 )

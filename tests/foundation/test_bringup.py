@@ -59,6 +59,13 @@ def run(cmd, env, timeout=120, check=True):
     return result
 
 
+def sim_graph_nodes() -> list:
+    """Names of the nodes graph.conf starts with --sim (whatever other packages registered)."""
+    lines = (ROOT / 'tactile_ws/graph.conf').read_text().splitlines()
+    rows = [line.split() for line in lines if line.strip() and not line.lstrip().startswith('#')]
+    return [row[0] for row in rows if row[1] in ('sim', 'both')]
+
+
 def graph_params_on_a_free_port(tmp_path: Path) -> Path:
     """The graph's parameter file with controller and bridge on a free port, not the lab's 5000."""
     params = yaml.safe_load((ROOT / 'tactile_ws/params/graph.yaml').read_text())
@@ -85,7 +92,8 @@ def test_up_tap_status_down(env, tmp_path):
         timeout=180,
     )
     try:
-        assert 'all 5 nodes are up with their topics' in up.stdout, up.stdout
+        expected = len(sim_graph_nodes()) + 1  # and the recorder
+        assert f'all {expected} nodes are up with their topics' in up.stdout, up.stdout
         current = tmp_path / 'runs' / 'current'
         pids = {
             name: int((current / f'{name}.pid').read_text()) for name in SIM_NODES + ['recorder']

@@ -242,3 +242,21 @@ def test_settings_changed_mid_episode_apply_to_the_next_decision():
     r.on_tap_id(2)
     r.on_prediction(2, tap([-12.0, 12.0], 0.0, sigma_p=2.0).mixtures)
     assert r.done and 'gave up after 2 tap(s)' in r.outcome.reason
+
+
+def test_summary_figures_are_wrap_aware_and_count_give_ups():
+    from mdn_perception.episode_metrics import EpisodeResult, summarise
+
+    truth = {'position': 1.0, 'orientation': 89.0, 'curvature': 1.0}
+    results = [
+        EpisodeResult(True, 1, truth, {'position': 1.3, 'orientation': -89.0}),
+        EpisodeResult(True, 3, truth, {'position': 0.6, 'orientation': 87.0}),
+        EpisodeResult(False, 8, truth, {}),
+    ]
+    summary = summarise(results)
+    assert summary['orientation_rms_deg'] == pytest.approx(2.0)  # 89 vs -89 is 2 deg
+    assert summary['position_rms_mm'] == pytest.approx(np.sqrt((0.09 + 0.16) / 2), abs=1e-3)
+    assert summary['taps_per_decision'] == 2.0 and summary['taps_per_episode'] == 4.0
+    assert summary['give_up_rate'] == pytest.approx(1 / 3, abs=1e-3)
+    assert summary['tap_rejection_rate'] == pytest.approx(10 / 12, abs=1e-3)
+    assert summary['curvature_rms_lroc'] is None

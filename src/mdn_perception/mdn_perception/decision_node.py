@@ -42,14 +42,14 @@ from tactile_msgs.msg import (
 from tactile_msgs.srv import StartEpisodes
 
 from .ambiguity import AmbiguityMap, AmbiguityMapError
+from .data import QUANTITIES as SPECS
 from .decision_core import EpisodeRunner, Pose2D, SendTap, TargetLimits, Timeouts
 from .fusion import PERIODS, QUANTITIES
 from .mixture import Mixture
 from .policies import HUBER_GAP, POLICIES, PolicySettings, default_thresholds
 
 #: Message (SI) -> paper units, per quantity.
-TO_PAPER_UNITS = {'position': 1e3, 'orientation': 180.0 / math.pi, 'curvature': 1.0}
-SI_UNITS = {'position': 'm', 'orientation': 'rad', 'curvature': 'lroc'}
+TO_PAPER_UNITS = {name: 1.0 / spec.si_scale for name, spec in SPECS.items()}
 POLICY_PARAMS = (
     'policy',
     'quantities',
@@ -89,7 +89,7 @@ def estimate_message(estimate) -> QuantityEstimate:
     # Entropy of the density in SI units: H_SI = H + log(scale).
     return QuantityEstimate(
         name=estimate.name,
-        unit=SI_UNITS[estimate.name],
+        unit=SPECS[estimate.name].si_unit,
         mode=estimate.mode * scale,
         mean=estimate.mean * scale,
         std=estimate.std * scale,

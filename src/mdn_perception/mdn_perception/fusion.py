@@ -20,11 +20,13 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.special import logsumexp
 
+from .data import QUANTITIES as SPECS
 from .mixture import Mixture, wrap
 
-QUANTITIES = ('position', 'orientation', 'curvature')
-UNITS = {'position': 'mm', 'orientation': 'deg', 'curvature': 'LROC'}
-PERIODS = {'position': None, 'orientation': 180.0, 'curvature': None}
+QUANTITIES = tuple(SPECS)
+UNITS = {name: spec.unit for name, spec in SPECS.items()}
+#: The episode works on the circle for orientation whatever a model's own output mode.
+PERIODS = {name: spec.period for name, spec in SPECS.items()}
 #: Weight of the uniform floor in each tap's likelihood (robustness to outliers).
 OUTLIER_WEIGHT = 1e-6
 
@@ -79,6 +81,13 @@ class Estimate:
             entropy=float(mixture.entropy()[0]),
             mixture=mixture,
         )
+
+
+def on_episode_circle(name: str, mixture: Mixture) -> Mixture:
+    """A model's mixture with the quantity's period (a linear orientation model's too)."""
+    if mixture.period == PERIODS[name]:
+        return mixture
+    return Mixture(mixture.weights, mixture.means, mixture.sigmas, period=PERIODS[name])
 
 
 def shift_mixture(mixture: Mixture, shift: float) -> Mixture:
