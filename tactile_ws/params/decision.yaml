@@ -15,6 +15,7 @@ decision:
     max_taps: 8
     retap_region_mm: 5.0          # re-taps within +/- this of the start, across the ridge
     retap_region_deg: 45.0        # and +/- this of its yaw
+    trusted_range_mm: 12.0        # fused/active: re-tap where the next tap is likely within +/- this of the crest
     tap_timeout_s: 30.0
     prediction_timeout_s: 3.0
     retry_delay_s: 1.0

@@ -260,3 +260,18 @@ def test_summary_figures_are_wrap_aware_and_count_give_ups():
     assert summary['give_up_rate'] == pytest.approx(1 / 3, abs=1e-3)
     assert summary['tap_rejection_rate'] == pytest.approx(10 / 12, abs=1e-3)
     assert summary['curvature_rms_lroc'] is None
+
+
+def test_fused_retaps_stay_where_the_next_tap_is_inside_the_trusted_range():
+    # 'About 11 mm from the crest': moving further out would leave the models' range.
+    first = tap(11.0, 0.0, sigma_p=1.6)
+    bounds = MoveBounds(-5.0, 5.0, -45.0, 45.0)
+    rng = np.random.default_rng(0)
+    moves = [
+        decide(settings('fused', trusted_range_mm=12.0), [first], bounds, rng).move[0]
+        for _ in range(50)
+    ]
+    assert max(moves) <= 1.3  # 11 + dx stays within ~12 mm
+    assert min(moves) < -3.0  # while the rest of the region is still drawn from
+    paper = [decide(settings('paper'), [first], bounds, rng).move[0] for _ in range(50)]
+    assert max(paper) > 3.0  # the paper's rule ignores the estimate

@@ -62,6 +62,16 @@ class AmbiguityMap:
             mean_entropy[name] = np.where(np.isnan(table), np.nanmax(table), table)
         return cls(position_edges, lroc_edges, mean_entropy)
 
+    @classmethod
+    def from_models(cls, models: dict, x, position_mm, lroc, chunk: int = 4096) -> AmbiguityMap:
+        """Run each quantity's model (``predict(x) -> Mixture``) over labelled taps and bin."""
+        entropies = {}
+        for name, model in models.items():
+            entropies[name] = np.concatenate(
+                [model.predict(x[i : i + chunk]).entropy() for i in range(0, len(x), chunk)]
+            )
+        return cls.from_predictions(position_mm, lroc, entropies)
+
     def expected_entropy(
         self, quantity: str, label_probabilities: np.ndarray, labels_mm: np.ndarray, lroc_mass
     ) -> float:

@@ -56,6 +56,7 @@ POLICY_PARAMS = (
     'max_taps',
     'retap_region_mm',
     'retap_region_deg',
+    'trusted_range_mm',
     *(f'threshold.{q}' for q in QUANTITIES),
     *(f'fused_threshold.{q}' for q in QUANTITIES),
 )
@@ -274,6 +275,13 @@ class DecisionNode(Node):
             'retap_region_deg': declare(
                 self, 'retap_region_deg', d.region_deg, 're-taps: +/- yaw from the start, deg'
             ),
+            'trusted_range_mm': declare(
+                self,
+                'trusted_range_mm',
+                d.trusted_range_mm,
+                'fused/active: re-tap only where the next tap is, by the posterior, more likely '
+                'than not within +/- this of the crest (mm; inside the training range)',
+            ),
         }
         paper = default_thresholds()
         for q in QUANTITIES:
@@ -301,6 +309,7 @@ class DecisionNode(Node):
             max_taps=int(values['max_taps']),
             region_mm=float(values['retap_region_mm']),
             region_deg=float(values['retap_region_deg']),
+            trusted_range_mm=float(values['trusted_range_mm']),
         )
 
     def _check_active(self, settings: PolicySettings) -> None:

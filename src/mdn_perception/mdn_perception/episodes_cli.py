@@ -53,7 +53,7 @@ def percentiles(samples_s) -> dict:
 class EpisodeWatcher(Node):
     """Listens to the loop's topics and keeps what the report needs."""
 
-    def __init__(self, decision_node: str = '/decision', echo=print):
+    def __init__(self, decision_node: str = '/decision', echo=print, status_topics=()):
         super().__init__('episodes_cli')
         self.echo = echo
         self.decision_node = decision_node.rstrip('/')
@@ -73,6 +73,17 @@ class EpisodeWatcher(Node):
             DiagnosticStatus, f'{self.decision_node}/status', self._on_status, STATUS_QOS
         )
         self.start_client = self.create_client(StartEpisodes, f'{self.decision_node}/start')
+        #: The latest key/values of other nodes' status topics (soak, tests).
+        self.statuses: dict = {}
+        for topic in status_topics:
+            self.create_subscription(
+                DiagnosticStatus,
+                topic,
+                lambda message, topic=topic: self.statuses.__setitem__(
+                    topic, {kv.key: kv.value for kv in message.values}
+                ),
+                STATUS_QOS,
+            )
 
     def _on_tap(self, message: TapObservation) -> None:
         self.observed_at[message.tap_id] = time.monotonic()

@@ -51,6 +51,10 @@ class PolicySettings:
     max_taps: int = 8
     region_mm: float = 5.0
     region_deg: float = 45.0
+    #: fused/active: re-tap only where the next tap's position is, more likely than not,
+    #: within +/- this of the crest (inside the models' training range, where they are
+    #: unbiased), by the current posterior.
+    trusted_range_mm: float = 12.0
 
     def validate(self) -> None:
         """Raise ValueError naming the bad field."""
@@ -72,6 +76,8 @@ class PolicySettings:
             raise ValueError(f'max_taps must be >= 1, got {self.max_taps}')
         if not (self.region_mm >= 0 and self.region_deg >= 0):
             raise ValueError('the re-tap region must have non-negative half-widths')
+        if not self.trusted_range_mm > 0:
+            raise ValueError('trusted_range_mm must be positive')
 
 
 @dataclass(frozen=True)
@@ -140,10 +146,48 @@ def random_move(bounds: MoveBounds, rng: np.random.Generator) -> tuple:
     )
 
 
-def active_move(
-    fusion: EpisodeFusion, ambiguity: AmbiguityMap, quantities, bounds: MoveBounds, last_dx: float
+def candidate_moves(bounds: MoveBounds) -> np.ndarray:
+    """Moves across the ridge (mm) on a grid spanning the bounds."""
+    n = int(np.floor((bounds.dx_hi - bounds.dx_lo) / CANDIDATE_STEP_MM)) + 1
+    return bounds.dx_lo + CANDIDATE_STEP_MM * np.arange(n)
+
+
+def trusted_moves(fusion: EpisodeFusion, bounds: MoveBounds, trusted_range_mm: float):
+    """Candidate moves whose next tap is more likely than not inside the trusted range.
+
+    Where none is, the candidates with the highest such probability.
+    """
+    position = fusion.posteriors['position']
+    p = position.probabilities()
+    candidates = candidate_moves(bounds)
+    inside = np.array(
+        [p[np.abs(position.points + dx) <= trusted_range_mm].sum() for dx in candidates]
+    )
+    keep = inside >= 0.5 if np.any(inside >= 0.5) else inside >= inside.max() - 1e-9
+    return candidates[keep]
+
+
+def fused_random_move(
+    fusion: EpisodeFusion, bounds: MoveBounds, trusted_range_mm: float, rng
 ) -> tuple:
-    """The move across the ridge whose tap the model expects to be least ambiguous.
+    """A random re-tap, drawn among the trusted moves (yaw uniform in the bounds)."""
+    dx = float(rng.choice(trusted_moves(fusion, bounds, trusted_range_mm)))
+    jitter = rng.uniform(-CANDIDATE_STEP_MM / 2, CANDIDATE_STEP_MM / 2)
+    return (
+        float(np.clip(dx + jitter, bounds.dx_lo, bounds.dx_hi)),
+        float(rng.uniform(bounds.dtheta_lo, bounds.dtheta_hi)),
+    )
+
+
+def active_move(
+    fusion: EpisodeFusion,
+    ambiguity: AmbiguityMap,
+    quantities,
+    bounds: MoveBounds,
+    last_dx: float,
+    trusted_range_mm: float,
+) -> tuple:
+    """The trusted move across the ridge whose tap the model expects to be least ambiguous.
 
     For a candidate move dx the next tap's true position is position_0 + dx;
     its distribution is the current position posterior shifted by dx, and the
@@ -159,8 +203,7 @@ def active_move(
         lroc_mass = ambiguity.lroc_mass(curvature.points, curvature.probabilities())
     else:
         lroc_mass = ambiguity.uniform_lroc_mass()
-    n = int(np.floor((bounds.dx_hi - bounds.dx_lo) / CANDIDATE_STEP_MM)) + 1
-    candidates = bounds.dx_lo + CANDIDATE_STEP_MM * np.arange(n)
+    candidates = trusted_moves(fusion, bounds, trusted_range_mm)
     scored = [name for name in quantities if name in ambiguity.mean_entropy]
     costs = []
     for dx in candidates:
@@ -201,7 +244,11 @@ def decide(
     if settings.policy == 'active':
         if ambiguity is None:
             raise ValueError('the active policy needs an ambiguity map')
-        move = active_move(fusion, ambiguity, quantities, bounds, taps[-1].dx_mm)
+        move = active_move(
+            fusion, ambiguity, quantities, bounds, taps[-1].dx_mm, settings.trusted_range_mm
+        )
+    elif settings.policy == 'fused':
+        move = fused_random_move(fusion, bounds, settings.trusted_range_mm, rng)
     else:
         move = random_move(bounds, rng)
     return Verdict(
