@@ -24,6 +24,7 @@ setup(
             'predictor_node = mdn_perception.predictor_node:main',
             'decision_node = mdn_perception.decision_node:main',
             'episodes = mdn_perception.episodes_cli:main',
+            'ambiguity_map = mdn_perception.ambiguity_cli:main',
         ],
     },
 )

@@ -275,3 +275,32 @@ def test_fused_retaps_stay_where_the_next_tap_is_inside_the_trusted_range():
     assert min(moves) < -3.0  # while the rest of the region is still drawn from
     paper = [decide(settings('paper'), [first], bounds, rng).move[0] for _ in range(50)]
     assert max(paper) > 3.0  # the paper's rule ignores the estimate
+
+
+def test_ambiguity_map_cli_from_model_files(tmp_path, tiny_models):
+    from mdn_perception.ambiguity_cli import main
+    from mdn_perception.model_file import save_model
+    from tactile_common.dataset import DatasetWriter
+
+    save_model(tiny_models['mdn'], tmp_path / 'position.pt')
+    (tmp_path / 'broken.pt').write_bytes(b'not a model')
+    x = np.repeat(tiny_models['x'], 1, axis=0)[:200]
+    n = len(x)
+    data = tmp_path / 'taps.h5'
+    with DatasetWriter(str(data), n_markers=x.shape[1] // 2) as writer:
+        rng = np.random.default_rng(0)
+        writer.append(
+            x,
+            rng.uniform(-15, 15, n),
+            rng.uniform(-90, 90, n),
+            np.full(n, 1.0),
+            np.ones(n),
+            np.ones(n, bool),
+        )
+        writer.finish()
+    out = tmp_path / 'ambiguity.json'
+    assert main(['--models', str(tmp_path), '--data', str(data), '--out', str(out)]) == 0
+    assert set(AmbiguityMap.load(out).mean_entropy) == {'position'}
+    empty = tmp_path / 'empty'
+    empty.mkdir()
+    assert main(['--models', str(empty), '--data', str(data), '--out', str(out)]) == 1

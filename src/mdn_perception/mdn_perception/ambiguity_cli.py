@@ -1,0 +1,74 @@
+"""``ros2 run mdn_perception ambiguity_map``: where the trained models find taps ambiguous.
+
+    ros2 run mdn_perception ambiguity_map --models models/ --data data/train.h5 \\
+        --out models/ambiguity.json
+
+Runs every model in ``--models`` over a labelled data set and writes the
+mean predicted entropy by true position and curvature (``AmbiguityMap``),
+atomically. The decision node's active policy reads it (parameter
+``ambiguity_map``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+from tactile_common.dataset import DatasetError, load_dataset
+
+from .ambiguity import AmbiguityMap
+from .model_file import ModelFileError, load_model
+
+
+def load_models(folder) -> dict:
+    """Every model file in ``folder``, keyed by quantity; ModelFileError when there is none."""
+    folder = Path(folder)
+    models, problems = {}, []
+    for path in sorted(folder.glob('*')):
+        if not path.is_file() or path.suffix in ('.json', '.partial', '.h5'):
+            continue
+        try:
+            model = load_model(path)
+        except ModelFileError as error:
+            problems.append(f'{path.name}: {error}')
+            continue
+        models[model.quantity] = model
+    if not models:
+        detail = '; '.join(problems) if problems else 'no files'
+        raise ModelFileError(f'no trained model in {folder} ({detail})')
+    return models
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(
+        prog='ambiguity_map',
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument('--models', required=True, help='folder of trained model files')
+    parser.add_argument('--data', required=True, help='labelled data set (HDF5)')
+    parser.add_argument('--out', required=True, help='the map to write (JSON)')
+    args = parser.parse_args(argv)
+    try:
+        models = load_models(args.models)
+        data = load_dataset(args.data)
+    except (ModelFileError, DatasetError) as error:
+        print(f'ambiguity_map: {error}', file=sys.stderr)
+        return 1
+    x = np.asarray(data.displacement, dtype=np.float32)
+    result = AmbiguityMap.from_models(models, x, data.position_mm, data.lroc)
+    result.save(args.out)
+    for name, table in result.mean_entropy.items():
+        print(
+            f'ambiguity_map: {name}: mean entropy {float(np.min(table)):.2f} to '
+            f'{float(np.max(table)):.2f} nats over {table.shape[0]} position x '
+            f'{table.shape[1]} curvature bins'
+        )
+    print(f'ambiguity_map: wrote {args.out}')
+    return 0
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
