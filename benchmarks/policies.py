@@ -229,7 +229,7 @@ def live_latency(models_dir: Path, episodes: int) -> dict:
 def graph_model_params(models_dir: Path) -> str:
     """Parameter-file lines that point the predictor and the decision node at the models."""
     return (
-        f'predictor:\n  ros__parameters:\n    model_dir: {models_dir}\n'
+        f'predictor:\n  ros__parameters:\n    models: {models_dir}\n'
         f'decision:\n  ros__parameters:\n    ambiguity_map: {models_dir / "ambiguity.json"}\n'
     )
 

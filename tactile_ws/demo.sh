@@ -1,43 +1,113 @@
 #!/usr/bin/env bash
-# The main job on a fresh clone: set up if needed, bring up the simulated
-# graph (sim controller, sim camera, tracker, bridge), show its topics and
-# live rates, command one tap through the bridge and print the observation the
-# tracker made of it, then stop the graph (or keep it with --keep).
+# The main job on a fresh clone: set up if needed; if no trained models are
+# present, generate a simulated data set and train the models (position,
+# orientation, curvature MDNs) and the active policy's ambiguity map; bring up
+# the simulated graph (sim controller, sim camera, tracker, bridge, predictor,
+# decision node); run episodes on random stimuli and poses, printing each
+# tap's prediction with its uncertainty and each decision as it happens, then
+# a summary (errors against the ground truth, taps per decision, rejection
+# and give-up rates, latencies); stop the graph (or keep it with --keep).
 #
-# usage: tactile_ws/demo.sh [--keep] [--params FILE]
+# usage: tactile_ws/demo.sh [--policy paper|fused|active] [--episodes N] [--retrain]
+#                           [--keep] [--params FILE]
+#   models: $TACTILE_MODELS_DIR (default models/), data set: $TACTILE_DATA_DIR (default data/)
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 KEEP=0
-UP_ARGS=(--sim)
+RETRAIN=0
+POLICY=paper
+EPISODES=5
+PARAMS="$ROOT/tactile_ws/params/graph.yaml"
+MODELS="${TACTILE_MODELS_DIR:-$ROOT/models}"
+DATA="${TACTILE_DATA_DIR:-$ROOT/data}"
+# Training within the demo's time budget (about 1.5 min for three models on 2 cores): the
+# optimisation results' hyperparameters when committed under results/, at most this many epochs.
+DEMO_EPOCHS=40
+DEMO_PATIENCE=10
 while [ $# -gt 0 ]; do
   case "$1" in
     --keep) KEEP=1 ;;
-    --params) UP_ARGS+=(--params "$2"); shift ;;
-    -h|--help) sed -n '2,8p' "$0"; exit 0 ;;
-    *) echo "demo.sh: unknown argument '$1'" >&2; exit 2 ;;
+    --retrain) RETRAIN=1 ;;
+    --policy) POLICY="$2"; shift ;;
+    --episodes) EPISODES="$2"; shift ;;
+    --params) PARAMS="$(cd "$(dirname "$2")" && pwd)/$(basename "$2")"; shift ;;
+    -h|--help) sed -n '2,14p' "$0"; exit 0 ;;
+    *) echo "demo.sh: unknown argument '$1' (see --help)" >&2; exit 2 ;;
   esac
   shift
 done
+case "$POLICY" in paper|fused|active) ;; *) echo "demo.sh: --policy must be paper, fused or active" >&2; exit 2 ;; esac
+[[ "$EPISODES" =~ ^[1-9][0-9]*$ ]] || { echo "demo.sh: --episodes must be a positive integer" >&2; exit 2; }
+[ -f "$PARAMS" ] || { echo "demo.sh: parameter file $PARAMS does not exist" >&2; exit 2; }
+STARTED=$(date +%s)
 
 "$ROOT/tactile_ws/setup.sh"
 # shellcheck disable=SC1091
 source "$ROOT/tactile_ws/env.sh"
-[ $KEEP -eq 1 ] || trap '"$ROOT/tactile_ws/down.sh"' EXIT
+export OMP_NUM_THREADS=1
 
-"$ROOT/tactile_ws/up.sh" "${UP_ARGS[@]}"
-echo; echo "== topics (ros2 topic list -t)"
-ros2 topic list -t
-echo; echo "== status (tactile_ws/status.sh)"
-"$ROOT/tactile_ws/status.sh"
-echo; echo "== one tap on stimulus 5 at +2 mm, 30 deg (ros2 run abb_rapid_bridge tap)"
-ros2 topic echo /tactip/tap --once --truncate-length 16 --timeout 30 > "$(readlink -f "$ROOT/runs/current")/tap.yaml" &
-ECHO_PID=$!
-sleep 1.5
-ros2 run abb_rapid_bridge tap --stimulus 5 --position-mm 2 --orientation-deg 30
-if wait "$ECHO_PID"; then
-  echo "the tracker's observation of that tap (/tactip/tap, first 16 of 254 values):"
-  cat "$(readlink -f "$ROOT/runs/current")/tap.yaml"
+# The optimisation results' configuration of a quantity's MDN, if any is committed.
+optimised_config() {
+  [ -d "$ROOT/results" ] || return 0
+  find "$ROOT/results" -name "*mdn*$1*.json" 2>/dev/null | sort | head -n 1
+}
+
+train_models() {
+  mkdir -p "$MODELS" "$DATA"
+  if [ ! -f "$DATA/train.h5" ]; then
+    echo "== no data set: simulating 9000 taps (9 stimuli x 1000, +/-15 mm, +/-90 deg)"
+    ros2 run sim_tactip generate_dataset --stimuli 1-9 --taps-per-stimulus 1000 --seed 1 \
+      --out "$DATA/train.h5"
+  fi
+  for quantity in position orientation curvature; do
+    config="$(optimised_config "$quantity")"
+    limits=(--epochs "$DEMO_EPOCHS" --patience "$DEMO_PATIENCE")
+    if [ -n "$config" ]; then
+      echo "== training the $quantity MDN (hyperparameters from ${config#"$ROOT"/}, <= $DEMO_EPOCHS epochs)"
+      if ros2 run mdn_perception train --data "$DATA/train.h5" --quantity "$quantity" \
+          --out "$MODELS/$quantity.pt" --config "$config" "${limits[@]}"; then
+        continue
+      fi
+      echo "   that configuration did not train; falling back to the documented defaults"
+    fi
+    echo "== training the $quantity MDN (defaults: 2 x 256, MDN5, <= $DEMO_EPOCHS epochs)"
+    ros2 run mdn_perception train --data "$DATA/train.h5" --quantity "$quantity" \
+      --out "$MODELS/$quantity.pt" "${limits[@]}"
+  done
+  echo "== where the models find taps ambiguous (the active policy's map)"
+  ros2 run mdn_perception ambiguity_map --models "$MODELS" --data "$DATA/train.h5" \
+    --out "$MODELS/ambiguity.json"
+}
+
+if [ $RETRAIN -eq 1 ] || [ ! -f "$MODELS/position.pt" ] || [ ! -f "$MODELS/orientation.pt" ] \
+    || [ ! -f "$MODELS/curvature.pt" ] || [ ! -f "$MODELS/ambiguity.json" ]; then
+  train_models
+else
+  echo "== trained models found in $MODELS (tactile_ws/demo.sh --retrain trains them again)"
 fi
+
+RUN_PARAMS="$(mktemp "${TMPDIR:-/tmp}/demo-params.XXXXXX.yaml")"
+cleanup() {
+  rm -f "$RUN_PARAMS"
+  [ $KEEP -eq 1 ] || "$ROOT/tactile_ws/down.sh"
+}
+trap cleanup EXIT
+{
+  cat "$PARAMS"
+  printf '\npredictor:\n  ros__parameters:\n    models: %s\n' "$MODELS"
+  printf 'decision:\n  ros__parameters:\n    policy: %s\n    ambiguity_map: %s\n' \
+    "$POLICY" "$MODELS/ambiguity.json"
+} >"$RUN_PARAMS"
+
+"$ROOT/tactile_ws/up.sh" --sim --params "$RUN_PARAMS"
+echo
+echo "== $EPISODES episode(s), $POLICY policy (ros2 run mdn_perception episodes; change the policy"
+echo "   live with: ros2 param set /decision policy fused)"
+status=0
+ros2 run mdn_perception episodes --count "$EPISODES" || status=$?
+echo "demo: $(( $(date +%s) - STARTED )) s in all"
 if [ $KEEP -eq 1 ]; then
-  echo; echo "graph left running: watch it with 'ros2 topic echo /tactip/tap', stop it with tactile_ws/down.sh"
+  echo "graph left running: more episodes with 'ros2 run mdn_perception episodes --count 5',"
+  echo "watch with 'ros2 topic echo /tactip/decision', stop with tactile_ws/down.sh"
 fi
+exit $status

@@ -237,8 +237,17 @@ class DecisionNode(Node):
             'reaction': deque(maxlen=LATENCY_WINDOW),
             'at_depth_to_prediction': deque(maxlen=LATENCY_WINDOW),
         }
-        self.counts = {'episodes': 0, 'accepted': 0, 'given_up': 0, 'taps': 0, 'failures': 0}
+        self.counts = {
+            'episodes': 0,
+            'accepted': 0,
+            'given_up': 0,
+            'taps': 0,
+            'failures': 0,  # every failed attempt: tap failed or timed out, no prediction
+            'tap_timeouts': 0,
+            'prediction_timeouts': 0,
+        }
         self.last_event = 'idle'
+        self.failures_seen = 0
 
         self.decision_pub = self.create_publisher(Decision, topics.DECISION, EVENT_QOS)
         self.status_pub = self.create_publisher(DiagnosticStatus, topics.STATUS, STATUS_QOS)
@@ -389,12 +398,22 @@ class DecisionNode(Node):
                 self.ambiguity,
             )
             self.counts['episodes'] += 1
+            self.failures_seen = 0
             self._dispatch(self.runner.begin())
         if self.runner is not None:
             self._dispatch(self.runner.poll())
 
     def _dispatch(self, actions) -> None:
         runner = self.runner
+        if runner is not None:
+            for failure in runner.failures[self.failures_seen :]:
+                self.counts['failures'] += 1
+                if failure.startswith('no tap result'):
+                    self.counts['tap_timeouts'] += 1
+                elif failure.startswith('no prediction'):
+                    self.counts['prediction_timeouts'] += 1
+                self.get_logger().warning(f'episode {runner.episode}: {failure}')
+            self.failures_seen = len(runner.failures)
         for action in actions:
             if isinstance(action, SendTap):
                 self._send_tap(action)
@@ -452,8 +471,6 @@ class DecisionNode(Node):
     def _tap_finished(self, seq: int, success: bool, tap_id: int, message: str) -> None:
         if seq == self.goal_seq:
             self.goal_active = False
-        if not success:
-            self.counts['failures'] += 1
         if self.runner is not None and seq == self.goal_seq:
             self._dispatch(self.runner.on_tap_result(success, tap_id, message))
 

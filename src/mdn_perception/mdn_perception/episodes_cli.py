@@ -195,6 +195,16 @@ def run_episodes(
         },
     }
     summary['failures'] = int(watcher.status.get('count.failures', 0) or 0)
+    summary['results'] = [
+        {
+            'episode': first + k,
+            'accepted': r.accepted,
+            'taps': r.n_taps,
+            'errors': {q: r.error(q) for q in r.estimate if r.error(q) is not None},
+            'reason': r.reason,
+        }
+        for k, r in enumerate(results)
+    ]
     return summary
 
 
