@@ -97,6 +97,8 @@ trap cleanup EXIT
   printf '\npredictor:\n  ros__parameters:\n    models: %s\n' "$MODELS"
   printf 'decision:\n  ros__parameters:\n    policy: %s\n    ambiguity_map: %s\n' \
     "$POLICY" "$MODELS/ambiguity.json"
+  # The bridge's fastest allowed moves: the demo is about the decisions, not the travel.
+  printf 'bridge:\n  ros__parameters:\n    travel_speed: 0.05\n    tap_speed: 0.02\n'
 } >"$RUN_PARAMS"
 
 "$ROOT/tactile_ws/up.sh" --sim --params "$RUN_PARAMS"

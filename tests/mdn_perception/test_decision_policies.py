@@ -80,7 +80,7 @@ def ridge_map():
 
 def test_active_policy_moves_towards_where_the_model_is_sure():
     # The first tap says 'about 8 mm from the crest' (broad): the crest is 8 mm back.
-    first = tap(8.0, 0.0, sigma_p=1.5)
+    first = tap(8.0, 0.0, sigma_p=2.0)
     bounds = MoveBounds(-10.0, 10.0, -45.0, 45.0)
     verdict = decide(settings('active'), [first], bounds, None, ridge_map())
     assert verdict.action == 'retap'

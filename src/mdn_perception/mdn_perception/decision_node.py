@@ -365,7 +365,8 @@ class DecisionNode(Node):
                 return response
             starts = [self.robot_pose] * count
         else:
-            starts = [self._random_start() for _ in range(count)]
+            # In plate order, so the arm crosses the plate once per batch, not once per episode.
+            starts = sorted((self._random_start() for _ in range(count)), key=lambda s: s.x)
         response.first_episode = self.next_episode
         for start in starts:
             self.queue.append((self.next_episode, start))

@@ -35,7 +35,9 @@ TRAVEL_COST = 1e-3
 
 
 def default_thresholds() -> dict:
-    return {'position': 1.0, 'orientation': 1.5, 'curvature': 0.0}
+    """The paper policy's thresholds (nats) that ``benchmarks/policies.py`` recommends for the
+    simulated rig's MDNs: the loosest whose single-tap RMS error meets 0.7 mm and 3 deg."""
+    return {'position': 1.3, 'orientation': 3.5, 'curvature': 0.0}
 
 
 @dataclass
@@ -48,7 +50,7 @@ class PolicySettings:
     fused_thresholds: dict = field(
         default_factory=lambda: {q: v + HUBER_GAP for q, v in default_thresholds().items()}
     )
-    max_taps: int = 8
+    max_taps: int = 6
     region_mm: float = 5.0
     region_deg: float = 45.0
     #: fused/active: re-tap only where the next tap's position is, more likely than not,
