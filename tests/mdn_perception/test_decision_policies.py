@@ -182,9 +182,12 @@ def test_a_failed_tap_is_retried_then_given_up_with_the_reason():
     clock.now += 0.6
     [retry] = r.poll()
     assert retry.pose == r.start and retry.attempt == 1
-    r.on_tap_result(False, 0, lost)
+    r.on_tap_result(False, 0, 'refused: current pose unknown (not connected); not moving')
     clock.now += 0.6
-    r.poll()
+    assert r.poll() == []  # the second retry waits twice as long
+    clock.now += 0.5
+    [again] = r.poll()
+    assert again.attempt == 2
     r.on_tap_result(False, 0, lost)
     assert r.done and not r.outcome.accepted
     assert 'connection lost' in r.outcome.reason and '3 attempt(s)' in r.outcome.reason

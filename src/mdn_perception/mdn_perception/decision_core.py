@@ -10,9 +10,10 @@ wait has a deadline, and each failure ends in a retry or a give-up with the
 reason:
 
 - a tap that fails, is rejected, or has no result within ``tap_timeout_s``:
-  retried after ``retry_delay_s`` up to ``max_tap_retries`` times (a
-  dropped controller connection fails the tap; the bridge reconnects
-  meanwhile); a tap the bridge refused on its limits is not retried;
+  retried after ``retry_delay_s`` (doubling with each retry) up to
+  ``max_tap_retries`` times (a dropped controller connection fails the tap
+  and the bridge refuses taps until it has reconnected); a tap the bridge
+  refused on its limits is not retried;
 - a tap that succeeded but whose prediction does not come within
   ``prediction_timeout_s`` of its result (no observation, predictor silent):
   retried the same way.
@@ -107,6 +108,17 @@ class Timeouts:
             raise ValueError('timeouts must be positive and the retry delay non-negative')
         if self.max_tap_retries < 0:
             raise ValueError('max_tap_retries must be >= 0')
+
+
+#: Refusals that pass: the bridge is reconnecting (pose unknown) or still busy.
+TRANSIENT_REFUSALS = ('current pose unknown', 'busy')
+
+
+def retryable(message: str) -> bool:
+    """Whether a failed tap may succeed if asked again; a refusal on the limits would not."""
+    if not message.startswith('refused'):
+        return True
+    return any(reason in message for reason in TRANSIENT_REFUSALS)
 
 
 @dataclass(frozen=True)
@@ -221,7 +233,9 @@ class EpisodeRunner:
         if retry and self.attempt < self.timeouts.max_tap_retries:
             self.attempt += 1
             self.state = 'waiting_retry'
-            self.deadline = self.clock() + self.timeouts.retry_delay_s
+            # Doubling delays: a bridge reconnecting with backoff gets the time it needs.
+            delay = self.timeouts.retry_delay_s * 2 ** (self.attempt - 1)
+            self.deadline = self.clock() + delay
             return []
         tries = self.attempt + 1
         return self._finish(False, f'gave up: {why} ({tries} attempt(s) at this target)')
@@ -246,9 +260,9 @@ class EpisodeRunner:
             return []
         self.tap_done = True
         if not success:
-            # A refusal on the bridge's limits would come again: do not retry it.
-            refused = message.startswith('refused')
-            return self._failed(f'tap failed: {message or "no reason given"}', retry=not refused)
+            return self._failed(
+                f'tap failed: {message or "no reason given"}', retry=retryable(message)
+            )
         actions = self._claim(int(tap_id)) if self.tap_id is None else []
         if self.done:
             return actions
