@@ -31,6 +31,7 @@ for _name in ('OMP_NUM_THREADS', 'OPENBLAS_NUM_THREADS', 'MKL_NUM_THREADS'):
 
 import argparse  # noqa: E402
 import json  # noqa: E402
+import socket  # noqa: E402
 import subprocess  # noqa: E402
 import sys  # noqa: E402
 import tempfile  # noqa: E402
@@ -227,10 +228,16 @@ def live_latency(models_dir: Path, episodes: int) -> dict:
 
 
 def graph_model_params(models_dir: Path) -> str:
-    """Parameter-file lines that point the predictor and the decision node at the models."""
+    """Parameter-file lines: the predictor and the decision node use the models, and the
+    controller a free port (another graph on this machine may hold 5000)."""
+    with socket.socket() as probe:
+        probe.bind(('127.0.0.1', 0))
+        port = probe.getsockname()[1]
     return (
         f'predictor:\n  ros__parameters:\n    models: {models_dir}\n'
         f'decision:\n  ros__parameters:\n    ambiguity_map: {models_dir / "ambiguity.json"}\n'
+        f'sim_controller:\n  ros__parameters:\n    port: {port}\n'
+        f'bridge:\n  ros__parameters:\n    port: {port}\n'
     )
 
 
