@@ -227,9 +227,10 @@ def live_latency(models_dir: Path, episodes: int) -> dict:
             subprocess.run(['bash', str(ROOT / 'tactile_ws/down.sh')], env=env)
 
 
-def graph_model_params(models_dir: Path) -> str:
+def graph_model_params(models_dir: Path, **bridge) -> str:
     """Parameter-file lines: the predictor and the decision node use the models, and the
-    controller a free port (another graph on this machine may hold 5000)."""
+    controller a free port (another graph on this machine may hold 5000); ``bridge``: more
+    bridge parameters."""
     with socket.socket() as probe:
         probe.bind(('127.0.0.1', 0))
         port = probe.getsockname()[1]
@@ -238,6 +239,7 @@ def graph_model_params(models_dir: Path) -> str:
         f'decision:\n  ros__parameters:\n    ambiguity_map: {models_dir / "ambiguity.json"}\n'
         f'sim_controller:\n  ros__parameters:\n    port: {port}\n'
         f'bridge:\n  ros__parameters:\n    port: {port}\n'
+        + ''.join(f'    {name}: {value}\n' for name, value in bridge.items())
     )
 
 

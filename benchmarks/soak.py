@@ -58,7 +58,8 @@ def graph_params(models_dir: Path, folder: Path) -> Path:
 
     path = folder / 'graph.yaml'
     path.write_text(
-        (ROOT / 'tactile_ws/params/graph.yaml').read_text() + graph_model_params(models_dir)
+        (ROOT / 'tactile_ws/params/graph.yaml').read_text()
+        + graph_model_params(models_dir, travel_speed=0.05, tap_speed=0.02)
     )
     return path
 

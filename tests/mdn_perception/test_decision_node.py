@@ -142,6 +142,12 @@ def test_an_episode_ends_in_one_decision_with_si_estimates(ros, rig):
     goal = fake.goals[0]
     assert (goal.x, goal.theta) == pytest.approx((response.start_x[0], response.start_theta[0]))
     assert goal.depth == pytest.approx(0.004) and goal.approach_height == pytest.approx(0.001)
+    # The same node goes on: a give-up after an acceptance (logged at another severity).
+    fake.mode = 'aliased'
+    fake.decision.set_parameters([Parameter('max_taps', value=1)])
+    start(ros, fake)
+    ros.wait_for(lambda: len(fake.decisions) == 2, timeout=20)
+    assert not fake.decisions[1].accepted and 'episode 2' in fake.decisions[1].reason
 
 
 def test_aliased_taps_are_retapped_inside_the_block_then_given_up(ros, rig):

@@ -528,8 +528,11 @@ class DecisionNode(Node):
         message.header.frame_id = 'episode'
         self.decision_pub.publish(message)
         self.last_event = message.reason
-        log = self.get_logger().info if outcome.accepted else self.get_logger().warning
-        log(message.reason)
+        # rclpy ties a severity to each logging call site: one call per severity.
+        if outcome.accepted:
+            self.get_logger().info(message.reason)
+        else:
+            self.get_logger().warning(message.reason)
         self._publish_status()
 
     def _publish_status(self) -> None:
