@@ -296,6 +296,22 @@ def main(argv=None) -> int:
             sweeps[policy].append({'threshold_offset': offset, **figures})
         matching = [row for row in sweeps[policy] if no_worse(row, paper)]
         rows[policy] = max(matching, key=lambda r: r['threshold_offset']) if matching else None
+    wide = None
+    if rows.get('active'):
+        # The same active policy with the re-tap region widened to the whole training range:
+        # does the choice of location gain more when it may move further?
+        offset = rows['active']['threshold_offset']
+        settings = PolicySettings(
+            'active',
+            thresholds=thresholds,
+            fused_thresholds={q: v + offset for q, v in thresholds.items()},
+            region_mm=15.0,
+        )
+        wide = {
+            'threshold_offset': offset,
+            'region_mm': 15.0,
+            **run_policy(rig, starts, settings, ambiguity, args.seed, 'active +-15 mm'),
+        }
     rig.close()
     elapsed = time.monotonic() - started
 
@@ -306,6 +322,10 @@ def main(argv=None) -> int:
             print(f"  {policy} (threshold +{row['threshold_offset']:.1f} nat){tag}:")
             for line in summary_lines(row):
                 print(f'      {line}')
+    if wide:
+        print(f"  active, re-tap region +/-15 mm (threshold +{wide['threshold_offset']:.1f} nat):")
+        for line in summary_lines(wide):
+            print(f'      {line}')
     goals = {}
     paper_ok = (paper['position_rms_mm'] or 1e9) <= 0.7 and (
         paper['orientation_rms_deg'] or 1e9
@@ -331,6 +351,7 @@ def main(argv=None) -> int:
         'paper_curve': {q: c.as_dict() for q, c in curves.items()},
         'policies': rows,
         'sweeps': sweeps,
+        'active_wide_region': wide,
         'goals': goals,
         'wall_s': round(elapsed, 1),
     }

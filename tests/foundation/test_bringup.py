@@ -66,12 +66,38 @@ def sim_graph_nodes() -> list:
     return [row[0] for row in rows if row[1] in ('sim', 'both')]
 
 
+def untrained_models(folder: Path) -> Path:
+    """One small MDN per quantity, barely trained on random displacements: enough for the
+    predictor to start (this test is about the bring-up, not about predictions)."""
+    import numpy as np
+    import torch
+    from mdn_perception.model_file import save_model
+    from mdn_perception.training import TrainConfig, train_model
+
+    torch.set_num_threads(1)
+    folder.mkdir()
+    rng = np.random.default_rng(0)
+    x = rng.normal(size=(300, 254)).astype(np.float32)
+    config = TrainConfig(hidden_layers=1, units=8, epochs=1, patience=1, seed=0)
+    for quantity, y in (
+        ('position', rng.uniform(-15, 15, 300)),
+        ('orientation', rng.uniform(-90, 90, 300)),
+        ('curvature', rng.uniform(0, 2, 300)),
+    ):
+        model, _ = train_model(config, x, y, quantity, progress=False)
+        save_model(model, folder / f'{quantity}.pt')
+    return folder
+
+
 def graph_params_on_a_free_port(tmp_path: Path) -> Path:
     """The graph's parameter file with controller and bridge on a free port, not the lab's 5000."""
     params = yaml.safe_load((ROOT / 'tactile_ws/params/graph.yaml').read_text())
     port = free_port()
     for node in ('sim_controller', 'bridge'):
         params[node] = {'ros__parameters': {'port': port}}
+    if 'predictor' in sim_graph_nodes():
+        models = untrained_models(tmp_path / 'models')
+        params['predictor'] = {'ros__parameters': {'models': str(models)}}
     path = tmp_path / 'graph.yaml'
     path.write_text(yaml.safe_dump(params))
     return path

@@ -37,7 +37,7 @@ class FakeRig:
         self.node = ros.node('fake_rig')
         self.goals = []
         self.decisions = []
-        self.mode = 'sharp'  # 'sharp' | 'aliased' | 'silent' | 'fail'
+        self.mode = 'sharp'  # 'sharp' | 'aliased' | 'silent' | 'fail' | 'hang'
         self.tap_id = 0
         self.lock = threading.Lock()
         self.event_pub = self.node.create_publisher(TapEvent, '/robot/tap_event', EVENT_QOS)
@@ -47,8 +47,17 @@ class FakeRig:
         self.node.create_subscription(
             Decision, '/tactip/decision', self.decisions.append, EVENT_QOS
         )
-        self.server = ActionServer(self.node, Tap, '/robot/tap', self.execute)
+        self.server = ActionServer(
+            self.node, Tap, '/robot/tap', self.execute, handle_accepted_callback=self.accepted
+        )
+        self.hung = []
         self._types = (Tap, TactilePrediction, TapEvent)
+
+    def accepted(self, handle):
+        if self.mode == 'hang':  # accepted, never executed: no result ever comes
+            self.hung.append(handle)
+            return
+        handle.execute()
 
     def execute(self, handle):
         Tap, TactilePrediction, TapEvent = self._types
@@ -195,6 +204,16 @@ def test_a_failing_bridge_and_a_silent_predictor_end_in_stated_give_ups(ros, rig
     ros.wait_for(lambda: len(fake.decisions) == 2, timeout=20)
     silent = fake.decisions[1]
     assert 'episode 2' in silent.reason and 'no prediction for tap' in silent.reason
+
+
+def test_a_bridge_that_never_answers_times_out_and_the_next_episode_starts(ros, rig):
+    fake = rig(tap_timeout_s=1.0, max_tap_retries=0)
+    fake.mode = 'hang'
+    start(ros, fake, episodes=2)
+    ros.wait_for(lambda: len(fake.decisions) == 2, timeout=20)
+    for decision in fake.decisions:
+        assert not decision.accepted and 'no tap result within 1 s' in decision.reason
+    assert len(fake.hung) == 2  # the second episode did send its goal
 
 
 def test_a_second_start_while_running_is_refused(ros, rig):

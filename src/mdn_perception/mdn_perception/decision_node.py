@@ -230,6 +230,7 @@ class DecisionNode(Node):
         self.next_episode = 1
         self.goal_seq = 0
         self.goal_active = False
+        self.goal_sent_at = 0.0
         self.goal_handle = None
         self.robot_pose: Pose2D | None = None
         self.at_depth_at: dict = {}
@@ -387,6 +388,11 @@ class DecisionNode(Node):
         return Pose2D(self.plate.crest_x(stimulus) + offset, 0.0, yaw)
 
     def _tick(self) -> None:
+        if self.goal_active and time.monotonic() - self.goal_sent_at > self.timeouts.tap_timeout_s:
+            # A goal whose result never came (the episode has timed it out): stop waiting.
+            if self.goal_handle is not None:
+                self.goal_handle.cancel_goal_async()
+            self.goal_active = False
         if self.runner is None and self.queue and not self.goal_active:
             episode, start = self.queue.popleft()
             self.runner = EpisodeRunner(
@@ -431,6 +437,7 @@ class DecisionNode(Node):
         self.goal_seq += 1
         seq = self.goal_seq
         self.goal_active = True
+        self.goal_sent_at = time.monotonic()
         self.goal_handle = None
         self.counts['taps'] += 1
         self.last_event = (
