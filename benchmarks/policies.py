@@ -227,19 +227,32 @@ def live_latency(models_dir: Path, episodes: int) -> dict:
             subprocess.run(['bash', str(ROOT / 'tactile_ws/down.sh')], env=env)
 
 
-def graph_model_params(models_dir: Path, **bridge) -> str:
-    """Parameter-file lines: the predictor and the decision node use the models, and the
-    controller a free port (another graph on this machine may hold 5000); ``bridge``: more
-    bridge parameters."""
+#: The demo's tap settings: the bridge's fastest moves, and 0.5 s at depth for the tracker's
+#: 5 frames so a loaded machine's slower camera still makes them (tactile_ws/demo.sh).
+LIVE_NODE_PARAMS = {
+    'bridge': {'travel_speed': 0.05, 'tap_speed': 0.02, 'dwell': 0.5},
+    'tracker': {'tap_window_s': 0.5},
+}
+
+
+def graph_model_params(models_dir: Path) -> str:
+    """Parameter-file lines: the predictor and the decision node use the models, the
+    controller a free port (another graph on this machine may hold 5000), and the demo's
+    tap settings."""
     with socket.socket() as probe:
         probe.bind(('127.0.0.1', 0))
         port = probe.getsockname()[1]
-    return (
-        f'predictor:\n  ros__parameters:\n    models: {models_dir}\n'
-        f'decision:\n  ros__parameters:\n    ambiguity_map: {models_dir / "ambiguity.json"}\n'
-        f'sim_controller:\n  ros__parameters:\n    port: {port}\n'
-        f'bridge:\n  ros__parameters:\n    port: {port}\n'
-        + ''.join(f'    {name}: {value}\n' for name, value in bridge.items())
+    nodes = {
+        'predictor': {'models': models_dir},
+        'decision': {'ambiguity_map': models_dir / 'ambiguity.json'},
+        'sim_controller': {'port': port},
+        'bridge': {'port': port, **LIVE_NODE_PARAMS['bridge']},
+        'tracker': LIVE_NODE_PARAMS['tracker'],
+    }
+    return ''.join(
+        f'{node}:\n  ros__parameters:\n'
+        + ''.join(f'    {name}: {value}\n' for name, value in values.items())
+        for node, values in nodes.items()
     )
 
 

@@ -58,8 +58,7 @@ def graph_params(models_dir: Path, folder: Path) -> Path:
 
     path = folder / 'graph.yaml'
     path.write_text(
-        (ROOT / 'tactile_ws/params/graph.yaml').read_text()
-        + graph_model_params(models_dir, travel_speed=0.05, tap_speed=0.02)
+        (ROOT / 'tactile_ws/params/graph.yaml').read_text() + graph_model_params(models_dir)
     )
     return path
 

@@ -97,8 +97,10 @@ trap cleanup EXIT
   printf '\npredictor:\n  ros__parameters:\n    models: %s\n' "$MODELS"
   printf 'decision:\n  ros__parameters:\n    policy: %s\n    ambiguity_map: %s\n' \
     "$POLICY" "$MODELS/ambiguity.json"
-  # The bridge's fastest allowed moves: the demo is about the decisions, not the travel.
-  printf 'bridge:\n  ros__parameters:\n    travel_speed: 0.05\n    tap_speed: 0.02\n'
+  # The bridge's fastest allowed moves (the demo is about the decisions, not the travel), and
+  # 0.5 s at depth for the tracker's 5 frames, so a loaded machine's slower camera still makes it.
+  printf 'bridge:\n  ros__parameters:\n    travel_speed: 0.05\n    tap_speed: 0.02\n    dwell: 0.5\n'
+  printf 'tracker:\n  ros__parameters:\n    tap_window_s: 0.5\n'
 } >"$RUN_PARAMS"
 
 "$ROOT/tactile_ws/up.sh" --sim --params "$RUN_PARAMS"
