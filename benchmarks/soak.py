@@ -19,6 +19,7 @@ for _name in ('OMP_NUM_THREADS', 'OPENBLAS_NUM_THREADS', 'MKL_NUM_THREADS'):
 
 import argparse  # noqa: E402
 import json  # noqa: E402
+import re  # noqa: E402
 import subprocess  # noqa: E402
 import sys  # noqa: E402
 import tempfile  # noqa: E402
@@ -99,7 +100,7 @@ def main(argv=None) -> int:
     plate = Plate.load()
     totals = Counter()
     give_up_reasons = Counter()
-    baseline, samples = {}, []
+    baseline, samples, exited = {}, [], []
     started = time.monotonic()
     deadline = started + args.minutes * 60.0
     try:
@@ -109,8 +110,13 @@ def main(argv=None) -> int:
                 totals[key] += summary[key]
             for decision in watcher.decisions[-summary['episodes'] :]:
                 if not decision.accepted:
-                    give_up_reasons[decision.reason.split(': ', 1)[-1][:60]] += 1
+                    # The reason without its numbers, so that like reasons count together.
+                    reason = decision.reason.split(': ', 1)[-1]
+                    give_up_reasons[re.sub(r'[-+]?\d+(\.\d+)?', 'N', reason)[:90]] += 1
             memory = {name: rss_mb(pid) for name, pid in pids.items()}
+            for name in [n for n, mb in memory.items() if mb is None and n not in exited]:
+                exited.append(name)
+                print(f'  {name} (pid {pids[name]}) has exited; see its log', flush=True)
             if not baseline:
                 baseline = memory  # after one batch: models loaded, caches warm
             samples.append((round(time.monotonic() - started, 1), memory))
@@ -155,6 +161,7 @@ def main(argv=None) -> int:
         },
         'decision_tap_failures': int(decision.get('count.failures', 0)),
         'give_up_reasons': dict(give_up_reasons),
+        'nodes_exited': exited,
     }
     print('== soak')
     for name in sorted(growth):
