@@ -345,11 +345,17 @@ def main(argv=None) -> int:
     ) <= 3.0
     goals['paper_within_0.7mm_3deg'] = paper_ok
     fused = rows.get('fused')
+    if fused is None:
+        goals['fused_goal_30pct_met'] = False
+        goals['fused_note'] = "no threshold offset reaches the paper policy's errors"
     if fused and paper['taps_per_decision']:
         saving = 1.0 - fused['taps_per_decision'] / paper['taps_per_decision']
         goals['fused_fewer_taps_fraction'] = round(saving, 3)
         goals['fused_goal_30pct_met'] = saving >= 0.30
     active = rows.get('active')
+    if ambiguity is not None and active is None:
+        goals['active_goal_15pct_met'] = False
+        goals['active_note'] = "no threshold offset reaches the paper policy's errors"
     if active and fused and fused['taps_per_decision']:
         saving = 1.0 - active['taps_per_decision'] / fused['taps_per_decision']
         goals['active_fewer_taps_than_fused_fraction'] = round(saving, 3)
