@@ -53,7 +53,12 @@ from mdn_perception.decision_core import (  # noqa: E402
     TargetLimits,
     Timeouts,
 )
-from mdn_perception.episode_metrics import EpisodeResult, summarise, summary_lines  # noqa: E402
+from mdn_perception.episode_metrics import (  # noqa: E402
+    EpisodeResult,
+    label_truth,
+    summarise,
+    summary_lines,
+)
 from mdn_perception.evaluation import rejection_curve, rejection_for_target  # noqa: E402
 from mdn_perception.fusion import on_episode_circle  # noqa: E402
 from mdn_perception.mixture import difference  # noqa: E402
@@ -147,11 +152,7 @@ def run_policy(rig, starts, settings, ambiguity, seed, label) -> dict:
             EpisodeResult(
                 accepted=outcome.accepted,
                 n_taps=len(outcome.tap_ids),
-                truth={
-                    'position': truth.position_mm,
-                    'orientation': truth.orientation_deg,
-                    'curvature': truth.lroc,
-                },
+                truth=label_truth(truth),
                 estimate={q: e.mode for q, e in outcome.estimates.items()},
                 reason=outcome.reason,
             )

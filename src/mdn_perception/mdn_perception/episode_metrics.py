@@ -31,6 +31,15 @@ class EpisodeResult:
         return float(difference(self.estimate[quantity], self.truth[quantity], PERIODS[quantity]))
 
 
+def label_truth(label) -> dict:
+    """A plate ``TapLabel`` as the quantities' true values (paper units)."""
+    return {
+        'position': label.position_mm,
+        'orientation': label.orientation_deg,
+        'curvature': label.lroc,
+    }
+
+
 def summarise(results: list[EpisodeResult]) -> dict:
     """Figures of a run (units in the key names)."""
     n = len(results)

@@ -35,7 +35,7 @@ from tactile_msgs.msg import Decision, TactilePrediction, TapEvent, TapObservati
 from tactile_msgs.srv import StartEpisodes
 
 from .decision_node import TO_PAPER_UNITS, mixtures_from_prediction
-from .episode_metrics import EpisodeResult, summarise, summary_lines
+from .episode_metrics import EpisodeResult, label_truth, summarise, summary_lines
 from .fusion import UNITS
 
 
@@ -123,11 +123,7 @@ def decision_result(message: Decision, truth) -> EpisodeResult:
     return EpisodeResult(
         accepted=message.accepted,
         n_taps=len(message.tap_ids),
-        truth={
-            'position': truth.position_mm,
-            'orientation': truth.orientation_deg,
-            'curvature': truth.lroc,
-        },
+        truth=label_truth(truth),
         estimate=estimate,
         reason=message.reason,
     )
