@@ -22,6 +22,8 @@ TYPES = [
     'tactile_msgs/msg/Decision',
     'tactile_msgs/srv/MoveTo_Request',
     'tactile_msgs/srv/MoveTo_Response',
+    'tactile_msgs/srv/StartEpisodes_Request',
+    'tactile_msgs/srv/StartEpisodes_Response',
     'tactile_msgs/action/Tap_Goal',
     'tactile_msgs/action/Tap_Result',
     'tactile_msgs/action/Tap_Feedback',
