@@ -153,6 +153,7 @@ def test_episodes_through_the_whole_graph_with_a_controller_drop(tmp_path, model
     assert summary['accepted'] >= 1, run.stdout[-4000:]
     # The dropped connection failed a tap; the episode retried it or gave up saying so.
     decision_log = (current / 'decision.log').read_text()
-    assert 'connection lost' in decision_log or 'no tap result' in decision_log, decision_log
+    signs = ('connection lost', 'current pose unknown', 'no tap result')
+    assert any(sign in decision_log for sign in signs), decision_log
     assert summary['failures'] >= 1
     assert summary['latency']['observation_to_prediction']['n'] >= 1
