@@ -10,25 +10,27 @@ this graph rely on, with ros2cli's syntax and output shape:
   ros2 topic hz TOPIC [--window N]
   ros2 topic info TOPIC [-v]
   ros2 node list
-  ros2 param list NODE | get NODE NAME | set NODE NAME VALUE
+  ros2 param list NODE | get NODE NAME | describe NODE NAME... | set NODE NAME VALUE
   ros2 interface show TYPE
 """
 
 from __future__ import annotations
 
 import argparse
-import importlib
 import itertools
 import os
 import statistics
 import sys
 import time
 
+from tactile_common.interfaces import PRIMITIVES, TypeNameError, import_type
+from tactile_common.qos import matching_qos as _matching_qos
+
 VERBS = {
     'run': 'run an executable of a package: run PKG EXE [args...]',
     'topic': 'list | echo TOPIC | hz TOPIC | info TOPIC',
     'node': 'list',
-    'param': 'list NODE | get NODE NAME | set NODE NAME VALUE',
+    'param': 'list NODE | get NODE NAME | describe NODE NAME... | set NODE NAME VALUE',
     'interface': 'show TYPE',
 }
 
@@ -49,24 +51,6 @@ def _usage_text() -> str:
 
 
 # ----------------------------------------------------------------------------- types
-
-
-def import_type(type_name: str):
-    """Class for 'pkg/msg/Name' or 'pkg/Name' (msg, srv or action)."""
-    parts = type_name.split('/')
-    if len(parts) == 2:
-        parts = [parts[0], 'msg', parts[1]]
-    if len(parts) != 3 or parts[1] not in ('msg', 'srv', 'action'):
-        raise CliError(f"'{type_name}' is not a type name like pkg/msg/Name")
-    try:
-        module = importlib.import_module(f'{parts[0]}.{parts[1]}')
-        if hasattr(module, parts[2]):
-            return getattr(module, parts[2])
-        # srv/action parts travel as e.g. Tap_Goal: the Goal class nested in Tap
-        interface, _, part = parts[2].rpartition('_')
-        return getattr(getattr(module, interface), part)
-    except (ImportError, AttributeError):
-        raise CliError(f"The passed type '{type_name}' is invalid or not installed") from None
 
 
 def interface_text(type_name: str, indent: str = '') -> str:
@@ -94,25 +78,6 @@ def interface_text(type_name: str, indent: str = '') -> str:
             if nested:
                 out.append(interface_text(nested, indent + '\t'))
     return '\n'.join(out)
-
-
-PRIMITIVES = {
-    'bool',
-    'byte',
-    'char',
-    'float32',
-    'float64',
-    'int8',
-    'uint8',
-    'int16',
-    'uint16',
-    'int32',
-    'uint32',
-    'int64',
-    'uint64',
-    'string',
-    'wstring',
-}
 
 
 def _nested_type(line: str, package: str) -> str | None:
@@ -212,14 +177,8 @@ def _with_graph(function):
 
 
 def matching_qos(graph: GraphClient, topic: str):
-    """Reliable unless some publisher is best-effort (then best-effort, like ros2cli)."""
-    from rclpy.qos import QoSProfile, ReliabilityPolicy
-
-    qos = QoSProfile(depth=10)
-    infos = graph.node.get_publishers_info_by_topic(topic)
-    if any(info.qos_profile.reliability == ReliabilityPolicy.BEST_EFFORT for info in infos):
-        qos.reliability = ReliabilityPolicy.BEST_EFFORT
-    return qos
+    """A QoS that matches every publisher of ``topic`` now in the graph (like ros2cli)."""
+    return _matching_qos(graph.node.get_publishers_info_by_topic(topic), depth=10)
 
 
 # ----------------------------------------------------------------------------- verbs
@@ -399,6 +358,60 @@ def cmd_param_get(graph, args) -> int:
     return 0
 
 
+_TYPE_NAMES = {
+    0: 'not set',
+    1: 'boolean',
+    2: 'integer',
+    3: 'double',
+    4: 'string',
+    5: 'byte array',
+    6: 'boolean array',
+    7: 'integer array',
+    8: 'double array',
+    9: 'string array',
+}
+
+
+def describe_lines(descriptor) -> list[str]:
+    """ros2cli's text of one ParameterDescriptor: type, description, constraints."""
+    lines = [f'Parameter name: {descriptor.name}', f'  Type: {_TYPE_NAMES[descriptor.type]}']
+    if descriptor.description:
+        lines.append(f'  Description: {descriptor.description}')
+    constraints = []
+    if descriptor.read_only:
+        constraints.append('    Read only: true')
+    for ranges in (descriptor.floating_point_range, descriptor.integer_range):
+        if ranges:
+            constraints.append(f'    Min value: {ranges[0].from_value}')
+            constraints.append(f'    Max value: {ranges[0].to_value}')
+            if ranges[0].step:
+                constraints.append(f'    Step: {ranges[0].step}')
+    if descriptor.additional_constraints:
+        constraints.append(f'    Additional constraints: {descriptor.additional_constraints}')
+    if constraints:
+        lines += ['  Constraints:', *constraints]
+    return lines
+
+
+@_with_graph
+def cmd_param_describe(graph, args) -> int:
+    from rcl_interfaces.srv import DescribeParameters
+
+    result = graph.call(
+        DescribeParameters,
+        f'{_full_node_name(args.node)}/describe_parameters',
+        DescribeParameters.Request(names=args.names),
+    )
+    known = {d.name: d for d in result.descriptors if d.type != 0}
+    missing = [name for name in args.names if name not in known]
+    for name in args.names:
+        if name in known:
+            print('\n'.join(describe_lines(known[name])))
+    for name in missing:
+        print(f'Parameter not set: {name}')
+    return 1 if missing else 0
+
+
 @_with_graph
 def cmd_param_set(graph, args) -> int:
     import yaml
@@ -517,6 +530,12 @@ def build_parser() -> argparse.ArgumentParser:
     param_get.add_argument('node')
     param_get.add_argument('name')
     param_get.set_defaults(handler=cmd_param_get)
+    param_describe = param.add_parser(
+        'describe', help='show parameters\' types, descriptions and constraints'
+    )
+    param_describe.add_argument('node')
+    param_describe.add_argument('names', nargs='+', metavar='NAME')
+    param_describe.set_defaults(handler=cmd_param_describe)
     param_set = param.add_parser('set', help='set a parameter (value parsed as YAML)')
     param_set.add_argument('node')
     param_set.add_argument('name')
@@ -545,7 +564,7 @@ def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return args.handler(args)
-    except CliError as error:
+    except (CliError, TypeNameError) as error:
         print(error, file=sys.stderr)
         return 1
     except KeyboardInterrupt:

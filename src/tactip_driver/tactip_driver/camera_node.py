@@ -9,16 +9,16 @@ capture time, and ~/status once a second.
 
 from __future__ import annotations
 
-import importlib
 import math
 
-from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticStatus
 from rclpy.node import Node
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import Image
+from tactile_common.conversions import ns_to_stamp
 from tactile_common.health import HealthCounters
 from tactile_common.image_conversion import numpy_to_image
+from tactile_common.interfaces import import_type
 from tactile_common.node_support import declare, spin_node, status_message
 from tactile_common.qos import EVENT_QOS, SENSOR_QOS, STATUS_QOS
 
@@ -29,16 +29,6 @@ from .sources import McapSource, SourceError, open_source
 
 REPLAY_STAMPS = ('recorded', 'now')
 NAN = float('nan')
-
-
-def ros_time(ns: int) -> Time:
-    return Time(sec=int(ns // 1_000_000_000), nanosec=int(ns % 1_000_000_000))
-
-
-def message_class(type_name: str):
-    """The Python class of 'pkg/msg/Type'."""
-    package, _, name = type_name.split('/')
-    return getattr(importlib.import_module(f'{package}.msg'), name)
 
 
 class CameraNode(Node):
@@ -92,12 +82,18 @@ class CameraNode(Node):
                 'frames discarded each time a camera opens or reopens, '
                 'while exposure settles (files and recordings drop none)',
             ),
-            'encoding': declare(self, 'encoding', 'mono8', 'published encoding: mono8 or bgr8'),
+            'encoding': declare(
+                self, 'encoding', 'mono8', 'published encoding', choices=('mono8', 'bgr8')
+            ),
             'frame_id': declare(
-                self, 'frame_id', 'tactip_camera', 'frame_id of the published images'
+                self,
+                'frame_id',
+                'tactip_camera',
+                'frame_id of the published images',
+                on_change=lambda value: setattr(self, '_frame_id', value),
             ),
             'at_end': declare(
-                self, 'at_end', 'stop', 'when a file or recording ends: stop or loop'
+                self, 'at_end', 'stop', 'when a file or recording ends', choices=('stop', 'loop')
             ),
             'replay_rate': declare(
                 self,
@@ -107,12 +103,15 @@ class CameraNode(Node):
                 'relative to their recorded rate',
             ),
             'replay_image_topic': declare(
-                self, 'replay_image_topic', topics.IMAGE_RAW, 'image topic read from a recording'
+                self,
+                'replay_image_topic',
+                self.resolve_topic_name(topics.IMAGE_RAW),
+                'image topic read from a recording (default: this namespace\'s image topic)',
             ),
             'replay_topics': declare(
                 self,
                 'replay_topics',
-                [topics.ROBOT_TAP_EVENT],
+                [self.resolve_topic_name(topics.ROBOT_TAP_EVENT)],
                 'other topics of a recording republished at their recorded times, so the '
                 'tracker sees the taps again; [\'\'] for none',
             ),
@@ -122,6 +121,7 @@ class CameraNode(Node):
                 'recorded',
                 'stamps of replayed messages: recorded '
                 '(as in the file, like ros2 bag play) or now (shifted to replay time)',
+                choices=REPLAY_STAMPS,
             ),
             'retry_initial_s': declare(
                 self, 'retry_initial_s', 0.5, 'first wait before reopening a failed camera, s'
@@ -139,17 +139,12 @@ class CameraNode(Node):
                 'a camera with no frame for this long is '
                 'reported stalled (status ERROR) while its read is still blocked, s',
             ),
-            'status_period_s': declare(self, 'status_period_s', 1.0, 'period of ~/status, s'),
+            'status_period_s': declare(
+                self, 'status_period_s', 1.0, 'period of ~/status, s', value_range=(0.01, 3600.0)
+            ),
         }
-        if p['replay_stamps'] not in REPLAY_STAMPS:
-            raise ValueError(
-                f'replay_stamps must be one of {", ".join(REPLAY_STAMPS)}, got '
-                f'{p["replay_stamps"]!r}'
-            )
         if not p['frame_rate'] > 0:
             raise ValueError(f'frame_rate must be > 0, got {p["frame_rate"]}')
-        if not p['status_period_s'] > 0:
-            raise ValueError(f'status_period_s must be > 0, got {p["status_period_s"]}')
         if not math.isnan(p['exposure']) and p['exposure'] <= 0:
             raise ValueError(f'exposure must be > 0 (or NaN to leave it), got {p["exposure"]}')
         settings = CaptureSettings(
@@ -216,7 +211,7 @@ class CameraNode(Node):
             )
         for topic, type_name in list(source.topic_types.items()):
             try:
-                cls = message_class(type_name)
+                cls = import_type(type_name)
             except (ImportError, AttributeError, ValueError) as error:
                 self.get_logger().warning(
                     f'replay topic {topic}: type {type_name} is not installed here '
@@ -233,7 +228,9 @@ class CameraNode(Node):
         return frame.recorded_stamp_ns
 
     def _publish_frame(self, image, frame) -> None:
-        msg = numpy_to_image(image, self._encoding, ros_time(self._stamp(frame)), self._frame_id)
+        msg = numpy_to_image(
+            image, self._encoding, ns_to_stamp(self._stamp(frame)), self._frame_id
+        )
         self._image_pub.publish(msg)
 
     def _publish_passthrough(self, item) -> None:
@@ -245,7 +242,7 @@ class CameraNode(Node):
             return
         msg = deserialize_message(item.data, cls)
         now = self.get_clock().now().nanoseconds
-        msg.header.stamp = ros_time(item.header_stamp_ns + (now - item.media_ns))
+        msg.header.stamp = ns_to_stamp(item.header_stamp_ns + (now - item.media_ns))
         publisher.publish(msg)
 
     def _log_event(self, kind: str, text: str) -> None:

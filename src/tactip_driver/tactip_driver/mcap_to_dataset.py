@@ -15,12 +15,12 @@ from __future__ import annotations
 import argparse
 import csv
 import json
-import math
 import os
 import sys
 from dataclasses import dataclass, field
 
 import numpy as np
+from tactile_common.conversions import stamp_to_ns, yaw_of
 from tactile_common.dataset import LABELS as LABEL_COLUMNS
 from tactile_common.dataset import DatasetError, DatasetWriter
 from tactile_common.plate import Plate, PlateError
@@ -32,6 +32,9 @@ from .mcap_io import McapIoError, McapRecording, decode
 
 OBSERVATION_TYPE = 'tactile_msgs/msg/TapObservation'
 POSE_TYPE = 'geometry_msgs/msg/PoseStamped'
+#: Topics as a recording of the default namespace names them.
+TAP_TOPIC = topics.resolved(topics.TAP_OBSERVATION)
+POSE_TOPIC = topics.resolved(topics.ROBOT_POSE)
 
 
 class ConversionError(Exception):
@@ -56,10 +59,6 @@ class Report:
         self.skipped[reason] = self.skipped.get(reason, 0) + 1
 
 
-def yaw_of(q) -> float:
-    return math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
-
-
 def _pose_of(pose) -> tuple | None:
     """(x, y, yaw), or None for the all-zero position that stands for an unknown pose (the
     quaternion of a default Pose is the identity, not zero)."""
@@ -68,14 +67,10 @@ def _pose_of(pose) -> tuple | None:
     return (pose.position.x, pose.position.y, yaw_of(pose.orientation))
 
 
-def _stamp(header) -> int:
-    return int(header.stamp.sec) * 1_000_000_000 + int(header.stamp.nanosec)
-
-
 def read_observations(
     path: str,
-    tap_topic: str = topics.TAP_OBSERVATION,
-    pose_topic: str = topics.ROBOT_POSE,
+    tap_topic: str = TAP_TOPIC,
+    pose_topic: str = POSE_TOPIC,
     report: Report | None = None,
     progress: bool = True,
 ) -> list[Observation]:
@@ -112,7 +107,7 @@ def read_observations(
         observations.append(
             Observation(
                 int(decoded.tap_id),
-                _stamp(decoded.header),
+                stamp_to_ns(decoded.header.stamp),
                 displacement,
                 _pose_of(decoded.sensor_pose) or last_pose,
             )
@@ -207,8 +202,8 @@ def convert(
     out: str,
     labels: str | None = None,
     scene_path: str | None = None,
-    tap_topic: str = topics.TAP_OBSERVATION,
-    pose_topic: str = topics.ROBOT_POSE,
+    tap_topic: str = TAP_TOPIC,
+    pose_topic: str = POSE_TOPIC,
     contact_threshold_px: float = 1.0,
     overwrite: bool = False,
     progress: bool = True,
@@ -284,10 +279,10 @@ def main(args=None) -> int:
         help='scene YAML of the stimulus plate for pose labels (default: the one installed '
         'with tactile_common, share/tactile_common/config/sim_scene.yaml)',
     )
-    parser.add_argument('--tap-topic', default=topics.TAP_OBSERVATION)
+    parser.add_argument('--tap-topic', default=TAP_TOPIC)
     parser.add_argument(
         '--pose-topic',
-        default=topics.ROBOT_POSE,
+        default=POSE_TOPIC,
         help='robot pose topic used for taps whose observation carries no sensor pose',
     )
     parser.add_argument(
