@@ -237,3 +237,31 @@ def test_invalid_start_parameters_stop_the_node(ros):
             DecisionNode(
                 context=ros.context, parameter_overrides=[Parameter('scene', value=SCENE), bad]
             )
+
+
+def test_every_decision_parameter_is_live_or_read_only(ros):
+    """Policy and timeout parameters are in force at once (the settings the next decision
+    reads); every other one is read-only."""
+    from mdn_perception.decision_node import DecisionNode
+    from param_truth import check_parameters
+
+    node = ros.add(
+        DecisionNode(context=ros.context, parameter_overrides=[Parameter('scene', value=SCENE)])
+    )
+    settings = lambda: node.settings  # noqa: E731
+    live = {
+        'policy': ('fused', lambda: settings().policy),
+        'quantities': (['position'], lambda: list(settings().quantities)),
+        'max_taps': (3, lambda: settings().max_taps),
+        'retap_region_mm': (2.0, lambda: settings().region_mm),
+        'retap_region_deg': (10.0, lambda: settings().region_deg),
+        'trusted_range_mm': (10.0, lambda: settings().trusted_range_mm),
+        'tap_timeout_s': (12.0, lambda: node.timeouts.tap_timeout_s),
+        'prediction_timeout_s': (2.0, lambda: node.timeouts.prediction_timeout_s),
+        'retry_delay_s': (0.5, lambda: node.timeouts.retry_delay_s),
+        'max_tap_retries': (1, lambda: node.timeouts.max_tap_retries),
+    }
+    for q in ('position', 'orientation', 'curvature'):
+        live[f'threshold.{q}'] = (0.25, lambda q=q: settings().thresholds[q])
+        live[f'fused_threshold.{q}'] = (0.75, lambda q=q: settings().fused_thresholds[q])
+    check_parameters(node, live)

@@ -22,11 +22,11 @@ from collections import deque
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
-from rcl_interfaces.msg import SetParametersResult
 from rclpy.action import ActionClient
 from rclpy.node import Node
+from tactile_common.conversions import yaw_of
 from tactile_common.health import HealthCounters
-from tactile_common.node_support import declare, spin_node, status_message
+from tactile_common.node_support import declare, pending_value, spin_node, status_message
 from tactile_common.plate import N_STIMULI, Plate, PlateError
 from tactile_common.qos import EVENT_QOS, STATUS_QOS
 
@@ -119,30 +119,27 @@ class DecisionNode(Node):
 
     def __init__(self, **kwargs):
         super().__init__('decision', **kwargs)
+        self._live_ready = False
         d = PolicySettings()
         self._declare_policy_params(d)
         timeouts = Timeouts()
         self._timeout_values = {
-            'tap_timeout_s': declare(
-                self,
+            'tap_timeout_s': self._live(
                 'tap_timeout_s',
                 timeouts.tap_timeout_s,
                 'seconds from a Tap goal to its result',
             ),
-            'prediction_timeout_s': declare(
-                self,
+            'prediction_timeout_s': self._live(
                 'prediction_timeout_s',
                 timeouts.prediction_timeout_s,
                 "seconds after a tap's result to wait for its prediction",
             ),
-            'retry_delay_s': declare(
-                self,
+            'retry_delay_s': self._live(
                 'retry_delay_s',
                 timeouts.retry_delay_s,
                 'seconds before retrying a failed tap',
             ),
-            'max_tap_retries': declare(
-                self,
+            'max_tap_retries': self._live(
                 'max_tap_retries',
                 timeouts.max_tap_retries,
                 'retries of a failed tap (or a missing prediction) before giving up the episode',
@@ -221,7 +218,7 @@ class DecisionNode(Node):
         self._check_active(self.settings)
         self.timeouts = Timeouts(**self._timeout_values)
         self.timeouts.validate()
-        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self._live_ready = True
 
         self.rng = np.random.default_rng(seed if seed else None)
         self.health = HealthCounters()
@@ -271,22 +268,20 @@ class DecisionNode(Node):
 
     def _declare_policy_params(self, d: PolicySettings) -> None:
         self._policy_values = {
-            'policy': declare(self, 'policy', d.policy, f'one of {list(POLICIES)}'),
-            'quantities': declare(
-                self, 'quantities', list(d.quantities), 'quantities whose entropy must be low'
+            'policy': self._live('policy', d.policy, f'one of {list(POLICIES)}'),
+            'quantities': self._live(
+                'quantities', list(d.quantities), 'quantities whose entropy must be low'
             ),
-            'max_taps': declare(self, 'max_taps', d.max_taps, 'taps per episode before giving up'),
-            'retap_region_mm': declare(
-                self,
+            'max_taps': self._live('max_taps', d.max_taps, 'taps per episode before giving up'),
+            'retap_region_mm': self._live(
                 'retap_region_mm',
                 d.region_mm,
                 're-taps lie within +/- this of the start across the ridge, mm',
             ),
-            'retap_region_deg': declare(
-                self, 'retap_region_deg', d.region_deg, 're-taps: +/- yaw from the start, deg'
+            'retap_region_deg': self._live(
+                'retap_region_deg', d.region_deg, 're-taps: +/- yaw from the start, deg'
             ),
-            'trusted_range_mm': declare(
-                self,
+            'trusted_range_mm': self._live(
                 'trusted_range_mm',
                 d.trusted_range_mm,
                 'fused/active: re-tap only where the next tap is, by the posterior, more likely '
@@ -295,15 +290,13 @@ class DecisionNode(Node):
         }
         paper = default_thresholds()
         for q in QUANTITIES:
-            self._policy_values[f'threshold.{q}'] = declare(
-                self,
+            self._policy_values[f'threshold.{q}'] = self._live(
                 f'threshold.{q}',
                 paper[q],
                 f'paper policy: accept when the tap entropy of {q} is at most this, nats '
                 '(paper units mm/deg/LROC)',
             )
-            self._policy_values[f'fused_threshold.{q}'] = declare(
-                self,
+            self._policy_values[f'fused_threshold.{q}'] = self._live(
                 f'fused_threshold.{q}',
                 paper[q] + HUBER_GAP,
                 f'fused/active: accept when the posterior entropy of {q} is at most this, nats',
@@ -326,27 +319,36 @@ class DecisionNode(Node):
         if settings.policy == 'active' and self.ambiguity is None:
             raise ValueError("the active policy needs the 'ambiguity_map' parameter (a file)")
 
-    def _on_set_parameters(self, params) -> SetParametersResult:
-        policy_changes = {p.name: p.value for p in params if p.name in POLICY_PARAMS}
-        timeout_changes = {p.name: p.value for p in params if p.name in TIMEOUT_PARAMS}
-        fixed = [p.name for p in params if p.name not in POLICY_PARAMS + TIMEOUT_PARAMS]
-        if fixed:
-            return SetParametersResult(
-                successful=False, reason=f'{", ".join(fixed)} can only be set at start'
-            )
-        try:
-            settings = self._policy_settings(policy_changes)
-            settings.validate()
-            self._check_active(settings)
-            timeouts = Timeouts(**{**self._timeout_values, **timeout_changes})
-            timeouts.validate()
-        except (ValueError, TypeError) as error:
-            return SetParametersResult(successful=False, reason=str(error))
-        self._policy_values.update(policy_changes)
-        self._timeout_values.update(timeout_changes)
-        self.settings = settings
-        self.timeouts.__dict__.update(timeouts.__dict__)  # the runner holds this object
-        return SetParametersResult(successful=True)
+    def _live(self, name: str, default, description: str):
+        """A parameter that takes effect at the next decision when set (ros2 param set)."""
+        return declare(
+            self,
+            name,
+            default,
+            description,
+            validate=lambda value: self._check_live(),
+            on_change=lambda value: self._apply_live(name, value),
+        )
+
+    def _check_live(self) -> None:
+        """ValueError unless the policy and timeouts, as they will be after the set, are valid."""
+        if not self._live_ready:
+            return  # start values: checked together once all are declared
+        settings = self._policy_settings(
+            {name: pending_value(self, name) for name in POLICY_PARAMS}
+        )
+        settings.validate()
+        self._check_active(settings)
+        Timeouts(**{name: pending_value(self, name) for name in TIMEOUT_PARAMS}).validate()
+
+    def _apply_live(self, name: str, value) -> None:
+        if name in POLICY_PARAMS:
+            self._policy_values[name] = value
+            self.settings = self._policy_settings({})
+        else:
+            self._timeout_values[name] = value
+            # The running episode holds this object: change it in place.
+            setattr(self.timeouts, name, value)
 
     # -- episodes ----------------------------------------------------------------------------
 
@@ -491,8 +493,7 @@ class DecisionNode(Node):
                 self._dispatch(self.runner.on_tap_id(message.tap_id))
 
     def _on_pose(self, message: PoseStamped) -> None:
-        q = message.pose.orientation
-        yaw = math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
+        yaw = yaw_of(message.pose.orientation)
         self.robot_pose = Pose2D(message.pose.position.x, message.pose.position.y, yaw)
 
     def _on_prediction(self, message: TactilePrediction) -> None:
