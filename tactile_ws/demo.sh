@@ -49,7 +49,9 @@ export OMP_NUM_THREADS=1
 # The optimisation results' configuration of a quantity's MDN, if any is committed.
 optimised_config() {
   [ -d "$ROOT/results" ] || return 0
-  find "$ROOT/results" -name "*mdn*$1*.json" 2>/dev/null | sort | head -n 1
+  # The experiment's aliasing-trained MDN (the demo trains on every tap), else an optimise run's.
+  find "$ROOT/results" \( -name "$1-mdn-aliasing.json" -o -name "*mdn*$1*.json" \) 2>/dev/null \
+    | sort | head -n 1
 }
 
 train_models() {
