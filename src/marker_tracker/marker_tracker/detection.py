@@ -20,12 +20,12 @@ A configuration is saved as a YAML mapping of the field names
 from __future__ import annotations
 
 import os
-import tempfile
 from dataclasses import asdict, dataclass, fields, replace
 
 import cv2
 import numpy as np
 import yaml
+from tactile_common.atomic_file import write_atomically
 
 
 @dataclass(frozen=True)
@@ -258,19 +258,7 @@ def detector_config_yaml(config: DetectorConfig, comment: str = '') -> str:
 
 def save_detector_config(config: DetectorConfig, path, comment: str = '') -> None:
     """Write ``config`` as YAML to ``path`` atomically (temp file, fsync, rename)."""
-    path = os.fspath(path)
-    directory = os.path.dirname(os.path.abspath(path))
-    handle, temporary = tempfile.mkstemp(prefix='.detector-', suffix='.yaml', dir=directory)
-    try:
-        with os.fdopen(handle, 'w') as out:
-            out.write(detector_config_yaml(config, comment))
-            out.flush()
-            os.fsync(out.fileno())
-        os.replace(temporary, path)
-    except BaseException:
-        if os.path.exists(temporary):
-            os.unlink(temporary)
-        raise
+    write_atomically(path, detector_config_yaml(config, comment))
 
 
 def load_detector_config(path) -> DetectorConfig:

@@ -23,12 +23,12 @@ import json
 import math
 import os
 import sys
-import tempfile
 from collections import Counter
 from dataclasses import asdict, dataclass
 
 import cv2
 import numpy as np
+from tactile_common.atomic_file import write_atomically
 from tactile_common.dataset import (
     LABELS,
     DatasetError,
@@ -193,21 +193,6 @@ def build_reference(paths: list[str], detector: MarkerDetector, n_markers: int, 
                 f'`detect {path} --markers {n_markers} --suggest`)'
             )
     return tracker, shape
-
-
-def _atomic_write(path: str, text: str) -> None:
-    directory = os.path.dirname(os.path.abspath(path))
-    handle, temporary = tempfile.mkstemp(prefix='.report-', dir=directory)
-    try:
-        with os.fdopen(handle, 'w') as out:
-            out.write(text)
-            out.flush()
-            os.fsync(out.fileno())
-        os.replace(temporary, path)
-    except BaseException:
-        if os.path.exists(temporary):
-            os.unlink(temporary)
-        raise
 
 
 def run(args) -> dict:
@@ -400,7 +385,7 @@ def _report(args, rows, refused, min_matched) -> dict:
         },
     }
     path = args.report or f'{args.out}.report.json'
-    _atomic_write(path, json.dumps(report, indent=2) + '\n')
+    write_atomically(path, json.dumps(report, indent=2) + '\n')
     report['report_path'] = path
     return report
 

@@ -13,11 +13,10 @@ range) cost the map's worst bin.
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 from dataclasses import dataclass
 
 import numpy as np
+from tactile_common.atomic_file import write_atomically
 
 FORMAT = 'tactile-ambiguity-map/1'
 
@@ -112,19 +111,7 @@ class AmbiguityMap:
 
     def save(self, path) -> None:
         """Write atomically: a temp file in the same folder, fsync, rename."""
-        path = os.fspath(path)
-        folder = os.path.dirname(os.path.abspath(path))
-        handle, temp = tempfile.mkstemp(dir=folder, prefix='.ambiguity-', suffix='.json')
-        try:
-            with os.fdopen(handle, 'w') as out:
-                json.dump(self.to_json(), out)
-                out.flush()
-                os.fsync(out.fileno())
-            os.replace(temp, path)
-        except BaseException:
-            if os.path.exists(temp):
-                os.unlink(temp)
-            raise
+        write_atomically(path, json.dumps(self.to_json()))
 
     @classmethod
     def load(cls, path) -> AmbiguityMap:

@@ -21,9 +21,9 @@ import hashlib
 import io
 import json
 import os
-import tempfile
 
 import torch
+from tactile_common.atomic_file import write_atomically
 
 from .trained import TrainedModel, kind_class
 
@@ -34,37 +34,6 @@ _MAX_HEADER = 4096
 
 class ModelFileError(Exception):
     """A model file is missing, truncated, corrupt, of another version, or mismatched."""
-
-
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
-
-
-def write_atomically(path, data: bytes) -> None:
-    """Write ``data`` to a temporary file beside ``path``, fsync it, rename it, fsync the folder.
-
-    So an interruption leaves the old file or the new one, never half of one.
-    """
-    directory = os.path.dirname(os.path.abspath(path))
-    handle, temporary = tempfile.mkstemp(prefix='.' + os.path.basename(path), dir=directory)
-    try:
-        with os.fdopen(handle, 'wb') as out:
-            out.write(data)
-            out.flush()
-            os.fsync(out.fileno())
-        os.chmod(temporary, 0o666 & ~_umask())  # mkstemp makes it 0600; a file is 0666 - umask
-        os.replace(temporary, path)
-    except BaseException:
-        if os.path.exists(temporary):
-            os.unlink(temporary)
-        raise
-    directory_fd = os.open(directory, os.O_RDONLY)
-    try:
-        os.fsync(directory_fd)
-    finally:
-        os.close(directory_fd)
 
 
 def save_model(model: TrainedModel, path) -> str:

@@ -29,10 +29,10 @@ from dataclasses import dataclass
 import numpy as np
 import optuna
 from optuna.trial import TrialState
+from tactile_common.atomic_file import write_atomically
 from tqdm import tqdm
 
 from .gp import KERNELS, GPConfig, train_gp
-from .model_file import write_atomically
 from .training import TrainConfig, train_model, validation_loss
 
 KINDS = ('mdn', 'nn', 'gp')
