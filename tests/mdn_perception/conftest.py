@@ -1,20 +1,10 @@
 """Model tests train tiny models; keep torch to one thread (the machine is shared)."""
 
-import numpy as np
 import pytest
 import torch
+from mdn_problems import ambiguous_problem
 
 torch.set_num_threads(1)
-
-
-def ambiguous_problem(n: int = 1200, seed: int = 0, inputs: int = 4):
-    """y = +-(1 + 2 u) with a fair random sign the inputs cannot see: two modes per input."""
-    rng = np.random.default_rng(seed)
-    u = rng.random(n)
-    sign = rng.choice([-1.0, 1.0], size=n)
-    y = sign * (1.0 + 2.0 * u) + 0.05 * rng.standard_normal(n)
-    x = np.column_stack([u * 10.0 + 3.0] + [rng.normal(size=n) for _ in range(inputs - 1)])
-    return x.astype(np.float32), y
 
 
 @pytest.fixture(scope='session')

@@ -4,9 +4,9 @@ import json
 
 import numpy as np
 import pytest
-from conftest import ambiguous_problem
 from mdn_perception.model_file import load_model
 from mdn_perception.train_cli import main
+from mdn_problems import ambiguous_problem
 from tactile_common.dataset import DatasetWriter
 
 

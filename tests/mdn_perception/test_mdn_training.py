@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 import torch
-from conftest import ambiguous_problem
 from mdn_perception.networks import mixture_nll
 from mdn_perception.training import TrainConfig, train_model, validation_loss
+from mdn_problems import ambiguous_problem
 
 FAST = dict(hidden_layers=1, units=32, epochs=150, patience=15, l2=0.1, dropout=0.0, batch_size=32)
 
