@@ -21,7 +21,8 @@ import sys
 import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / 'src' / 'abb_rapid_bridge'))
+for _package in ('abb_rapid_bridge', 'tactile_common'):
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / 'src' / _package))
 
 from abb_rapid_bridge.client import RapidClient  # noqa: E402
 from abb_rapid_bridge.protocol import Command  # noqa: E402

@@ -26,12 +26,13 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import signal
 import socket
 import subprocess
 import sys
 import threading
 import time
+
+from processes import stop_gently
 
 ROOT = os.path.abspath(os.path.join(os.path.dirname(__file__), '..'))
 DOMAIN = 27
@@ -53,18 +54,6 @@ def start(package, name, node_name, params=None, log_dir='/tmp'):
         args += ['-p', f'{key}:={value}']
     log = open(os.path.join(log_dir, f'live_view_bench_{node_name}.log'), 'w')
     return subprocess.Popen(args, stdout=log, stderr=subprocess.STDOUT)
-
-
-def stop(process) -> int:
-    """SIGINT, then SIGTERM; never SIGKILL first (Fast DDS shared memory)."""
-    if process.poll() is None:
-        process.send_signal(signal.SIGINT)
-        try:
-            process.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            process.terminate()
-            process.wait(timeout=10)
-    return process.returncode
 
 
 def cpu_seconds(pid: int) -> float:
@@ -193,7 +182,7 @@ def probe(rounds: int, window_s: float, settle_s: float) -> dict:
             both = measure(counters, window_s)
             stalled.close()
             viewer.close()
-            code = stop(view)
+            code = stop_gently(view)
             if code != 0:
                 raise RuntimeError(f'live_view exited with {code}')
             results.append(
@@ -210,8 +199,8 @@ def probe(rounds: int, window_s: float, settle_s: float) -> dict:
         spinner.join(timeout=5)
         node.destroy_node()
         rclpy.try_shutdown()
-        stop(tracker)
-        stop(camera)
+        stop_gently(tracker)
+        stop_gently(camera)
     return {'rounds': results}
 
 

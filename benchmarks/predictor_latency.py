@@ -22,12 +22,13 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import signal
 import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
+
+from processes import stop_gently
 
 ROOT = Path(__file__).resolve().parents[1]
 DOMAIN = 37
@@ -75,16 +76,6 @@ def models_dir(requested: str | None, scratch: str) -> str:
     for model in default_architecture_models():
         save_model(model, Path(scratch) / f'{model.quantity}.pt')
     return scratch
-
-
-def stop(process: subprocess.Popen) -> None:
-    if process.poll() is None:
-        process.send_signal(signal.SIGINT)
-        try:
-            process.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            process.terminate()
-            process.wait(timeout=10)
 
 
 def measure(node, executor, publisher, received: dict, ids: range, label: str, gap_s: float):
@@ -188,8 +179,8 @@ def main() -> int:
         executor.shutdown()
         node.destroy_node()
         rclpy.try_shutdown()
-        stop(echo)
-        stop(predictor)
+        stop_gently(echo)
+        stop_gently(predictor)
     figures = {
         'predictor_median_ms': percentile_ms(predictor_times, 50),
         'predictor_p99_ms': percentile_ms(predictor_times, 99),

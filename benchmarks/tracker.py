@@ -30,13 +30,14 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import signal
 import subprocess
 import sys
 import time
 
+from processes import stop_gently
+
 ROOT = os.path.abspath(os.path.join(os.path.dirname(__file__), '..'))
-for _pkg in ('marker_tracker', 'sim_tactip'):
+for _pkg in ('marker_tracker', 'sim_tactip', 'tactile_common'):
     sys.path.insert(0, os.path.join(ROOT, 'src', _pkg))
 
 import cv2  # noqa: E402
@@ -342,12 +343,7 @@ def latency_probe(frames_path, n_frames):
         executor.shutdown()
         node.destroy_node()
         rclpy.try_shutdown()
-        node_proc.send_signal(signal.SIGINT)
-        try:
-            node_proc.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            node_proc.terminate()
-            node_proc.wait(timeout=10)
+        stop_gently(node_proc)
     lat = np.array(latencies)
     print(
         json.dumps(
