@@ -97,3 +97,4 @@ def test_matching_qos_takes_the_weakest_publisher():
     assert both.reliability == ReliabilityPolicy.BEST_EFFORT
     assert both.durability == DurabilityPolicy.VOLATILE and both.depth == 5
     assert matching_qos([], 5).durability == DurabilityPolicy.VOLATILE
+    assert matching_qos([], 5).reliability == ReliabilityPolicy.BEST_EFFORT

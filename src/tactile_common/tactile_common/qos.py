@@ -22,8 +22,14 @@ EVENT_QOS = QoSProfile(
 
 def matching_qos(publishers, depth: int) -> QoSProfile:
     """A subscription QoS every publisher in ``publishers`` (TopicEndpointInfo) matches:
-    reliable only if all are reliable, transient-local only if all are (and there are some)."""
-    reliable = all(p.qos_profile.reliability == ReliabilityPolicy.RELIABLE for p in publishers)
+    reliable only if all are reliable, transient-local only if all are (and there are some).
+
+    With no publisher known yet (a topic seen only through its subscribers, or a publisher
+    whose endpoint is not discovered yet) it is best effort, which matches any publisher
+    that turns up; reliable would never hear a best-effort camera."""
+    reliable = bool(publishers) and all(
+        p.qos_profile.reliability == ReliabilityPolicy.RELIABLE for p in publishers
+    )
     latched = bool(publishers) and all(
         p.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for p in publishers
     )
