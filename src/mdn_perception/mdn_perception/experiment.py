@@ -35,8 +35,9 @@ EVALUATIONS = (
     ('aliasing', 'aliasing'),
     ('aliasing', 'no_aliasing'),
 )
-#: Training-history entries kept per run (neural: epochs; GP: inner optimiser steps).
-HISTORY_KEYS = ('epochs_run', 'best_epoch', 'stopped_early', 'inner_steps')
+#: Training-history entries kept per run (neural: epochs; MDN: its calibrated sigma factor;
+#: GP: inner optimiser steps).
+HISTORY_KEYS = ('epochs_run', 'best_epoch', 'stopped_early', 'inner_steps', 'sigma_scale')
 REJECTION_FRACTIONS = (0.1, 0.2, 0.3, 0.35, 0.4, 0.5)
 #: The goals' RMS targets: (score on which the target is set, target, most rejection allowed).
 RMS_TARGETS = {

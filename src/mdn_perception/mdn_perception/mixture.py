@@ -133,6 +133,17 @@ class Mixture:
         scaled.period = None if self.period is None else self.period * factor
         return scaled
 
+    def widened(self, factor: float) -> Mixture:
+        """The same weights and means with every sigma times ``factor`` (a sigma temperature)."""
+        factor = float(factor)
+        if not (np.isfinite(factor) and factor > 0):
+            raise ValueError(f'sigma factor must be positive and finite, got {factor}')
+        widened = object.__new__(Mixture)
+        widened.weights, widened._log_weights = self.weights, self._log_weights
+        widened.means, widened.sigmas = self.means, self.sigmas * factor
+        widened.period = self.period
+        return widened
+
     # -- densities ------------------------------------------------------------------------------
 
     def _wraps(self) -> np.ndarray:

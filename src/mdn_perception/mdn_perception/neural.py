@@ -181,7 +181,13 @@ class NeuralModel(TrainedModel):
 
 
 class MDNModel(NeuralModel):
-    """A mixture density network: K Gaussian (or wrapped-Gaussian) components."""
+    """A mixture density network: K Gaussian (or wrapped-Gaussian) components.
+
+    ``sigma_scale`` multiplies every predicted sigma: the temperature that training fits on
+    its validation split (calibration.py); 1.0 for an uncalibrated model.
+    """
+
+    sigma_scale = 1.0
 
     def build_network(self) -> torch.nn.Module:
         c = self.config
@@ -209,9 +215,22 @@ class MDNModel(NeuralModel):
         return Mixture(
             np.exp(log_weights),
             means * scale + self.norm.y_center,
-            sigmas * scale,
+            sigmas * (scale * self.sigma_scale),
             period=self.period,
         )
+
+    def state(self) -> dict:
+        return {**super().state(), 'sigma_scale': self.sigma_scale}
+
+    @classmethod
+    def from_state(cls, state: dict) -> MDNModel:
+        model = super().from_state(state)
+        # Files written before calibration existed carry no factor: they are uncalibrated.
+        sigma_scale = float(state.get('sigma_scale', 1.0))
+        if not (math.isfinite(sigma_scale) and sigma_scale > 0):
+            raise ValueError(f'sigma_scale must be positive and finite, got {sigma_scale}')
+        model.sigma_scale = sigma_scale
+        return model
 
 
 class NNModel(NeuralModel):

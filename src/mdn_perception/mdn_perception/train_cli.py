@@ -60,6 +60,14 @@ def add_hyperparameter_arguments(parser: argparse.ArgumentParser) -> None:
         elif field_name == 'orientation_mode':
             choices = ORIENTATION_MODES
         group.add_argument(flag, dest=field_name, type=kind, choices=choices, help=text)
+    group.add_argument(
+        '--no-calibrate',
+        dest='calibrate',
+        action='store_false',
+        default=None,
+        help="MDN: keep the network's own sigmas (default: fit one sigma factor on the "
+        'validation split)',
+    )
     group.add_argument('--config', help='JSON file of TrainConfig fields (e.g. from optimize)')
 
 
@@ -78,7 +86,7 @@ def given_settings(args: argparse.Namespace) -> dict:
             raise ValueError(f'--config {args.config} must hold a JSON object')
         values.update(loaded)
     names = {f.name for f in fields(TrainConfig)}
-    for _, field_name, _, _ in HYPERPARAMETERS:
+    for field_name in [h[1] for h in HYPERPARAMETERS] + ['calibrate']:
         value = getattr(args, field_name, None)
         if value is not None and field_name in names:
             values[field_name] = value
@@ -138,6 +146,7 @@ def train_and_save(settings: dict, args: argparse.Namespace) -> dict:
         'best_epoch': history.get('best_epoch'),
         'best_val_loss': min(history['val_loss']) if history.get('val_loss') else None,
         'inducing_points': history.get('inducing_points'),
+        'sigma_scale': history.get('sigma_scale'),
         'train_rms': rms,
         'seconds': time.perf_counter() - started,
     }
@@ -162,6 +171,8 @@ def main(argv=None) -> int:
         size = f"{summary['inducing_points']} inducing points"
     else:
         size = f"{summary['epochs_run']} epochs (best {summary['best_epoch']})"
+        if summary['sigma_scale'] is not None:
+            size += f", sigmas x {summary['sigma_scale']:.3f} (calibrated)"
     print(
         f"{summary['kind']} {summary['quantity']}: {summary['rows']} taps, {size}, "
         f"{summary['seconds']:.1f} s, training RMS {summary['train_rms']:.3f} {unit} "

@@ -9,6 +9,11 @@ weights. The loss is the mean NLL (MDN) or MSE (NN) in standardised units plus
 paper's L2 coefficient, 0.1-10, read as a Gaussian prior's precision over the
 whole data set; applied through Adam's coupled weight decay, which has the
 same gradient). Deterministic under ``seed`` for a given thread count.
+
+An MDN is then calibrated (``calibrate``, on by default): one factor on every
+predicted sigma, fitted on the validation split by maximum likelihood
+(calibration.py), so that its intervals and entropies are not those of a
+network still widened by dropout.
 """
 
 from __future__ import annotations
@@ -21,6 +26,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from .calibration import fit_sigma_scale
 from .data import quantity as lookup_quantity
 from .mixture import difference
 from .networks import l2_parameters, mixture_nll, regression_mse
@@ -51,6 +57,7 @@ class TrainConfig:
     seed: int = 0
     orientation_mode: str = 'linear'
     sigma_floor: float = 1e-3
+    calibrate: bool = True
 
     def __post_init__(self):
         self.validate()
@@ -120,7 +127,7 @@ def train_model(
 
     Returns the model (best validation epoch's weights) and a history dict: per-epoch
     ``train_loss`` and ``val_loss`` (standardised units), ``best_epoch``, ``epochs_run``,
-    ``stopped_early``, ``steps`` and ``seconds``.
+    ``stopped_early``, ``steps`` and ``seconds``; for a calibrated MDN, ``sigma_scale``.
     """
     if config.kind not in NEURAL_KINDS:
         raise ValueError(f'train_model trains {", ".join(NEURAL_KINDS)}; got {config.kind!r}')
@@ -198,6 +205,9 @@ def train_model(
         rows = val_rows if len(val_rows) else train_rows
         residual = difference(model.predict(x[rows]).mean(), y[rows], model.period)
         model.residual_rms = float(np.sqrt(np.mean(residual**2)))
+    if isinstance(model, MDNModel) and config.calibrate and len(val_rows):
+        model.sigma_scale = fit_sigma_scale(model.predict(x[val_rows]), y[val_rows])
+        history['sigma_scale'] = model.sigma_scale
     epochs_run = len(history['train_loss'])
     history.update(
         best_epoch=best[1] if best[2] is not None else epochs_run - 1,
