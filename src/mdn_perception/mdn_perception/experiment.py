@@ -239,6 +239,10 @@ def summarise(outcome: Outcome) -> dict:
         records = _records(outcome, quantity, kind, train_set)
         entry = summary.setdefault(quantity, {}).setdefault(kind, {})
         entry[f'train_s_{train_set}'] = _mean_std(r['train_s'] for r in records)
+        histories = [r.get('history', {}) for r in records]
+        scales = [h['sigma_scale'] for h in histories if 'sigma_scale' in h]
+        if scales:
+            entry[f'sigma_scale_{train_set}'] = _mean_std(scales)
         for test_set in records[0]['tests']:
             scores = [r['tests'][test_set] for r in records]
             flat = {}

@@ -258,8 +258,10 @@ def uncertainty_markdown(summary: dict) -> str:
 
 
 def coverage_markdown(summary: dict) -> str:
-    """Interval coverage and NLL of every model on every evaluation."""
+    """Interval coverage and NLL of every model on every evaluation, and the MDN's sigma
+    factor (calibration.py: fitted on the validation split of its training set)."""
     header = ['quantity', 'model', 'evaluation', 'NLL (nats)', '50 % coverage', '90 % coverage']
+    header.append('sigma factor')
     lines = ['| ' + ' | '.join(header) + ' |', '|' + '---|' * len(header)]
     for quantity in UNITS:
         for kind, kind_label in KIND_LABELS.items():
@@ -268,6 +270,8 @@ def coverage_markdown(summary: dict) -> str:
                 cells = [_cell(score(summary, quantity, kind, sets, n), 3) for n in names]
                 if all(cell == 'n/a' for cell in cells):
                     continue
+                entry = summary.get(quantity, {}).get(kind, {})
+                cells.append(_cell(entry.get(f'sigma_scale_{sets[0]}'), 3))
                 lines.append(
                     '| '
                     + ' | '.join([quantity, kind_label, EVALUATION_TITLES[sets]] + cells)
