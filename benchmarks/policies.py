@@ -10,10 +10,15 @@ curve (single-tap RMS error and rejection rate against the entropy
 threshold, on a fresh simulated test set) and takes the threshold it
 recommends: the loosest whose accepted-tap RMS error meets the goal (0.7 mm,
 3 deg), or failing that the most accurate one rejecting at most half. The
-fused and active policies are run at that threshold plus 0.5 nat (their
-entropy is the exact one of the grid posterior; Huber's estimate is 0.5 nat
-lower for a Gaussian) and looser offsets; each is reported at the loosest
-offset whose errors are no worse than the paper policy's.
+fused and active policies are run at that threshold plus offsets from 0 to
+1.5 nat (their entropy is the exact one of the grid posterior; Huber's
+estimate is 0.5 nat lower for a Gaussian); each is reported at the loosest
+offset whose errors are no worse than the paper policy's, and at the loosest
+within the goal (0.7 mm, 3 deg). Taps are counted per accepted decision,
+per episode (every episode ends in one Decision, a give-up after max_taps
+included, so the robot's cost is the taps per episode) and on the episodes
+both compared policies accept (a policy that rescues hard episodes the other
+gives up on pays for them per accepted decision).
 
 ``--live N`` also brings up the simulated graph (tactile_ws/up.sh --sim with
 the models) and runs N episodes through it with the ``episodes`` CLI for the
@@ -72,7 +77,7 @@ torch.set_num_threads(1)
 GOALS = {'position': 0.7, 'orientation': 3.0}  # RMS, mm and deg
 QUANTITIES = ('position', 'orientation')
 THRESHOLDS = np.round(np.arange(-3.0, 5.01, 0.25), 2)
-FUSED_OFFSETS = (HUBER_GAP - 0.5, HUBER_GAP, HUBER_GAP + 0.5, HUBER_GAP + 1.0)
+FUSED_OFFSETS = tuple(HUBER_GAP + d for d in (-0.5, -0.25, 0.0, 0.25, 0.5, 0.75, 1.0))
 WORKSPACE = (-0.33, 0.33, -0.10, 0.10)
 YAW = (-np.pi / 2, np.pi / 2)
 
@@ -157,7 +162,11 @@ def run_policy(rig, starts, settings, ambiguity, seed, label) -> dict:
                 reason=outcome.reason,
             )
         )
-    return summarise(results)
+    # Per episode: its taps if accepted, else None (for comparisons on shared episodes).
+    return {
+        **summarise(results),
+        'accepted_taps': [r.n_taps if r.accepted else None for r in results],
+    }
 
 
 def paper_curve(rig: SimulatedRig, taps_per_stimulus: int, seed: int) -> dict:
@@ -192,6 +201,28 @@ def no_worse(candidate: dict, reference: dict) -> bool:
         if a is None or (b is not None and a > b):
             return False
     return True
+
+
+WITHIN_GOALS = {'position_rms_mm': GOALS['position'], 'orientation_rms_deg': GOALS['orientation']}
+
+
+def saving(candidate: dict | None, reference: dict | None, key: str) -> float | None:
+    """The fraction of ``key`` (taps per accepted decision or per episode) saved; for
+    'shared', of the taps on the episodes both policies accepted."""
+    if not candidate or not reference:
+        return None
+    if key == 'shared':
+        pairs = [
+            (a, b)
+            for a, b in zip(candidate['accepted_taps'], reference['accepted_taps'], strict=True)
+            if a is not None and b is not None
+        ]
+        return (
+            round(1.0 - sum(a for a, _ in pairs) / sum(b for _, b in pairs), 3) if pairs else None
+        )
+    if not reference.get(key) or candidate.get(key) is None:
+        return None
+    return round(1.0 - candidate[key] / reference[key], 3)
 
 
 def live_latency(models_dir: Path, episodes: int) -> dict:
@@ -308,8 +339,9 @@ def main(argv=None) -> int:
                 rig, starts, settings, ambiguity, args.seed, f'{policy} {offset:+.1f}'
             )
             sweeps[policy].append({'threshold_offset': offset, **figures})
-        matching = [row for row in sweeps[policy] if no_worse(row, paper)]
-        rows[policy] = max(matching, key=lambda r: r['threshold_offset']) if matching else None
+        for name, reference in ((policy, paper), (f'{policy}_within_goal', WITHIN_GOALS)):
+            matching = [row for row in sweeps[policy] if no_worse(row, reference)]
+            rows[name] = max(matching, key=lambda r: r['threshold_offset']) if matching else None
     wide = None
     if rows.get('active'):
         # The same active policy with the re-tap region widened to the whole training range:
@@ -332,35 +364,34 @@ def main(argv=None) -> int:
     print(f'\n== {args.episodes} seeded episodes per policy (ROS-free loop, {elapsed:.0f} s)')
     for policy in ('paper', 'fused', 'active'):
         for row in sweeps.get(policy, [rows['paper']] if policy == 'paper' else []):
-            tag = ' <= reported' if row is rows.get(policy) else ''
-            print(f"  {policy} (threshold +{row['threshold_offset']:.1f} nat){tag}:")
+            tags = []
+            if row is rows.get(policy) and policy != 'paper':
+                tags.append("loosest no worse than the paper policy")
+            if row is rows.get(f'{policy}_within_goal'):
+                tags.append('loosest within 0.7 mm and 3 deg')
+            tag = f" <= {'; '.join(tags)}" if tags else ''
+            print(f"  {policy} (threshold +{row['threshold_offset']:.2f} nat){tag}:")
             for line in summary_lines(row):
                 print(f'      {line}')
     if wide:
         print(f"  active, re-tap region +/-15 mm (threshold +{wide['threshold_offset']:.1f} nat):")
         for line in summary_lines(wide):
             print(f'      {line}')
-    goals = {}
-    paper_ok = (paper['position_rms_mm'] or 1e9) <= 0.7 and (
-        paper['orientation_rms_deg'] or 1e9
-    ) <= 3.0
-    goals['paper_within_0.7mm_3deg'] = paper_ok
-    fused = rows.get('fused')
-    if fused is None:
-        goals['fused_goal_30pct_met'] = False
-        goals['fused_note'] = "no threshold offset reaches the paper policy's errors"
-    if fused and paper['taps_per_decision']:
-        saving = 1.0 - fused['taps_per_decision'] / paper['taps_per_decision']
-        goals['fused_fewer_taps_fraction'] = round(saving, 3)
-        goals['fused_goal_30pct_met'] = saving >= 0.30
-    active = rows.get('active')
-    if ambiguity is not None and active is None:
-        goals['active_goal_15pct_met'] = False
-        goals['active_note'] = "no threshold offset reaches the paper policy's errors"
-    if active and fused and fused['taps_per_decision']:
-        saving = 1.0 - active['taps_per_decision'] / fused['taps_per_decision']
-        goals['active_fewer_taps_than_fused_fraction'] = round(saving, 3)
-        goals['active_goal_15pct_met'] = saving >= 0.15
+    goals = {'paper_within_0.7mm_3deg': no_worse(paper, WITHIN_GOALS)}
+    # Fused against the paper policy, active against fused: at the paper policy's errors and
+    # within the goal's; taps per accepted decision (the issue's figure) and per episode.
+    comparisons = (('fused', 'paper', 0.30), ('active', 'fused', 0.15))
+    for policy, baseline, wanted in comparisons:
+        for variant, label in (('', 'at_paper_error'), ('_within_goal', 'within_goal')):
+            row = rows.get(policy + variant)
+            reference = paper if baseline == 'paper' else rows.get(baseline + variant)
+            for per in ('decision', 'episode'):
+                saved = saving(row, reference, f'taps_per_{per}')
+                goals[f'{policy}_vs_{baseline}_{label}_fewer_taps_per_{per}'] = saved
+            saved = saving(row, reference, 'shared')
+            goals[f'{policy}_vs_{baseline}_{label}_fewer_taps_on_episodes_both_accept'] = saved
+            saved = goals[f'{policy}_vs_{baseline}_{label}_fewer_taps_per_decision']
+            goals[f'{policy}_{label}_goal_{wanted:.0%}_met'] = bool(saved and saved >= wanted)
     print('\n== goals')
     for key, value in goals.items():
         print(f'  {key}: {value}')

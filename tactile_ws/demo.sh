@@ -54,30 +54,34 @@ optimised_config() {
     | sort | head -n 1
 }
 
+# The loop's training taps span +/-20 mm across the crest, not the experiment's +/-15 mm:
+# episodes start up to 15 mm off and re-tap up to region_mm (5) further, and models that never
+# felt those taps are confidently wrong there (docs/benchmarks.md, closed loop).
+LOOP_DATA="$DATA/loop_train.h5"
 train_models() {
   mkdir -p "$MODELS" "$DATA"
-  if [ ! -f "$DATA/train.h5" ]; then
-    echo "== no data set: simulating 9000 taps (9 stimuli x 1000, +/-15 mm, +/-90 deg)"
+  if [ ! -f "$LOOP_DATA" ]; then
+    echo "== no data set: simulating 9000 taps (9 stimuli x 1000, +/-20 mm, +/-90 deg)"
     ros2 run sim_tactip generate_dataset --stimuli 1-9 --taps-per-stimulus 1000 --seed 1 \
-      --out "$DATA/train.h5"
+      --position-range-mm 20 --out "$LOOP_DATA"
   fi
   for quantity in position orientation curvature; do
     config="$(optimised_config "$quantity")"
     limits=(--epochs "$DEMO_EPOCHS" --patience "$DEMO_PATIENCE")
     if [ -n "$config" ]; then
       echo "== training the $quantity MDN (hyperparameters from ${config#"$ROOT"/}, <= $DEMO_EPOCHS epochs)"
-      if ros2 run mdn_perception train --data "$DATA/train.h5" --quantity "$quantity" \
+      if ros2 run mdn_perception train --data "$LOOP_DATA" --quantity "$quantity" \
           --out "$MODELS/$quantity.pt" --config "$config" "${limits[@]}"; then
         continue
       fi
       echo "   that configuration did not train; falling back to the documented defaults"
     fi
     echo "== training the $quantity MDN (defaults: 2 x 256, MDN5, <= $DEMO_EPOCHS epochs)"
-    ros2 run mdn_perception train --data "$DATA/train.h5" --quantity "$quantity" \
+    ros2 run mdn_perception train --data "$LOOP_DATA" --quantity "$quantity" \
       --out "$MODELS/$quantity.pt" "${limits[@]}"
   done
   echo "== where the models find taps ambiguous (the active policy's map)"
-  ros2 run mdn_perception ambiguity_map --models "$MODELS" --data "$DATA/train.h5" \
+  ros2 run mdn_perception ambiguity_map --models "$MODELS" --data "$LOOP_DATA" \
     --out "$MODELS/ambiguity.json"
 }
 
