@@ -1,8 +1,9 @@
 """Calibrating a trained MDN's spread: one sigma temperature per model (ROS-free, numpy).
 
-A network trained with dropout predicts, in evaluation mode, components that are
-too wide: before calibration the committed experiment's 90 % central intervals
-covered 96-99 % of the test truths and its 50 % intervals 63-78 %. Temperature
+Trained MDNs predicted components that were too wide: before calibration the
+committed experiment's 90 % central intervals covered 96-99 % of the test truths
+and its 50 % intervals 63-78 % (dropout, off at prediction time, is one cause;
+orientation models without dropout still want factors of 0.6-0.7). Temperature
 scaling (the regression form of Guo et al. 2017, "On calibration of modern
 neural networks") multiplies every component's sigma by one factor fitted on
 held-out taps to maximise their log-likelihood. Weights and means, and so the
