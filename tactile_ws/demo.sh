@@ -20,10 +20,11 @@ EPISODES=3
 PARAMS="$ROOT/tactile_ws/params/graph.yaml"
 MODELS="${TACTILE_MODELS_DIR:-$ROOT/models}"
 DATA="${TACTILE_DATA_DIR:-$ROOT/data}"
-# Training within the demo's time budget (about 1.5 min for three models on 2 cores): the
-# optimisation results' hyperparameters when committed under results/, at most this many epochs.
-DEMO_EPOCHS=40
-DEMO_PATIENCE=10
+# Training within the demo's time budget (about 1 min for the three models on a quiet 2-core
+# machine): the optimisation results' hyperparameters when committed under results/, at most
+# this many epochs (the committed configurations' early stopping ends at 50-150).
+DEMO_EPOCHS=100
+DEMO_PATIENCE=15
 while [ $# -gt 0 ]; do
   case "$1" in
     --keep) KEEP=1 ;;
