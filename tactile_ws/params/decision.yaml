@@ -6,11 +6,11 @@ decision:
   ros__parameters:
     policy: paper                 # paper | fused | active
     quantities: [position, orientation]
-    threshold.position: 1.3       # paper policy: tap entropy, nats (mm); benchmarks/policies.py
-    threshold.orientation: 3.5    # nats (deg)               recommends these for the sim MDNs
+    threshold.position: 1.5       # paper policy: tap entropy, nats (mm); benchmarks/policies.py
+    threshold.orientation: 4.0    # nats (deg)               recommends these for demo.sh's MDNs
     threshold.curvature: 0.0      # nats (LROC); used only when chosen
-    fused_threshold.position: 1.8     # fused/active: posterior entropy, nats (mm): +0.5 nat
-    fused_threshold.orientation: 4.0  # nats (deg)
+    fused_threshold.position: 2.0     # fused/active: posterior entropy, nats (mm): +0.5 nat
+    fused_threshold.orientation: 4.5  # nats (deg)
     fused_threshold.curvature: 0.5
     max_taps: 6
     retap_region_mm: 5.0          # re-taps within +/- this of the start, across the ridge

@@ -36,8 +36,9 @@ TRAVEL_COST = 1e-3
 
 def default_thresholds() -> dict:
     """The paper policy's thresholds (nats) that ``benchmarks/policies.py`` recommends for the
-    simulated rig's MDNs: the loosest whose single-tap RMS error meets 0.7 mm and 3 deg."""
-    return {'position': 1.3, 'orientation': 3.5, 'curvature': 0.0}
+    MDNs ``tactile_ws/demo.sh`` trains (calibrated, taps over +/-20 mm): the loosest whose
+    single-tap RMS error meets 0.7 mm and 3 deg (1.54 and 4.05 nats), rounded down."""
+    return {'position': 1.5, 'orientation': 4.0, 'curvature': 0.0}
 
 
 @dataclass
