@@ -270,13 +270,13 @@ def test_fused_retaps_stay_where_the_next_tap_is_inside_the_trusted_range():
     first = tap(11.0, 0.0, sigma_p=1.6)
     bounds = MoveBounds(-5.0, 5.0, -45.0, 45.0)
     rng = np.random.default_rng(0)
-    moves = [
-        decide(settings('fused', trusted_range_mm=12.0), [first], bounds, rng).move[0]
-        for _ in range(50)
-    ]
+    strict = {'position': 0.0, 'orientation': 0.0, 'curvature': 0.0}  # one tap never suffices
+    fused = settings('fused', trusted_range_mm=12.0, fused_thresholds=strict)
+    moves = [decide(fused, [first], bounds, rng).move[0] for _ in range(50)]
     assert max(moves) <= 1.3  # 11 + dx stays within ~12 mm
     assert min(moves) < -3.0  # while the rest of the region is still drawn from
-    paper = [decide(settings('paper'), [first], bounds, rng).move[0] for _ in range(50)]
+    paper_rule = settings('paper', thresholds=strict)
+    paper = [decide(paper_rule, [first], bounds, rng).move[0] for _ in range(50)]
     assert max(paper) > 3.0  # the paper's rule ignores the estimate
 
 
