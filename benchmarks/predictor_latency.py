@@ -28,7 +28,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from processes import stop_gently
+from processes import stop_gently, under_env_sh
 
 ROOT = Path(__file__).resolve().parents[1]
 DOMAIN = 37
@@ -47,20 +47,6 @@ class Echo(Node):
 
 sys.exit(spin_node(Echo))
 """
-
-
-def under_env_sh() -> None:
-    """Re-exec under tactile_ws/env.sh when the ROS messages are not importable here."""
-    try:
-        import tactile_msgs.msg  # noqa: F401
-    except ImportError:
-        if os.environ.get('PREDICTOR_LATENCY_REEXEC'):
-            raise
-        command = (
-            f'source {ROOT / "tactile_ws/env.sh"} && export PREDICTOR_LATENCY_REEXEC=1 && '
-            f'exec python {Path(__file__).resolve()} ' + ' '.join(map(repr, sys.argv[1:]))
-        )
-        os.execvp('bash', ['bash', '-c', command])
 
 
 def models_dir(requested: str | None, scratch: str) -> str:
@@ -114,7 +100,7 @@ def main() -> int:
     parser.add_argument('--models', help='model files or directory for the predictor')
     parser.add_argument('--rate', type=float, default=50.0, help='taps per second at most')
     args = parser.parse_args()
-    under_env_sh()
+    under_env_sh(__file__)
     os.environ['ROS_DOMAIN_ID'] = str(DOMAIN)
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
 

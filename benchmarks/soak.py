@@ -27,20 +27,10 @@ import time  # noqa: E402
 from collections import Counter  # noqa: E402
 from pathlib import Path  # noqa: E402
 
+from processes import under_env_sh  # noqa: E402
+
 ROOT = Path(__file__).resolve().parents[1]
 GOAL_GROWTH_MB = 20.0
-
-
-def reexec_in_workspace() -> None:
-    """The ROS interfaces come from install/: re-run under tactile_ws/env.sh if needed."""
-    try:
-        import tactile_msgs.srv  # noqa: F401
-    except ImportError:
-        if os.environ.get('TACTILE_SOAK_REEXEC'):
-            raise
-        command = f'source {ROOT}/tactile_ws/env.sh && exec python3 "$0" "$@"'
-        os.environ['TACTILE_SOAK_REEXEC'] = '1'
-        os.execvp('bash', ['bash', '-c', command, __file__, *sys.argv[1:]])
 
 
 def rss_mb(pid: int) -> float | None:
@@ -70,7 +60,7 @@ def main(argv=None) -> int:
     parser.add_argument('--models', default=str(ROOT / 'models'))
     parser.add_argument('--batch', type=int, default=5, help='episodes per start call')
     args = parser.parse_args(argv)
-    reexec_in_workspace()
+    under_env_sh(__file__)
 
     import rclpy
     from mdn_perception.episodes_cli import EpisodeWatcher, run_episodes
