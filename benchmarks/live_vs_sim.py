@@ -23,12 +23,11 @@ import json
 import math
 import subprocess
 import sys
-import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
-from policies import graph_model_params
+from policies import simulated_graph
 from processes import ROOT, under_env_sh
 
 
@@ -55,36 +54,22 @@ def main(argv=None) -> int:
     clean = TacTipSim(seed=0, noise=NoiseModel.none())
     noisy = TacTipSim(seed=1)
     observations = []
-    with tempfile.TemporaryDirectory() as folder:
-        params = Path(folder) / 'graph.yaml'
-        params.write_text(
-            (ROOT / 'tactile_ws/params/graph.yaml').read_text() + graph_model_params(models_dir)
+    with simulated_graph(models_dir):
+        rclpy.init()
+        node = rclpy.create_node('live_vs_sim')
+        node.create_subscription(TapObservation, '/tactip/tap', observations.append, EVENT_QOS)
+        episodes = subprocess.Popen(
+            ['ros2', 'run', 'mdn_perception', 'episodes', '--count', str(args.episodes)],
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
         )
-        up = subprocess.run(
-            ['bash', str(ROOT / 'tactile_ws/up.sh'), '--sim', '--params', str(params)],
-            capture_output=True,
-            text=True,
-        )
-        try:
-            if up.returncode != 0:
-                raise SystemExit(f'up.sh failed:\n{up.stdout}\n{up.stderr}')
-            rclpy.init()
-            node = rclpy.create_node('live_vs_sim')
-            node.create_subscription(TapObservation, '/tactip/tap', observations.append, EVENT_QOS)
-            episodes = subprocess.Popen(
-                ['ros2', 'run', 'mdn_perception', 'episodes', '--count', str(args.episodes)],
-                stdout=subprocess.DEVNULL,
-                stderr=subprocess.DEVNULL,
-            )
-            while episodes.poll() is None:
-                rclpy.spin_once(node, timeout_sec=0.1)
-            end = time.monotonic() + 1.0
-            while time.monotonic() < end:
-                rclpy.spin_once(node, timeout_sec=0.1)
-            node.destroy_node()
-            rclpy.try_shutdown()
-        finally:
-            subprocess.run(['bash', str(ROOT / 'tactile_ws/down.sh')], capture_output=True)
+        while episodes.poll() is None:
+            rclpy.spin_once(node, timeout_sec=0.1)
+        end = time.monotonic() + 1.0
+        while time.monotonic() < end:
+            rclpy.spin_once(node, timeout_sec=0.1)
+        node.destroy_node()
+        rclpy.try_shutdown()
 
     rows = []
     for msg in observations:

@@ -35,6 +35,7 @@ for _name in ('OMP_NUM_THREADS', 'OPENBLAS_NUM_THREADS', 'MKL_NUM_THREADS'):
     os.environ[_name] = '1'
 
 import argparse  # noqa: E402
+import contextlib  # noqa: E402
 import json  # noqa: E402
 import socket  # noqa: E402
 import subprocess  # noqa: E402
@@ -225,9 +226,10 @@ def saving(candidate: dict | None, reference: dict | None, key: str) -> float | 
     return round(1.0 - candidate[key] / reference[key], 3)
 
 
-def live_latency(models_dir: Path, episodes: int) -> dict:
-    """N episodes through the whole simulated graph; the episodes CLI's JSON."""
-    env = dict(os.environ)
+@contextlib.contextmanager
+def simulated_graph(models_dir: Path):
+    """The whole simulated graph (up.sh --sim) with the models and the demo's tap settings,
+    stopped with down.sh on leaving; RuntimeError if it does not come up."""
     with tempfile.TemporaryDirectory() as folder:
         params = Path(folder) / 'graph.yaml'
         params.write_text(
@@ -235,28 +237,32 @@ def live_latency(models_dir: Path, episodes: int) -> dict:
         )
         up = subprocess.run(
             ['bash', str(ROOT / 'tactile_ws/up.sh'), '--sim', '--params', str(params)],
-            env=env,
             capture_output=True,
             text=True,
         )
         try:
             if up.returncode != 0:
                 raise RuntimeError(f'up.sh failed:\n{up.stdout}\n{up.stderr}')
-            run = subprocess.run(
-                [
-                    'bash',
-                    '-c',
-                    f'source {ROOT}/tactile_ws/env.sh && '
-                    f'ros2 run mdn_perception episodes --count {episodes}',
-                ],
-                env=env,
-                capture_output=True,
-                text=True,
-            )
-            print(run.stdout[-3000:])
-            return json.loads(run.stdout.strip().splitlines()[-1])
+            yield
         finally:
-            subprocess.run(['bash', str(ROOT / 'tactile_ws/down.sh')], env=env)
+            subprocess.run(['bash', str(ROOT / 'tactile_ws/down.sh')], capture_output=True)
+
+
+def live_latency(models_dir: Path, episodes: int) -> dict:
+    """N episodes through the whole simulated graph; the episodes CLI's JSON."""
+    with simulated_graph(models_dir):
+        run = subprocess.run(
+            [
+                'bash',
+                '-c',
+                f'source {ROOT}/tactile_ws/env.sh && '
+                f'ros2 run mdn_perception episodes --count {episodes}',
+            ],
+            capture_output=True,
+            text=True,
+        )
+    print(run.stdout[-3000:])
+    return json.loads(run.stdout.strip().splitlines()[-1])
 
 
 #: The demo's tap settings: the bridge's fastest moves, and 0.5 s at depth for the tracker's

@@ -127,22 +127,22 @@ class Mixture:
         factor = float(factor)
         if not factor > 0:
             raise ValueError(f'scale factor must be positive, got {factor}')
-        scaled = object.__new__(Mixture)  # already valid: skip the checks of __init__
-        scaled.weights, scaled._log_weights = self.weights, self._log_weights
-        scaled.means, scaled.sigmas = self.means * factor, self.sigmas * factor
-        scaled.period = None if self.period is None else self.period * factor
-        return scaled
+        period = None if self.period is None else self.period * factor
+        return self._with(self.means * factor, self.sigmas * factor, period)
 
     def widened(self, factor: float) -> Mixture:
         """The same weights and means with every sigma times ``factor`` (a sigma temperature)."""
         factor = float(factor)
         if not (np.isfinite(factor) and factor > 0):
             raise ValueError(f'sigma factor must be positive and finite, got {factor}')
-        widened = object.__new__(Mixture)
-        widened.weights, widened._log_weights = self.weights, self._log_weights
-        widened.means, widened.sigmas = self.means, self.sigmas * factor
-        widened.period = self.period
-        return widened
+        return self._with(self.means, self.sigmas * factor, self.period)
+
+    def _with(self, means, sigmas, period) -> Mixture:
+        """These weights with other (already valid) means, sigmas and period: no re-checks."""
+        other = object.__new__(Mixture)
+        other.weights, other._log_weights = self.weights, self._log_weights
+        other.means, other.sigmas, other.period = means, sigmas, period
+        return other
 
     # -- densities ------------------------------------------------------------------------------
 
