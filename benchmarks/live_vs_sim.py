@@ -39,8 +39,8 @@ def main(argv=None) -> int:
     under_env_sh(__file__)
 
     import rclpy
-    from mdn_perception.ambiguity_cli import load_models
     from mdn_perception.mixture import difference
+    from sequential_decision.ambiguity_cli import load_models
     from sim_tactip.sim import NoiseModel, TacTipSim
     from tactile_common.conversions import yaw_of
     from tactile_common.plate import Plate
@@ -59,7 +59,7 @@ def main(argv=None) -> int:
         node = rclpy.create_node('live_vs_sim')
         node.create_subscription(TapObservation, '/tactip/tap', observations.append, EVENT_QOS)
         episodes = subprocess.Popen(
-            ['ros2', 'run', 'mdn_perception', 'episodes', '--count', str(args.episodes)],
+            ['ros2', 'run', 'sequential_decision', 'episodes', '--count', str(args.episodes)],
             stdout=subprocess.DEVNULL,
             stderr=subprocess.DEVNULL,
         )

@@ -45,30 +45,30 @@ import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
-for _package in ('mdn_perception', 'sim_tactip', 'tactile_common'):
+for _package in ('mdn_perception', 'sequential_decision', 'sim_tactip', 'tactile_common'):
     sys.path.insert(0, str(ROOT / 'src' / _package))
 
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
-from mdn_perception.ambiguity import AmbiguityMap, AmbiguityMapError  # noqa: E402
-from mdn_perception.ambiguity_cli import load_models  # noqa: E402
-from mdn_perception.decision_core import (  # noqa: E402
+from mdn_perception.evaluation import rejection_curve, rejection_for_target  # noqa: E402
+from mdn_perception.mixture import difference  # noqa: E402
+from sequential_decision.ambiguity import AmbiguityMap, AmbiguityMapError  # noqa: E402
+from sequential_decision.ambiguity_cli import load_models  # noqa: E402
+from sequential_decision.decision_core import (  # noqa: E402
     EpisodeRunner,
     Pose2D,
     SendTap,
     TargetLimits,
     Timeouts,
 )
-from mdn_perception.episode_metrics import (  # noqa: E402
+from sequential_decision.episode_metrics import (  # noqa: E402
     EpisodeResult,
     label_truth,
     summarise,
     summary_lines,
 )
-from mdn_perception.evaluation import rejection_curve, rejection_for_target  # noqa: E402
-from mdn_perception.fusion import on_episode_circle  # noqa: E402
-from mdn_perception.mixture import difference  # noqa: E402
-from mdn_perception.policies import HUBER_GAP, PolicySettings  # noqa: E402
+from sequential_decision.fusion import on_episode_circle  # noqa: E402
+from sequential_decision.policies import HUBER_GAP, PolicySettings  # noqa: E402
 from sim_tactip.sim import MAX_POSITION_MM, TacTipSim  # noqa: E402
 from tactile_common.plate import N_STIMULI, Plate  # noqa: E402
 from tqdm import tqdm  # noqa: E402
@@ -256,7 +256,7 @@ def live_latency(models_dir: Path, episodes: int) -> dict:
                 'bash',
                 '-c',
                 f'source {ROOT}/tactile_ws/env.sh && '
-                f'ros2 run mdn_perception episodes --count {episodes}',
+                f'ros2 run sequential_decision episodes --count {episodes}',
             ],
             capture_output=True,
             text=True,

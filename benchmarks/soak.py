@@ -63,7 +63,7 @@ def main(argv=None) -> int:
     under_env_sh(__file__)
 
     import rclpy
-    from mdn_perception.episodes_cli import EpisodeWatcher, run_episodes
+    from sequential_decision.episodes_cli import EpisodeWatcher, run_episodes
     from tactile_common.plate import Plate
 
     models_dir = Path(args.models).resolve()

@@ -82,7 +82,7 @@ train_models() {
       --out "$MODELS/$quantity.pt" "${limits[@]}"
   done
   echo "== where the models find taps ambiguous (the active policy's map)"
-  ros2 run mdn_perception ambiguity_map --models "$MODELS" --data "$LOOP_DATA" \
+  ros2 run sequential_decision ambiguity_map --models "$MODELS" --data "$LOOP_DATA" \
     --out "$MODELS/ambiguity.json"
 }
 
@@ -112,13 +112,13 @@ trap cleanup EXIT
 
 "$ROOT/tactile_ws/up.sh" --sim --params "$RUN_PARAMS"
 echo
-echo "== $EPISODES episode(s), $POLICY policy (ros2 run mdn_perception episodes; change the policy"
+echo "== $EPISODES episode(s), $POLICY policy (ros2 run sequential_decision episodes; change the policy"
 echo "   live with: ros2 param set /decision policy fused)"
 status=0
-ros2 run mdn_perception episodes --count "$EPISODES" || status=$?
+ros2 run sequential_decision episodes --count "$EPISODES" || status=$?
 echo "demo: $(( $(date +%s) - STARTED )) s in all"
 if [ $KEEP -eq 1 ]; then
-  echo "graph left running: more episodes with 'ros2 run mdn_perception episodes --count 5',"
+  echo "graph left running: more episodes with 'ros2 run sequential_decision episodes --count 5',"
   echo "watch with 'ros2 topic echo /tactip/decision', stop with tactile_ws/down.sh"
 fi
 exit $status

@@ -3,7 +3,7 @@
 <package format="3">
   <name>mdn_perception</name>
   <version>0.1.0</version>
-  <description>Mixture density network, neural-network and sparse-GP models of tactile perception, their training and Bayesian optimisation, the paper's aliasing experiment, the predictor node and the sequential-decision node.</description>
+  <description>Mixture density network, neural-network and sparse-GP models of tactile perception, their training and Bayesian optimisation, the paper's aliasing experiment and the predictor node.</description>
   <maintainer email="tactile@example.org">Tactile perception team</maintainer>
   <license>Apache-2.0</license>
 

@@ -22,9 +22,6 @@ setup(
             'optimize = mdn_perception.optimize_cli:main',
             'experiment = mdn_perception.experiment_cli:main',
             'predictor_node = mdn_perception.predictor_node:main',
-            'decision_node = mdn_perception.decision_node:main',
-            'episodes = mdn_perception.episodes_cli:main',
-            'ambiguity_map = mdn_perception.ambiguity_cli:main',
         ],
     },
 )

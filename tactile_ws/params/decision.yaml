@@ -1,6 +1,6 @@
-# The sequential-decision node (mdn_perception decision_node, node name 'decision').
+# The sequential-decision node (sequential_decision decision_node, node name 'decision').
 # Every parameter is described by `ros2 param describe`-style descriptions in the node
-# and in docs/mdn_perception.md; policy parameters can be changed live with
+# and in docs/sequential_decision.md; policy parameters can be changed live with
 # `ros2 param set /decision NAME VALUE`.
 decision:
   ros__parameters:

@@ -1,3 +1,2 @@
 """Perception under perceptual aliasing: MDN, NN and sparse-GP models, training, Bayesian
-optimisation, the paper's experiment, the predictor node and the decision node
-(see docs/mdn_perception.md)."""
+optimisation, the paper's experiment and the predictor node (see docs/mdn_perception.md)."""

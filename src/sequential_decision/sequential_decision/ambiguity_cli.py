@@ -1,6 +1,6 @@
-"""``ros2 run mdn_perception ambiguity_map``: where the trained models find taps ambiguous.
+"""``ros2 run sequential_decision ambiguity_map``: where the trained models find taps ambiguous.
 
-    ros2 run mdn_perception ambiguity_map --models models/ --data data/train.h5 \\
+    ros2 run sequential_decision ambiguity_map --models models/ --data data/train.h5 \\
         --out models/ambiguity.json
 
 Runs every model in ``--models`` over a labelled data set and writes the
@@ -16,10 +16,10 @@ import sys
 from pathlib import Path
 
 import numpy as np
+from mdn_perception.model_file import ModelFileError, load_model
 from tactile_common.dataset import DatasetError, load_dataset
 
 from .ambiguity import AmbiguityMap
-from .model_file import ModelFileError, load_model
 
 
 def load_models(folder) -> dict:

@@ -1,6 +1,6 @@
-"""``ros2 run mdn_perception episodes``: run episodes on the live graph and report them.
+"""``ros2 run sequential_decision episodes``: run episodes on the live graph and report them.
 
-    ros2 run mdn_perception episodes --count 10 [--timeout 300] [--json]
+    ros2 run sequential_decision episodes --count 10 [--timeout 300] [--json]
 
 Calls the decision node's ``/decision/start``, then prints as they happen each
 tap's prediction (mode +/- std and entropy per quantity, paper units) and

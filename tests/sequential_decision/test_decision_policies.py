@@ -4,10 +4,16 @@ import math
 
 import numpy as np
 import pytest
-from mdn_perception.ambiguity import AmbiguityMap, AmbiguityMapError
-from mdn_perception.decision_core import EpisodeRunner, Pose2D, SendTap, TargetLimits, Timeouts
 from mdn_perception.mixture import Mixture
-from mdn_perception.policies import MoveBounds, PolicySettings, TapRecord, decide
+from sequential_decision.ambiguity import AmbiguityMap, AmbiguityMapError
+from sequential_decision.decision_core import (
+    EpisodeRunner,
+    Pose2D,
+    SendTap,
+    TargetLimits,
+    Timeouts,
+)
+from sequential_decision.policies import MoveBounds, PolicySettings, TapRecord, decide
 
 BOUNDS = MoveBounds(-5.0, 5.0, -45.0, 45.0)
 
@@ -248,7 +254,7 @@ def test_settings_changed_mid_episode_apply_to_the_next_decision():
 
 
 def test_summary_figures_are_wrap_aware_and_count_give_ups():
-    from mdn_perception.episode_metrics import EpisodeResult, summarise
+    from sequential_decision.episode_metrics import EpisodeResult, summarise
 
     truth = {'position': 1.0, 'orientation': 89.0, 'curvature': 1.0}
     results = [
@@ -281,8 +287,8 @@ def test_fused_retaps_stay_where_the_next_tap_is_inside_the_trusted_range():
 
 
 def test_ambiguity_map_cli_from_model_files(tmp_path, tiny_models):
-    from mdn_perception.ambiguity_cli import main
     from mdn_perception.model_file import save_model
+    from sequential_decision.ambiguity_cli import main
     from tactile_common.dataset import DatasetWriter
 
     save_model(tiny_models['mdn'], tmp_path / 'position.pt')

@@ -12,9 +12,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from mdn_perception.mixture import difference
 
 from .fusion import PERIODS, UNITS
-from .mixture import difference
 
 
 @dataclass(frozen=True)

@@ -18,10 +18,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from mdn_perception.data import QUANTITIES as SPECS
+from mdn_perception.mixture import Mixture, wrap
 from scipy.special import logsumexp
-
-from .data import QUANTITIES as SPECS
-from .mixture import Mixture, wrap
 
 QUANTITIES = tuple(SPECS)
 UNITS = {name: spec.unit for name, spec in SPECS.items()}

@@ -1,6 +1,6 @@
 """ROS 2 node: the sequential decision, taps -> predictions -> accept or re-tap.
 
-    ros2 run mdn_perception decision_node --ros-args -r __node:=decision
+    ros2 run sequential_decision decision_node --ros-args -r __node:=decision
 
 Service ``~/start`` (tactile_msgs/StartEpisodes): run N episodes one after
 another. Each episode sends ``Tap`` goals to the bridge (``/robot/tap``),
@@ -22,6 +22,8 @@ from collections import deque
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
+from mdn_perception.data import QUANTITIES as SPECS
+from mdn_perception.mixture import Mixture
 from rclpy.action import ActionClient
 from rclpy.node import Node
 from tactile_common.conversions import yaw_of
@@ -42,10 +44,8 @@ from tactile_msgs.msg import (
 from tactile_msgs.srv import StartEpisodes
 
 from .ambiguity import AmbiguityMap, AmbiguityMapError
-from .data import QUANTITIES as SPECS
 from .decision_core import EpisodeRunner, Pose2D, SendTap, TargetLimits, Timeouts
 from .fusion import PERIODS, QUANTITIES
-from .mixture import Mixture
 from .policies import HUBER_GAP, POLICIES, PolicySettings, default_thresholds
 
 #: Message (SI) -> paper units, per quantity.

@@ -37,10 +37,10 @@ def sh(cmd, env, timeout):
 @pytest.fixture(scope='module')
 def models(tmp_path_factory):
     """Three small MDNs and their ambiguity map, trained on 9 x 150 simulated taps."""
-    from mdn_perception.ambiguity import AmbiguityMap
     from mdn_perception.data import load_xy
     from mdn_perception.model_file import save_model
     from mdn_perception.training import TrainConfig, train_model
+    from sequential_decision.ambiguity import AmbiguityMap
     from tactile_common.dataset import load_dataset
 
     torch.set_num_threads(1)
@@ -129,7 +129,9 @@ def test_episodes_through_the_whole_graph_with_a_controller_drop(tmp_path, model
         assert up.returncode == 0, up.stdout + up.stderr
         pids = {p.stem: int(p.read_text()) for p in current.glob('*.pid')}
         assert {'predictor', 'decision'} <= set(pids), pids
-        run = sh(f'ros2 run mdn_perception episodes --count {EPISODES} --timeout 240', env, 300)
+        run = sh(
+            f'ros2 run sequential_decision episodes --count {EPISODES} --timeout 240', env, 300
+        )
     finally:
         down = subprocess.run(
             ['bash', str(ROOT / 'tactile_ws/down.sh')],

@@ -2,8 +2,8 @@
 
 import numpy as np
 import pytest
-from mdn_perception.fusion import EpisodeFusion, QuantityPosterior, shift_mixture
 from mdn_perception.mixture import Mixture
+from sequential_decision.fusion import EpisodeFusion, QuantityPosterior, shift_mixture
 
 
 def gaussian(mean, sigma, period=None):

@@ -105,7 +105,7 @@ class FakeRig:
 
 @pytest.fixture
 def rig(ros):
-    from mdn_perception.decision_node import DecisionNode
+    from sequential_decision.decision_node import DecisionNode
     from tactile_common.plate import Plate
 
     def make(**params):
@@ -225,7 +225,7 @@ def test_a_second_start_while_running_is_refused(ros, rig):
 
 
 def test_invalid_start_parameters_stop_the_node(ros):
-    from mdn_perception.decision_node import DecisionNode
+    from sequential_decision.decision_node import DecisionNode
 
     for bad in (
         Parameter('policy', value='greedy'),
@@ -242,8 +242,8 @@ def test_invalid_start_parameters_stop_the_node(ros):
 def test_every_decision_parameter_is_live_or_read_only(ros):
     """Policy and timeout parameters are in force at once (the settings the next decision
     reads); every other one is read-only."""
-    from mdn_perception.decision_node import DecisionNode
     from param_truth import check_parameters
+    from sequential_decision.decision_node import DecisionNode
 
     node = ros.add(
         DecisionNode(context=ros.context, parameter_overrides=[Parameter('scene', value=SCENE)])
