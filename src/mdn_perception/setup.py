@@ -21,6 +21,7 @@ setup(
             'train = mdn_perception.train_cli:main',
             'optimize = mdn_perception.optimize_cli:main',
             'experiment = mdn_perception.experiment_cli:main',
+            'evaluate = mdn_perception.evaluate_cli:main',
             'predictor_node = mdn_perception.predictor_node:main',
         ],
     },

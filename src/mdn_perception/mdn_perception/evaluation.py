@@ -76,8 +76,9 @@ class RejectionCurve:
         }
 
 
-def _sorted_cumulative(error, uncertainty):
-    """Uncertainties ascending, and the squared-error sums of the taps up to each one."""
+def _scored_pair(error, uncertainty) -> tuple[np.ndarray, np.ndarray]:
+    """``error`` and ``uncertainty`` as checked vectors: same length, some taps, finite
+    uncertainty."""
     error = _vector(error, 'error')
     uncertainty = _vector(uncertainty, 'uncertainty')
     _same_length(error=error, uncertainty=uncertainty)
@@ -85,6 +86,12 @@ def _sorted_cumulative(error, uncertainty):
         raise ValueError('no taps to score')
     if not np.all(np.isfinite(uncertainty)):
         raise ValueError('uncertainty has non-finite values')
+    return error, uncertainty
+
+
+def _sorted_cumulative(error, uncertainty):
+    """Uncertainties ascending, and the squared-error sums of the taps up to each one."""
+    error, uncertainty = _scored_pair(error, uncertainty)
     order = np.argsort(uncertainty, kind='stable')
     return uncertainty[order], np.cumsum(error[order] ** 2)
 
@@ -110,11 +117,68 @@ def rejection_curve(error, uncertainty, thresholds=None, n_thresholds: int = 200
 
 def rms_after_rejecting(error, uncertainty, fraction: float) -> float:
     """RMS of the taps left after rejecting the ``fraction`` with the highest uncertainty."""
+    return rms(kept_after_rejecting(error, uncertainty, fraction))
+
+
+def mae(error) -> float:
+    """Mean absolute error (nan for an empty one)."""
+    error = _vector(error, 'error')
+    return float(np.mean(np.abs(error))) if error.size else float('nan')
+
+
+def kept_after_rejecting(error, uncertainty, fraction: float) -> np.ndarray:
+    """The errors of the taps left after rejecting the ``fraction`` of highest uncertainty
+    (ties broken by tap order, so exactly round(fraction * N) taps are rejected)."""
     if not 0.0 <= fraction < 1.0:
         raise ValueError(f'fraction must be in [0, 1), got {fraction}')
-    sorted_u, cumulative = _sorted_cumulative(error, uncertainty)
-    keep = sorted_u.size - int(round(fraction * sorted_u.size))
-    return float(np.sqrt(cumulative[keep - 1] / keep))
+    error, uncertainty = _scored_pair(error, uncertainty)
+    keep = error.size - int(round(fraction * error.size))
+    return error[np.argsort(uncertainty, kind='stable')[:keep]]
+
+
+@dataclass
+class BinnedErrors:
+    """Errors grouped by bins of one label: the tap count, MAE and RMS in each bin."""
+
+    edges: np.ndarray  # bin edges (len = bins + 1), or the category values for ``categorical``
+    count: np.ndarray
+    mae: np.ndarray
+    rms: np.ndarray
+    categorical: bool = False
+
+    def as_dict(self) -> dict:
+        key = 'values' if self.categorical else 'edges'
+        return {
+            key: self.edges.tolist(),
+            'count': self.count.tolist(),
+            'mae': self.mae.tolist(),
+            'rms': self.rms.tolist(),
+        }
+
+
+def binned_errors(error, label, bins: int = 10, categorical: bool = False) -> BinnedErrors:
+    """MAE and RMS of ``error`` in ``bins`` equal-width bins of ``label`` (or per distinct value
+    of a ``categorical`` label such as the stimulus); empty bins hold nan."""
+    error = _vector(error, 'error')
+    label = _vector(label, 'label')
+    _same_length(error=error, label=label)
+    if categorical:
+        edges = np.unique(label)
+        index = np.searchsorted(edges, label)
+        n_bins = edges.size
+    else:
+        low, high = float(np.min(label)), float(np.max(label))
+        edges = np.linspace(low, high if high > low else low + 1.0, bins + 1)
+        index = np.clip(np.searchsorted(edges, label, side='right') - 1, 0, bins - 1)
+        n_bins = bins
+    groups = [error[index == b] for b in range(n_bins)]
+    return BinnedErrors(
+        edges=edges,
+        count=np.array([g.size for g in groups]),
+        mae=np.array([mae(g) for g in groups]),
+        rms=np.array([rms(g) for g in groups]),
+        categorical=categorical,
+    )
 
 
 @dataclass
