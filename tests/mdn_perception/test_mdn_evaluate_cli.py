@@ -4,13 +4,14 @@ import json
 
 import numpy as np
 import pytest
-from mdn_perception import evaluation as ev
 from mdn_perception.evaluate_cli import main, score_quantity
 from mdn_perception.mixture import Mixture, difference
 from mdn_perception.model_file import load_model
 from mdn_perception.train_cli import main as train
 from mdn_problems import ambiguous_problem
 from tactile_common.dataset import DatasetWriter
+
+from mdn_perception import evaluation as ev
 
 
 def write_set(path, n=300, stimulus=None, nan_rows=0, n_markers=127, seed=0):
