@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 from marker_tracker.ordering import nearest_neighbour_distances
 from marker_tracker.tracking import MarkerTracker, assign
+from tactile_common.lost_markers import fill_lost, neighbour_table
 
 
 def test_assign_is_one_to_one_and_gated():
@@ -70,22 +71,40 @@ def test_identities_survive_a_press_with_large_motion(lattice):
         )
 
 
-def test_lost_markers_keep_a_flagged_last_position_and_are_reacquired(lattice):
+def test_lost_markers_are_filled_from_their_neighbours_flagged_and_reacquired(lattice):
     tracker = tracker_with_reference(lattice)
     hidden = np.array([3, 10, 50, 51, 52, 60, 61, 90, 100, 126])
     shift = np.array([2.0, -1.0])
-    before = tracker.update(lattice + shift)
+    tracker.update(lattice + shift)
     visible = np.setdiff1d(np.arange(127), hidden)
     for step in range(4):  # markers move on while hidden
         moved = lattice + shift * (step + 2)
         result = tracker.update(moved[visible])
         assert not result.tracked[hidden].any() and result.tracked[visible].all()
-        np.testing.assert_allclose(result.positions[hidden], before.positions[hidden])
+        assert result.filled.tolist() == (~result.tracked).tolist() and result.n_filled == 10
+        # the one rule (tactile_common.lost_markers) from the tracked markers' displacement
+        measured = np.where(result.tracked[:, None], moved - tracker.reference, np.nan)
+        expected = fill_lost(measured, tracker.reference)
+        np.testing.assert_allclose(result.displacement, expected.ravel(), atol=1e-9)
+        np.testing.assert_allclose(result.positions[hidden], moved[hidden], atol=0.3)
         np.testing.assert_allclose(result.positions[visible], moved[visible])
     moved = lattice + shift * 6  # reappear 12 px from where they were last seen
     result = tracker.update(moved)
-    assert result.tracked.all()
+    assert result.tracked.all() and not result.filled.any()
     np.testing.assert_allclose(result.positions, moved)
+
+
+def test_a_frame_with_no_marker_matched_fills_nothing(lattice):
+    tracker = tracker_with_reference(lattice)
+    before = tracker.update(lattice + 1.0)
+    result = tracker.update(np.empty((0, 2)))
+    assert result.n_tracked == 0 and result.n_filled == 0
+    np.testing.assert_allclose(result.positions, before.positions)
+
+
+def test_the_lattice_shares_the_tactile_common_neighbour_table(lattice):
+    tracker = tracker_with_reference(lattice)
+    np.testing.assert_array_equal(tracker.lattice.neighbours, neighbour_table(tracker.reference))
 
 
 def test_a_spurious_detection_far_from_any_marker_is_not_matched(lattice):

@@ -3,13 +3,18 @@
 The paper's protocol: when the robot reports AT_DEPTH for a tap, the next
 ``n_frames`` frames (5) are averaged into one 2n-vector. Frames captured before
 the AT_DEPTH stamp (still in flight when the event arrived) do not count, nor do
-frames where fewer than ``min_tracked`` markers were matched. The robot dwells at
-depth for a while and then retracts without an event in between, so frames
+frames where fewer than ``min_tracked`` markers (and at least one) were matched. The
+robot dwells at depth for a while and then retracts without an event in between, so frames
 captured more than ``window_s`` after the AT_DEPTH stamp (the dwell; 0 = no
 limit) end the tap too. If the frames do not arrive within ``timeout_s`` of the
 event, or the tap ends (DONE, FAILED, a new AT_DEPTH, a frame past the window)
 first, nothing is emitted and the failure is reported instead: a short average,
 or one that includes the retract, is never passed off as a full one.
+
+Lost markers: each marker's value is the mean over the frames where it was tracked. A
+marker tracked in none of them is ``filled``: the mean of its per-frame values, which the
+tracker filled by the one lost-marker rule (``tactile_common.lost_markers``, the mean of
+the neighbours' displacement; the rule is linear, so this is the rule applied to the tap).
 
 Stamps (capture times) and ``now`` (a monotonic clock) are float seconds; ROS-free.
 """
@@ -31,6 +36,12 @@ class TapObservationData:
     n_tracked: int  # markers tracked in every averaged frame
     frames_averaged: int
     stamp: float  # capture time of the last averaged frame, s
+    #: (n,) True where the marker was tracked in none of the frames: its value is filled.
+    filled: np.ndarray | None = None
+
+    @property
+    def n_filled(self) -> int:
+        return 0 if self.filled is None else int(self.filled.sum())
 
 
 @dataclass
@@ -85,8 +96,9 @@ class TapAggregator:
                 'stamp': stamp,
                 'deadline': now + self.timeout_s,
                 'sum': None,
+                'tracked_sum': None,
+                'tracked_frames': None,
                 'frames': 0,
-                'tracked': None,
                 'last_stamp': stamp,
             }
             return failure
@@ -113,25 +125,33 @@ class TapAggregator:
                 f'tap {pending["tap_id"]}: only {pending["frames"]} of {self.n_frames} '
                 f'frames captured within {self.window_s:g} s of AT_DEPTH',
             )
-        if stamp < pending['stamp'] or int(np.sum(tracked)) < self.min_tracked:
+        if stamp < pending['stamp'] or int(np.sum(tracked)) < max(self.min_tracked, 1):
             return None
-        displacement = np.asarray(displacement, dtype=np.float64)
+        displacement = np.asarray(displacement, dtype=np.float64).reshape(-1, 2)
+        tracked = np.asarray(tracked, bool)
         if pending['sum'] is None:
             pending['sum'] = np.zeros_like(displacement)
-            pending['tracked'] = np.ones(len(tracked), bool)
+            pending['tracked_sum'] = np.zeros_like(displacement)
+            pending['tracked_frames'] = np.zeros(len(tracked), np.int64)
         pending['sum'] += displacement
-        pending['tracked'] &= np.asarray(tracked, bool)
+        pending['tracked_sum'][tracked] += displacement[tracked]
+        pending['tracked_frames'] += tracked
         pending['frames'] += 1
         pending['last_stamp'] = stamp
         if pending['frames'] < self.n_frames:
             return None
         self._pending = None
+        count = pending['tracked_frames']
+        filled = count == 0
+        mean = pending['sum'] / pending['frames']
+        mean[~filled] = pending['tracked_sum'][~filled] / count[~filled, None]
         return TapObservationData(
             tap_id=pending['tap_id'],
-            displacement=(pending['sum'] / pending['frames']).astype(np.float32),
-            n_tracked=int(pending['tracked'].sum()),
+            displacement=mean.reshape(-1).astype(np.float32),
+            n_tracked=int((count == pending['frames']).sum()),
             frames_averaged=pending['frames'],
             stamp=pending['last_stamp'],
+            filled=filled,
         )
 
     def check_timeout(self, now: float) -> TapFailure | None:

@@ -197,6 +197,7 @@ class TrackerNode(Node):
         self._last_result = None
         self._pose = None
         self._taps_emitted = 0
+        self._taps_filled = 0
         self._tap_failures = {}
         self._last_stamp = None
         self._matcher = None
@@ -392,9 +393,12 @@ class TrackerNode(Node):
             frames_averaged=observation.frames_averaged,
             displacement=float32_array(observation.displacement),
             sensor_pose=self._pose if self._pose is not None else Pose(),
+            n_filled=observation.n_filled,
+            filled=observation.filled.tolist(),
         )
         self._pub_tap.publish(msg)
         self._taps_emitted += 1
+        self._taps_filled += observation.n_filled > 0
 
     def _report_failure(self, failure: TapFailure | None) -> None:
         if failure is None:
@@ -447,6 +451,8 @@ class TrackerNode(Node):
             'state': result.state if result else 'no frames',
             'markers_detected': result.n_detected if result else 0,
             'markers_tracked': result.n_tracked if result else 0,
+            'markers_filled': result.n_filled if result else 0,
+            'taps_with_filled_markers': self._taps_filled,
             'n_markers': self._tracker.n_markers,
             'taps_emitted': self._taps_emitted,
             'frames_relocated': self._relocated,

@@ -24,7 +24,10 @@ must not touch anything then). From then on every frame is matched one-to-one:
   detections, predicted from the displacement their neighbours were just
   matched with, so a press that moves markers further than the gate within one
   frame is followed from its edge inwards.
-- Unmatched markers keep their last position and are flagged untracked.
+- Unmatched markers are flagged untracked and filled by the project's one rule for a lost
+  marker (``tactile_common.lost_markers.fill_lost``): their displacement from the reference
+  is what a plane through their nearest measured reference neighbours' displacements puts
+  there. ``filled`` says which.
 
 Displacement = position - reference, flattened x0, y0, x1, y1, ... in pixels.
 """
@@ -35,8 +38,13 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.optimize import linear_sum_assignment
-from scipy.spatial import cKDTree
 from scipy.spatial.distance import cdist
+from tactile_common.lost_markers import (
+    Neighbourhood,
+    fill_lost,
+    neighbour_mean,
+    neighbour_table,
+)
 
 from .ordering import canonical_order, lattice_defect, nearest_neighbour_distances
 
@@ -78,23 +86,22 @@ class Lattice:
         self.reference = np.asarray(reference, dtype=np.float64)
         self.n_markers = len(self.reference)
         self.spacing = float(np.median(nearest_neighbour_distances(self.reference)))
-        k = min(7, self.n_markers)
-        _, neighbours = cKDTree(self.reference).query(self.reference, k=k)
-        self.neighbours = neighbours[:, 1:]
+        self.neighbours = neighbour_table(self.reference)
+        self.neighbourhood = Neighbourhood(self.reference)
 
     def neighbour_prediction(
         self, positions: np.ndarray, base: np.ndarray, known: np.ndarray, which: np.ndarray
     ):
         """Predicted positions of markers ``which``: their ``base`` plus the mean displacement
-        (positions - base) of their ``known`` neighbours; (indices that have such neighbours,
-        their predicted positions)."""
-        displacement = positions - base
-        nb = self.neighbours[which]
-        weight = known[nb].astype(np.float64)
-        total = weight.sum(axis=1)
-        has = total > 0
-        mean = (displacement[nb] * weight[..., None]).sum(axis=1)[has] / total[has, None]
-        return which[has], base[which[has]] + mean
+        (positions - base) of their ``known`` neighbours (``lost_markers.neighbour_mean``);
+        (indices that have such neighbours, their predicted positions)."""
+        idx, mean = neighbour_mean(positions - base, known, self.neighbours, which)
+        return idx, base[idx] + mean
+
+    def fill(self, displacement: np.ndarray, lost: np.ndarray | None = None) -> np.ndarray:
+        """``displacement`` from this reference with its lost markers filled by the one rule
+        (``lost_markers.fill_lost``; ``lost`` defaults to the non-finite ones)."""
+        return fill_lost(displacement, self.neighbourhood, lost)
 
     def match(
         self,
@@ -195,17 +202,25 @@ class TrackResult:
     #: 'waiting' (no reference yet), 'building' (averaging the reference) or 'tracking'.
     state: str
     n_detected: int
-    #: (n, 2) marker positions in px (last known for untracked markers); None while waiting.
+    #: (n, 2) marker positions in px (filled by the lost-marker rule for untracked markers);
+    #: None while waiting.
     positions: np.ndarray | None = None
     #: (n,) True where the marker was matched in this frame.
     tracked: np.ndarray | None = None
     #: (2n,) x0, y0, x1, y1, ... positions minus reference, px; None until the reference is fixed.
     displacement: np.ndarray | None = None
     message: str = ''
+    #: (n,) True where the position came from the lost-marker rule (untracked, and some
+    #: marker was tracked to fill it from).
+    filled: np.ndarray | None = None
 
     @property
     def n_tracked(self) -> int:
         return 0 if self.tracked is None else int(self.tracked.sum())
+
+    @property
+    def n_filled(self) -> int:
+        return 0 if self.filled is None else int(self.filled.sum())
 
 
 class MarkerTracker:
@@ -239,6 +254,7 @@ class MarkerTracker:
         self.lattice = None
         self.positions = None
         self.tracked = None
+        self.filled = None
         self._first = None
         self._sum = None
         self._frames_in_reference = 0
@@ -278,6 +294,7 @@ class MarkerTracker:
             )
         self.positions = candidate.copy()
         self.tracked = np.ones(self.n_markers, bool)
+        self.filled = np.zeros(self.n_markers, bool)
         self.lattice = Lattice(candidate)
         self._frames_in_reference = 1
         if self.reference_frames > 1:
@@ -308,9 +325,16 @@ class MarkerTracker:
         return self._result(len(detections))
 
     def _set_matches(self, rows: np.ndarray, cols: np.ndarray, detections: np.ndarray) -> None:
+        """Take the matched detections; fill the lost markers from them by the one rule (with
+        nothing matched they stay where they were, unfilled)."""
         self.tracked = np.zeros(self.n_markers, bool)
         self.tracked[rows] = True
         self.positions[rows] = detections[cols]
+        self.filled = np.zeros(self.n_markers, bool)
+        if len(rows) and len(rows) < self.n_markers:
+            self.filled = ~self.tracked
+            displacement = self.lattice.fill(self.positions - self.reference, self.filled)
+            self.positions[self.filled] = self.reference[self.filled] + displacement[self.filled]
 
     def _add_reference_frame(self, rows, cols, detections) -> TrackResult:
         """Average one more no-contact frame into the reference, or refuse the whole set."""
@@ -344,8 +368,8 @@ class MarkerTracker:
 
     def relocate(self, detections: np.ndarray, matcher) -> TrackResult:
         """Match a frame that comes after a gap straight to the reference (``matcher``: a
-        ``correspondence.ReferenceMatcher`` for this tracker's reference). Lost markers keep
-        the position the global skin motion predicts, flagged untracked."""
+        ``correspondence.ReferenceMatcher`` for this tracker's reference). Lost markers are
+        filled by the one rule, as in ``update``."""
         if not self.reference_ready:
             return self.update(detections)
         detections = np.asarray(detections, dtype=np.float64).reshape(-1, 2)
@@ -362,10 +386,16 @@ class MarkerTracker:
                 n_detected,
                 self.positions.copy(),
                 self.tracked.copy(),
+                filled=self.filled.copy(),
                 message=f'building the reference: frame {self._frames_in_reference} '
                 f'of {self.reference_frames}',
             )
         displacement = (self.positions - self.reference).reshape(-1)
         return TrackResult(
-            'tracking', n_detected, self.positions.copy(), self.tracked.copy(), displacement
+            'tracking',
+            n_detected,
+            self.positions.copy(),
+            self.tracked.copy(),
+            displacement,
+            filled=self.filled.copy(),
         )
