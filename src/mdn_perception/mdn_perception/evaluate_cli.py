@@ -227,16 +227,19 @@ def figure(path, quantity: str, scores: dict) -> None:
 
     binned = scores['binned']
     panels = 1 + len(binned)
-    fig, axes = plt.subplots(1, panels, figsize=(4.2 * panels, 3.6), squeeze=False)
-    axis = axes[0, 0]
+    columns = min(panels, 3)
+    rows = -(-panels // columns)
+    fig, axes = plt.subplots(rows, columns, figsize=(4.4 * columns, 3.6 * rows), squeeze=False)
+    axes = axes.ravel()
+    axis = axes[0]
     for by, curve in scores['rejection'].items():
         fractions = [0.0, *curve['rejected']]
         axis.plot(fractions, [scores['mae_mode'], *curve['mae_mode']], marker='o', label=by)
     axis.set_xlabel('fraction of taps rejected')
     axis.set_ylabel(f'MAE of the mode ({scores["unit"]})')
     axis.set_title(f'{quantity}: rejecting by uncertainty')
-    axis.legend()
-    for axis, (label, b) in zip(axes[0, 1:], binned.items(), strict=True):
+    axis.legend(title='rejected by')
+    for axis, (label, b) in zip(axes[1:panels], binned.items(), strict=True):
         if 'values' in b:
             centres, width = np.asarray(b['values']), 0.8
         else:
@@ -245,6 +248,9 @@ def figure(path, quantity: str, scores: dict) -> None:
         axis.bar(centres, np.nan_to_num(b['mae']), width=width)
         axis.set_xlabel(label)
         axis.set_ylabel(f'MAE of the mode ({scores["unit"]})')
+        axis.set_title(f'{quantity} error along {label}')
+    for axis in axes[panels:]:
+        axis.set_visible(False)
     fig.tight_layout()
     buffer = io.BytesIO()
     fig.savefig(buffer, format='png', dpi=110)
