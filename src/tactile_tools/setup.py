@@ -14,10 +14,12 @@ setup(
     zip_safe=True,
     maintainer='Tactile perception team',
     maintainer_email='tactile@example.org',
-    description='Foxglove live view of the tactile graph (WebSocket server, MCAP file).',
+    description='Tools around the tactile graph: the Foxglove live view, collecting a '
+    'training set on the rig.',
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
+            'collect = tactile_tools.collect:main',
             'live_view = tactile_tools.live_view:main',
             'view_probe = tactile_tools.foxglove_client:main',
             'view_recording = tactile_tools.view_recording:main',

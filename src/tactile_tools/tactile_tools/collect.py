@@ -1,0 +1,355 @@
+"""``ros2 run tactile_tools collect``: collect a training set on the rig through the bridge.
+
+    ros2 run tactile_tools collect --stimuli 1-9 --taps-per-stimulus 1000 --seed 1 \\
+        --out train.h5
+
+The paper's sampling (the same poses as ``generate_dataset`` with the same arguments): for each
+stimulus, taps at random positions across the crest (+/- --position-range-mm) and orientations
+(+/- --orientation-range-deg). Each tap is a Tap goal on /robot/tap (the bridge); its
+TapObservation on /tactip/tap (matched by the result's tap_id) becomes one row of the data set
+(tactile_common.dataset) with the commanded labels. Every pose is checked against the plate and
+the workspace before anything is sent. Lost taps and controller drops are retried, then skipped;
+the report (OUT.report.json) lists every skip with its reason. Interrupted or stopped runs are
+resumed by running the same command again. Exit code 0 when the set is complete, 1 when the run
+stopped before the end (resumable), 2 on bad arguments, 130 when interrupted.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import math
+import os
+import sys
+import time
+from collections import OrderedDict
+
+import numpy as np
+import rclpy
+from rclpy.action import ActionClient
+from rclpy.node import Node
+from sequential_decision.decision_core import Pose2D
+from tactile_common.conversions import stamp_to_ns
+from tactile_common.dataset import DatasetError, partial_path
+from tactile_common.node_support import stop_signal_thread
+from tactile_common.plate import N_STIMULI, Plate, PlateError
+from tactile_common.qos import EVENT_QOS
+from tactile_common.tap_sampling import (
+    add_sampling_arguments,
+    check_sampling_args,
+    sampling_params,
+)
+from tactip_driver.mcap_to_dataset import Observation
+from tqdm import tqdm
+
+from tactile_common import topics
+from tactile_msgs.action import Tap
+from tactile_msgs.msg import TapObservation
+
+from .collect_core import (
+    CollectedTap,
+    CollectError,
+    Collector,
+    PoseCheck,
+    RetryPolicy,
+    TapFailed,
+    plan_taps,
+    report_path,
+)
+
+VERSION = '0.1.0'
+#: Observations kept while waiting for their tap's result (a few taps' worth).
+KEPT_OBSERVATIONS = 32
+
+
+class RosTapper:
+    """One tap: a Tap goal to the bridge, then the TapObservation with the result's tap_id."""
+
+    def __init__(
+        self,
+        node: Node,
+        action: str,
+        depth_m: float,
+        approach_m: float,
+        server_timeout_s: float,
+        result_timeout_s: float,
+        observation_timeout_s: float,
+    ):
+        self.node = node
+        self.depth_m, self.approach_m = depth_m, approach_m
+        self.server_timeout_s = server_timeout_s
+        self.result_timeout_s = result_timeout_s
+        self.observation_timeout_s = observation_timeout_s
+        self.action = action
+        self.client = ActionClient(node, Tap, action)
+        self.observations: OrderedDict = OrderedDict()
+        self.observation_topic = topics.TAP_OBSERVATION
+        node.create_subscription(
+            TapObservation, self.observation_topic, self._on_observation, EVENT_QOS
+        )
+
+    def _on_observation(self, msg) -> None:
+        self.observations[int(msg.tap_id)] = msg
+        while len(self.observations) > KEPT_OBSERVATIONS:
+            self.observations.popitem(last=False)
+
+    def wait_for_graph(self) -> str | None:
+        """Why the graph is not ready (no Tap action server, no tracker), or None."""
+        if not self.client.wait_for_server(timeout_sec=self.server_timeout_s):
+            return (
+                f'no Tap action server on {self.action} within {self.server_timeout_s:g} s '
+                '(is the bridge up?)'
+            )
+        deadline = time.monotonic() + self.server_timeout_s
+        while not self.node.count_publishers(self.observation_topic):
+            if time.monotonic() > deadline:
+                return (
+                    f'nothing publishes {self.observation_topic} within '
+                    f'{self.server_timeout_s:g} s (is the tracker up?)'
+                )
+            rclpy.spin_once(self.node, timeout_sec=0.1)
+        return None
+
+    def _spin_until(self, future, timeout_s: float):
+        rclpy.spin_until_future_complete(self.node, future, timeout_sec=timeout_s)
+        return future.result() if future.done() else None
+
+    def tap(self, target: Pose2D) -> CollectedTap:
+        if not self.client.wait_for_server(timeout_sec=self.server_timeout_s):
+            raise TapFailed('unavailable', 'no Tap action server (bridge down?)')
+        goal = Tap.Goal(
+            x=target.x,
+            y=target.y,
+            theta=target.theta,
+            depth=self.depth_m,
+            approach_height=self.approach_m,
+        )
+        handle = self._spin_until(self.client.send_goal_async(goal), self.server_timeout_s)
+        if handle is None:
+            raise TapFailed('unavailable', 'the bridge did not answer the Tap goal')
+        if not handle.accepted:
+            raise TapFailed('rejected', 'goal rejected (bridge busy or not ready)')
+        answer = self._spin_until(handle.get_result_async(), self.result_timeout_s)
+        if answer is None:
+            handle.cancel_goal_async()
+            raise TapFailed('no result', f'no Tap result within {self.result_timeout_s:g} s')
+        result = answer.result
+        if not result.success:
+            raise TapFailed.from_result(result.message)
+        deadline = time.monotonic() + self.observation_timeout_s
+        while result.tap_id not in self.observations:
+            if time.monotonic() > deadline:
+                raise TapFailed(
+                    'lost',
+                    f'lost tap: no TapObservation for tap_id {result.tap_id} within '
+                    f'{self.observation_timeout_s:g} s of its result',
+                )
+            rclpy.spin_once(self.node, timeout_sec=0.05)
+        msg = self.observations.pop(result.tap_id)
+        observation = Observation(
+            int(msg.tap_id),
+            stamp_to_ns(msg.header.stamp),
+            np.asarray(msg.displacement, dtype=np.float32),
+            (target.x, target.y, target.theta),
+        )
+        return CollectedTap(
+            observation, int(msg.n_markers), int(msg.n_tracked), int(msg.frames_averaged)
+        )
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog='collect', description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    add_sampling_arguments(parser, taps_default=100)
+    parser.add_argument('--out', required=True, help='output data set, e.g. train.h5')
+    parser.add_argument(
+        '--approach-mm', type=float, default=1.0, help='start of the press above the crest (mm)'
+    )
+    parser.add_argument(
+        '--y-mm', type=float, default=0.0, help='position along the ridges (work y, mm)'
+    )
+    parser.add_argument(
+        '--workspace-mm',
+        type=float,
+        nargs=4,
+        default=[-330.0, 330.0, -100.0, 100.0],
+        metavar=('X_LO', 'X_HI', 'Y_LO', 'Y_HI'),
+        help='tap targets must lie in this work-frame box (mm; default the decision node\'s)',
+    )
+    parser.add_argument(
+        '--yaw-limits-deg',
+        type=float,
+        nargs=2,
+        default=[-90.0, 90.0],
+        metavar=('LO', 'HI'),
+        help='tap yaw limits (deg; default -90 90)',
+    )
+    parser.add_argument(
+        '--scene',
+        default=None,
+        help='scene YAML of the stimulus plate (default: the one installed with tactile_common)',
+    )
+    parser.add_argument('--action', default=topics.ROBOT_TAP_ACTION, help='Tap action name')
+    parser.add_argument(
+        '--retries', type=int, default=3, help='retries of a lost or failed tap (default 3)'
+    )
+    parser.add_argument(
+        '--backoff-s',
+        type=float,
+        default=1.0,
+        help='seconds before the first retry, doubling with each (default 1)',
+    )
+    parser.add_argument(
+        '--max-consecutive-skips',
+        type=int,
+        default=5,
+        help='stop (resumable) after this many skipped taps in a row (default 5)',
+    )
+    parser.add_argument(
+        '--server-timeout',
+        type=float,
+        default=30.0,
+        help='seconds to wait for the bridge and the tracker (default 30)',
+    )
+    parser.add_argument(
+        '--tap-timeout', type=float, default=60.0, help='seconds for a Tap result (default 60)'
+    )
+    parser.add_argument(
+        '--observation-timeout',
+        type=float,
+        default=5.0,
+        help='seconds after the result for its TapObservation, else the tap is lost (default 5)',
+    )
+    parser.add_argument(
+        '--contact-threshold-px',
+        type=float,
+        default=1.0,
+        help='contact where the largest marker displacement exceeds this (px, as mcap_to_dataset)',
+    )
+    parser.add_argument(
+        '--restart',
+        action='store_true',
+        help='discard an unfinished run of this --out instead of resuming it',
+    )
+    parser.add_argument(
+        '--overwrite', action='store_true', help='replace an existing complete --out'
+    )
+    parser.add_argument('--quiet', action='store_true', help='no progress bar')
+    return parser
+
+
+def check_args(args) -> None:
+    """Value checks argparse cannot do; ValueError with the reason."""
+    check_sampling_args(args)
+    if args.approach_mm < 0 or not math.isfinite(args.approach_mm):
+        raise ValueError(f'--approach-mm must be >= 0, got {args.approach_mm}')
+    for name in ('server_timeout', 'tap_timeout', 'observation_timeout'):
+        if not getattr(args, name) > 0:
+            raise ValueError(f'--{name.replace("_", "-")} must be > 0')
+    if os.path.exists(args.out) and not args.overwrite:
+        raise ValueError(f'{args.out} already exists (pass --overwrite to replace it)')
+
+
+def dataset_attrs(args, plate: Plate) -> dict:
+    """The data set's attributes: what a resumed run must agree with."""
+    params = {
+        'collector': f'tactile_tools.collect {VERSION}',
+        **sampling_params(args),
+        'approach_mm': args.approach_mm,
+        'y_mm': args.y_mm,
+        'contact_threshold_px': args.contact_threshold_px,
+        'position_frame': 'work frame x of the apex minus the crest x (mm), as commanded',
+        'orientation': 'sensor yaw about work z (deg), as commanded',
+        'scene': dataclasses.asdict(plate),
+        'lroc': {k: plate.lroc(k) for k in range(1, N_STIMULI + 1)},
+    }
+    return {'source': 'recording', 'seed': args.seed, 'params_json': json.dumps(params)}
+
+
+def prepare(args):
+    """(plan, check, attrs, policy) of parsed ``args``; ValueError or CollectError when bad."""
+    check_args(args)
+    plate = Plate.load(args.scene)
+    plan = plan_taps(
+        args.stimuli,
+        args.taps_per_stimulus,
+        args.seed,
+        args.position_range_mm,
+        args.orientation_range_deg,
+        args.batch,
+    )
+    check = PoseCheck.from_ranges(
+        plate,
+        [v * 1e-3 for v in args.workspace_mm],
+        [math.radians(v) for v in args.yaw_limits_deg],
+        args.y_mm * 1e-3,
+    )
+    check.check_plan(plan)
+    policy = RetryPolicy(args.retries, args.backoff_s, args.max_consecutive_skips)
+    return plan, check, dataset_attrs(args, plate), policy
+
+
+def main(argv=None) -> int:
+    args, ros_args = build_parser().parse_known_args(argv)
+    try:
+        plan, check, attrs, policy = prepare(args)
+    except (ValueError, PlateError, CollectError) as error:
+        print(f'collect: error: {error}', file=sys.stderr)
+        return 2
+    rclpy.init(args=ros_args)
+    node = Node('collect')
+    try:
+        tapper = RosTapper(
+            node,
+            args.action,
+            args.depth_mm * 1e-3,
+            args.approach_mm * 1e-3,
+            args.server_timeout,
+            args.tap_timeout,
+            args.observation_timeout,
+        )
+        not_ready = tapper.wait_for_graph()
+        if not_ready:
+            print(f'collect: {not_ready}', file=sys.stderr)
+            return 1
+        collector = Collector(
+            args.out,
+            plan,
+            check,
+            tapper,
+            attrs,
+            policy,
+            args.contact_threshold_px,
+            restart=args.restart,
+        )
+        with tqdm(
+            total=len(plan),
+            initial=collector.next_index,
+            unit='tap',
+            disable=args.quiet,
+            desc=os.path.basename(args.out),
+        ) as bar:
+            report = collector.run(bar)
+        print(report.summary())
+        print(f'collect: report in {report_path(args.out)}')
+        return 0 if report.complete else 1
+    except (DatasetError, CollectError) as error:
+        print(f'collect: error: {error}', file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(
+            f'collect: interrupted; {partial_path(args.out)} keeps the taps written so far: '
+            'run the same command again to resume',
+            file=sys.stderr,
+        )
+        return 130
+    finally:
+        stop_signal_thread()
+        node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == '__main__':
+    sys.exit(main())
