@@ -160,3 +160,71 @@ def test_an_existing_output_is_not_overwritten(folder, tmp_path, capsys):
     out.write_bytes(b'keep me')
     assert convert(folder[0], out) == 2 and 'already exists' in capsys.readouterr().err
     assert out.read_bytes() == b'keep me'
+
+
+#: Pins hidden per tap of the lossy folder (interior, rim, a patch) and a tap below the gate.
+HIDDEN = {0: [], 1: [20], 2: [100, 110, 126], 3: [0, 1, 2, 7, 8], 4: list(range(60, 100))}
+
+
+@pytest.fixture(scope='module')
+def lossy_folder(tmp_path_factory):
+    """Five tap frames with pins missing (as under a sharp edge or at the clipped rim)."""
+    root = tmp_path_factory.mktemp('lossy')
+    noise = sim_module.NoiseModel(marker_sigma_px=0.3, frames=1)
+    with sim_module.TacTipSim(seed=5, noise=noise) as sim:
+        rest = sim.reference_positions()
+        cv2.imwrite(str(root / 'init.png'), sim.render(rest))
+        truth = []
+        for i, hidden in HIDDEN.items():
+            displacement, _ = sim.tap_batch(5, np.array([2.0 * i - 4]), np.array([20.0]), 4.0)
+            tap = rest + displacement.reshape(-1, 2)
+            truth.append(tap - rest)
+            drawn = tap.copy()
+            drawn[hidden] = -1000.0  # off the frame: not drawn
+            cv2.imwrite(str(root / f'tap_{i}.png'), sim.render(drawn))
+    (root / 'targets.csv').write_text(
+        'image_name,pose_2\n' + ''.join(f'tap_{i}.png,{i}\n' for i in HIDDEN)
+    )
+    return root, truth
+
+
+def test_lost_markers_are_filled_by_the_one_rule_counted_and_reported(
+    lossy_folder, tmp_path, capsys
+):
+    from marker_tracker.detection import DetectorConfig, MarkerDetector
+    from tactile_common.lost_markers import fill_lost
+
+    root, truth = lossy_folder
+    out = tmp_path / 'lossy.h5'
+    code = images_to_dataset.main(
+        [
+            '--images', str(root), '--labels', str(root / 'targets.csv'),
+            '--reference', str(root / 'init.png'), '--out', str(out), '--quiet',
+        ]
+    )  # fmt: skip
+    assert code == 0
+    printed = capsys.readouterr().out
+    data = load_dataset(out)
+    written = [i for i in HIDDEN if len(HIDDEN[i]) <= 127 - 102]  # the default gate: 80 %
+    assert len(data) == len(written) == 4 and 'tap_4.png: too_few_markers' in printed
+    assert data.extra['n_filled'].tolist() == [len(HIDDEN[i]) for i in written]
+    assert (data.extra['n_matched'] + data.extra['n_filled'] == 127).all()
+    assert np.isfinite(data.displacement).all()
+    tracker, _ = images_to_dataset.build_reference(
+        [str(root / 'init.png')], MarkerDetector(DetectorConfig()), 127, 0.0
+    )
+    for row, i in enumerate(written):
+        values = data.displacement[row].astype(np.float64).reshape(-1, 2)
+        lost = np.zeros(127, bool)
+        lost[HIDDEN[i]] = True
+        measured = np.where(lost[:, None], np.nan, values)
+        # the same function as the tracker's, on the tap's measured markers
+        np.testing.assert_allclose(values, fill_lost(measured, tracker.reference), atol=1e-4)
+        # Near the truth: a pin under the ridge's crest moves most, which no neighbour shows, so
+        # up to a third of its 15 px is missed there; at the rim, within a pixel.
+        error = np.hypot(*(values - truth[i])[lost].T)
+        assert (error < 0.35 * np.hypot(*truth[i][lost].T) + 1.0).all()
+    report = json.loads((tmp_path / 'lossy.h5.report.json').read_text())
+    assert report['min_matched'] == 102
+    assert report['markers_filled']['taps'] == 3 and report['markers_filled']['values'] == 18
+    assert 'lost markers filled from their neighbours: 18 values in 3 taps' in printed

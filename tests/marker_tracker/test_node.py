@@ -347,3 +347,32 @@ def test_every_tracker_parameter_is_live_or_read_only(ros):
         'max_gap_s': (1.0, lambda: node._values['max_gap_s']),
     }
     check_parameters(node, live)
+
+
+def test_lost_markers_are_published_filled_by_the_one_rule_and_counted(ros):
+    from tactile_common.lost_markers import fill_lost
+
+    h = Harness(ros, tap_window_s=0.0)
+    h.build_reference()
+    press = (REFERENCE - REFERENCE[0]) @ np.array([[0.02, 0.01], [-0.01, 0.015]]) + [1.0, -0.5]
+    hidden = np.array([5, 30, 70, 120])  # interior pins and a rim pin, lost in every frame
+    visible = np.setdiff1d(np.arange(N), hidden)
+    h.tap_event(7, h.TapEvent.AT_DEPTH)
+    ros.wait_for(lambda: h.node._taps.pending_tap == 7)
+    for seed in range(1, 6):
+        frame = h.send_until_tracked((REFERENCE + press)[visible], seed=seed)
+        assert frame.n_tracked == N - len(hidden) and not np.array(frame.tracked)[hidden].any()
+    ros.wait_for(lambda: h.taps, timeout=10.0)
+    (tap,) = h.taps
+    assert tap.n_tracked == N - len(hidden) and tap.n_filled == len(hidden)
+    assert np.flatnonzero(tap.filled).tolist() == hidden.tolist()
+    values = np.array(tap.displacement, dtype=np.float64).reshape(-1, 2)
+    reference = np.array(frame.positions).reshape(-1, 2) - np.array(frame.displacement).reshape(
+        -1, 2
+    )
+    # the filled values are the rule applied to the tap's measured values, and near the truth
+    measured = np.where(np.array(tap.filled)[:, None], np.nan, values)
+    np.testing.assert_allclose(values, fill_lost(measured, reference), atol=1e-4)
+    np.testing.assert_allclose(values[hidden], press[hidden], atol=0.3)
+    ros.wait_for(lambda: h.status_value('taps_with_filled_markers') == '1', timeout=5.0)
+    assert h.status_value('markers_filled') == str(len(hidden))

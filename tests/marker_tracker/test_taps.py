@@ -112,3 +112,31 @@ def test_cancel():
 def test_invalid_settings(kwargs):
     with pytest.raises(ValueError):
         TapAggregator(**kwargs)
+
+
+def test_each_marker_is_averaged_over_the_frames_that_tracked_it():
+    taps = TapAggregator(n_frames=3, timeout_s=1.0)
+    taps.on_event(1, AT_DEPTH, 0, 0.0)
+    # marker 1 is tracked in frames 1 and 3 only; marker 3 in none (its values are filled)
+    tracked = [
+        np.array([True, True, True, False]),
+        np.array([True, False, True, False]),
+        np.array([True, True, True, False]),
+    ]
+    values = [
+        np.array([1, 1, 2, 2, 3, 3, 7, 7.0]),
+        np.array([1, 1, 9, 9, 3, 3, 8, 8.0]),
+        np.array([4, 4, 4, 4, 3, 3, 9, 9.0]),
+    ]
+    for stamp, (value, mask) in enumerate(zip(values, tracked, strict=True), start=1):
+        observation = taps.on_frame(value, mask, stamp, 0.0)
+    np.testing.assert_allclose(observation.displacement, [2, 2, 3, 3, 3, 3, 8, 8])
+    assert observation.n_tracked == 2 and observation.n_filled == 1
+    assert observation.filled.tolist() == [False, False, False, True]
+
+
+def test_frames_with_no_marker_tracked_never_count():
+    taps = TapAggregator(n_frames=1, timeout_s=1.0, min_tracked=0)
+    taps.on_event(1, AT_DEPTH, 0, 0.0)
+    assert taps.on_frame(frame(9), np.zeros(4, bool), 1, 0.0) is None
+    assert taps.on_frame(frame(2), TRACKED, 2, 0.0).n_filled == 0

@@ -65,3 +65,45 @@ def test_missing_data_exits_2(tmp_path, capsys):
     argv = ['--data', str(tmp_path / 'none.h5'), '--quantity', 'position', '--out', 'x.pt']
     assert main(argv) == 2
     assert 'does not exist' in capsys.readouterr().err
+
+
+def lossy_set(path, nan: bool):
+    """A 'images' set whose lost markers were filled (n_filled column), or left NaN (old)."""
+    x, y = ambiguous_problem(n=200, inputs=254)
+    lost = np.zeros((200, 127), bool)
+    lost[::3, 100:110] = True
+    n_filled = lost.sum(axis=1)
+    if nan:
+        x = np.where(np.repeat(lost, 2, axis=1), np.nan, x)
+    with DatasetWriter(
+        path, n_markers=127, attrs={'source': 'images'}, extra_columns={'n_filled': 'int'}
+    ) as writer:
+        writer.append(
+            x,
+            y,
+            y,
+            np.ones(200),
+            np.full(200, 5),
+            np.ones(200, bool),
+            extra={'n_filled': n_filled},
+        )
+        writer.finish()
+
+
+def test_a_set_with_filled_lost_markers_trains_as_it_is(tmp_path, capsys):
+    data = tmp_path / 'filled.h5'
+    lossy_set(data, nan=False)
+    argv = ['--data', str(data), '--quantity', 'position', '--out', str(tmp_path / 'p.pt')]
+    assert main(argv + ['--epochs', '1', '--units', '4', '--quiet']) == 0
+    assert 'mdn position: 200 taps' in capsys.readouterr().out  # none dropped
+
+
+def test_an_old_set_with_nan_lost_markers_is_refused_saying_how_to_fill_it(tmp_path, capsys):
+    data = tmp_path / 'old.h5'
+    lossy_set(data, nan=True)
+    argv = ['--data', str(data), '--quantity', 'position', '--out', str(tmp_path / 'p.pt')]
+    assert main(argv + ['--epochs', '1', '--quiet']) == 2
+    error = capsys.readouterr().err
+    assert '670 lost markers in 67 of 200 taps are NaN' in error
+    assert 'images_to_dataset' in error and 'fills them' in error
+    assert not (tmp_path / 'p.pt').exists()

@@ -200,3 +200,27 @@ def test_a_file_without_extra_columns_reads_as_none(tmp_path):
     with h5py.File(path, 'r') as handle:
         assert 'extra' not in handle  # the layout of files written before extra columns
     assert load_dataset(path).extra == {}
+
+
+def test_require_finite_names_nan_lost_markers_and_how_to_fill_them(tmp_path):
+    from tactile_common.dataset import require_finite
+
+    rows = batch(4)
+    rows['displacement'][1, 6:8] = np.nan  # marker 3 of tap 1
+    rows['displacement'][2, [0, 1, 9]] = np.nan  # markers 0 and 4 of tap 2
+    path = tmp_path / 'old.h5'
+    with DatasetWriter(path, attrs={'source': 'recording'}) as writer:
+        writer.append(**rows)
+        writer.finish()
+    data = load_dataset(path)
+    assert data.n_filled is None  # not recorded in this set
+    with pytest.raises(DatasetError, match='3 lost markers in 2 of 4 taps are NaN') as error:
+        require_finite(data, path)
+    assert 'mcap_to_dataset' in str(error.value) and 'n_filled' in str(error.value)
+    rows['displacement'][:] = 0.0
+    with DatasetWriter(path, extra_columns={'n_filled': 'int'}) as writer:
+        writer.append(**rows, extra={'n_filled': [0, 1, 2, -1]})
+        writer.finish()
+    data = load_dataset(path)
+    require_finite(data, path)  # finite: nothing to say
+    assert data.n_filled.tolist() == [0, 1, 2, -1]

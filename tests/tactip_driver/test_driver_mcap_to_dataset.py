@@ -130,3 +130,81 @@ def test_cli_writes_and_reports(tmp_path, capsys):
     assert main([str(run), '--out', str(tmp_path / 'out.h5')]) == 0
     assert '1 taps of 1 written' in capsys.readouterr().out
     assert load_dataset(str(tmp_path / 'out.h5')).stimulus.tolist() == [4]
+
+
+def lossy_recording(path, with_frame):
+    """Tap 1: the tracker filled 3 markers (n_filled, filled); tap 2 holds NaN for two markers
+    (another producer); with_frame: a MarkerFrame gives the reference lattice."""
+    from marker_tracker.synthetic import dome_positions
+
+    from tactile_msgs.msg import MarkerFrame
+
+    reference = dome_positions(N_MARKERS, (320.0, 240.0), spacing=30.0, dome_radius=200.0)
+    shift = (reference - 320.0) @ np.array([[0.02, 0.0], [0.01, 0.03]])
+    holed = shift.copy()
+    holed[[10, 50]] = np.nan
+    filled = np.zeros(N_MARKERS, bool)
+    filled[[3, 4, 5]] = True
+    taps = [
+        TapObservation(
+            tap_id=1,
+            n_markers=N_MARKERS,
+            n_tracked=N_MARKERS - 3,
+            n_filled=3,
+            filled=filled.tolist(),
+            displacement=shift.ravel().astype(np.float32).tolist(),
+        ),
+        TapObservation(
+            tap_id=2,
+            n_markers=N_MARKERS,
+            n_tracked=N_MARKERS,
+            displacement=holed.ravel().astype(np.float32).tolist(),
+        ),
+    ]
+    with McapRecorder(str(path)) as recorder:
+        recorder.add_topic('/tactip/tap', 'tactile_msgs/msg/TapObservation')
+        if with_frame:
+            recorder.add_topic('/tactip/displacement', 'tactile_msgs/msg/MarkerFrame')
+            frame = MarkerFrame(
+                n_markers=N_MARKERS,
+                positions=(reference + 1.0).ravel().astype(np.float32).tolist(),
+                displacement=np.ones(2 * N_MARKERS, np.float32).tolist(),
+            )
+            recorder.write('/tactip/displacement', serialize_message(frame), 500)
+        for time, tap in enumerate(taps, start=1):
+            recorder.write('/tactip/tap', serialize_message(tap), 1000 * time)
+    return reference, shift
+
+
+def test_filled_counts_are_written_and_nan_is_filled_by_the_one_rule(tmp_path, capsys):
+    from tactile_common.lost_markers import fill_lost
+
+    run = tmp_path / 'run.mcap'
+    reference, shift = lossy_recording(run, with_frame=True)
+    labels = tmp_path / 'labels.csv'
+    labels.write_text('tap_id,position_mm,orientation_deg,lroc,stimulus\n1,0,0,1,5\n2,1,0,1,5\n')
+    out = tmp_path / 'run.h5'
+    assert main([str(run), '--out', str(out), '--labels', str(labels)]) == 0
+    printed = capsys.readouterr().out
+    data = load_dataset(str(out))
+    assert data.extra['n_filled'].tolist() == [3, 2]
+    assert np.isfinite(data.displacement).all()
+    holed = shift.copy()
+    holed[[10, 50]] = np.nan
+    expected = fill_lost(holed.astype(np.float32), reference)
+    np.testing.assert_allclose(data.displacement[1].reshape(-1, 2), expected, atol=1e-3)
+    np.testing.assert_allclose(data.displacement[1].reshape(-1, 2), shift, atol=1e-3)  # linear
+    assert 'lost markers filled from their neighbours: 10 values in 2 taps' in printed
+    assert '"filled_values": 10' in printed
+
+
+def test_nan_without_a_reference_is_skipped_with_the_reason(tmp_path):
+    run = tmp_path / 'run.mcap'
+    lossy_recording(run, with_frame=False)
+    labels = tmp_path / 'labels.csv'
+    labels.write_text('tap_id,position_mm,orientation_deg,lroc,stimulus\n1,0,0,1,5\n2,1,0,1,5\n')
+    report = convert(str(run), str(tmp_path / 'run.h5'), labels=str(labels), progress=False)
+    assert report.written == 1 and list(report.skipped) == [
+        'NaN displacement and no MarkerFrame of this reference in the recording to fill it from '
+        '(record /tactip/displacement)'
+    ]

@@ -7,9 +7,12 @@ detected and matched straight to the reference (``correspondence``: the frames
 are isolated, not a stream), and written in the project's data-set format
 (``tactile_common.dataset``): the displacement, the labels mapped with ``--map
 LABEL=COLUMN``, every other numeric column as an extra label, the markers
-matched and the source file per tap. Rows whose frame is missing, unreadable,
-of another size than the reference, or with too few markers matched are
-refused with their name and reason; the rest converts. Like generate_dataset
+matched and filled and the source file per tap. Lost markers are filled by the
+project's one rule (``tactile_common.lost_markers``: the mean displacement of
+their reference neighbours), as the live tracker fills them. Rows whose frame is
+missing, unreadable, of another size than the reference, or with fewer than
+``--min-matched`` markers matched (a quality gate, default 80 % of the markers)
+are refused with their name and reason; the rest converts. Like generate_dataset
 the output is written to ``OUT.partial`` batch by batch and renamed when
 complete; an interrupted run resumes with the same command. A quality report
 is printed and saved beside the output (``OUT.report.json``).
@@ -30,22 +33,31 @@ import cv2
 import numpy as np
 from tactile_common.atomic_file import write_atomically
 from tactile_common.dataset import (
+    FILLED_COLUMN,
     LABELS,
     DatasetError,
     DatasetWriter,
     load_dataset,
     partial_path,
 )
+from tactile_common.lost_markers import FillError
 from tqdm import tqdm
 
 from .correspondence import ReferenceMatcher
 from .detection import DetectionError, DetectorConfig, MarkerDetector, load_detector_config
 from .tracking import MarkerTracker
 
-VERSION = 1
+VERSION = 2
 IMAGE_COLUMNS = ('image_name', 'sensor_image')
 #: Extra columns the converter itself writes.
-OWN_COLUMNS = {'n_matched': 'int', 'source_image': 'str', 'source_row': 'int'}
+OWN_COLUMNS = {
+    'n_matched': 'int',
+    FILLED_COLUMN: 'int',
+    'source_image': 'str',
+    'source_row': 'int',
+}
+#: Default --min-matched: this fraction of the markers (rounded up) must be matched.
+MIN_MATCHED_FRACTION = 0.8
 REASONS = ('missing_file', 'unreadable_image', 'wrong_size', 'bad_label', 'too_few_markers')
 
 
@@ -94,8 +106,10 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument(
         '--min-matched',
         type=int,
-        help='refuse taps with fewer markers matched (default: all of --markers; lost '
-        'markers of accepted taps are NaN in the displacement)',
+        help='quality gate: refuse taps with fewer markers matched (default: '
+        f'{MIN_MATCHED_FRACTION * 100:g} %% of --markers, rounded up); the lost markers of '
+        'accepted '
+        'taps are filled from their neighbours and counted in n_filled',
     )
     parser.add_argument(
         '--contact-threshold-px',
@@ -195,11 +209,18 @@ def build_reference(paths: list[str], detector: MarkerDetector, n_markers: int, 
     return tracker, shape
 
 
+def default_min_matched(markers: int) -> int:
+    """--min-matched when not given: ``MIN_MATCHED_FRACTION`` of the markers, rounded up."""
+    return math.ceil(MIN_MATCHED_FRACTION * markers - 1e-9)
+
+
 def run(args) -> dict:
     """Convert as ``args`` say; return the quality report."""
     if args.markers < 7:
         raise ConversionError(f'--markers must be >= 7, got {args.markers}')
-    min_matched = args.markers if args.min_matched is None else args.min_matched
+    min_matched = (
+        default_min_matched(args.markers) if args.min_matched is None else args.min_matched
+    )
     if not 1 <= min_matched <= args.markers:
         raise ConversionError(f'--min-matched must be in [1, {args.markers}], got {min_matched}')
     if args.batch < 1:
@@ -245,7 +266,8 @@ def run(args) -> dict:
         'start_angle_deg': args.start_angle,
         'unmapped_labels': 'position_mm, orientation_deg, lroc: NaN; stimulus: 0 (unknown); '
         'contact: largest displacement > contact_threshold_px',
-        'lost_markers': 'NaN in the displacement (only with --min-matched below --markers)',
+        'lost_markers': 'filled: the mean displacement of the measured reference neighbours '
+        '(tactile_common.lost_markers), counted per tap in extra/n_filled',
         'frame_size': [shape[1], shape[0]],
     }
     attrs = {'source': 'images', 'params_json': json.dumps(params, sort_keys=True)}
@@ -335,15 +357,21 @@ class RowConverter:
         if matched < self.min_matched:
             why = f': {found.message}' if found.message else ''
             return refuse('too_few_markers', f'{matched} of {len(reference)} markers matched{why}')
-        displacement = found.positions(detections) - reference
+        try:
+            displacement = self.matcher.lattice.fill(found.positions(detections) - reference)
+        except FillError as error:
+            return refuse('too_few_markers', str(error))
         if 'contact' not in labels:
-            magnitude = np.nanmax(np.hypot(*displacement.T))
+            magnitude = np.max(np.hypot(*displacement.T))
             labels['contact'] = float(magnitude > self.contact_threshold_px)
-        return {
-            'displacement': displacement.reshape(-1),
-            'labels': labels,
-            'extra': {**values, 'n_matched': matched, 'source_image': name, 'source_row': index},
+        extra = {
+            **values,
+            'n_matched': matched,
+            FILLED_COLUMN: len(reference) - matched,
+            'source_image': name,
+            'source_row': index,
         }
+        return {'displacement': displacement.reshape(-1), 'labels': labels, 'extra': extra}
 
 
 def _append(writer, batch, extras, n_markers, rows_done, refused) -> None:
@@ -366,6 +394,7 @@ def _append(writer, batch, extras, n_markers, rows_done, refused) -> None:
 def _report(args, rows, refused, min_matched) -> dict:
     data = load_dataset(args.out)
     matched = data.extra['n_matched']
+    filled = data.extra[FILLED_COLUMN]
     reasons = Counter(r['reason'] for r in refused)
     report = {
         'out': os.path.abspath(args.out),
@@ -382,6 +411,12 @@ def _report(args, rows, refused, min_matched) -> dict:
             'max': int(matched.max()) if len(matched) else None,
             'taps_with_all': int((matched == args.markers).sum()),
             'histogram': {str(k): int(v) for k, v in sorted(Counter(matched.tolist()).items())},
+        },
+        'markers_filled': {
+            'taps': int((filled > 0).sum()),
+            'values': int(2 * filled.sum()),
+            'max_per_tap': int(filled.max()) if len(filled) else None,
+            'rule': 'the mean displacement of the measured reference neighbours',
         },
     }
     path = args.report or f'{args.out}.report.json'
@@ -412,6 +447,12 @@ def print_report(report: dict) -> None:
             f'max {stats["max"]} of {report["markers"]}; all matched in '
             f'{stats["taps_with_all"]} taps'
         )
+    filled = report['markers_filled']
+    print(
+        f'  lost markers filled from their neighbours: {filled["values"]} values in '
+        f'{filled["taps"]} taps (up to {filled["max_per_tap"] or 0} markers per tap); '
+        f'gate --min-matched {report["min_matched"]} of {report["markers"]}'
+    )
     print(f'  report: {report["report_path"]}')
 
 

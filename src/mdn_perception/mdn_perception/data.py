@@ -11,7 +11,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from tactile_common.dataset import Dataset, load_dataset
+from tactile_common.dataset import Dataset, load_dataset, require_finite
 
 
 @dataclass(frozen=True)
@@ -57,12 +57,15 @@ def load_xy(path, quantity_name: str, subset: str = 'aliasing') -> tuple[np.ndar
     """Inputs (N, 2 * n_markers) float32 pixels and labels (N,) float64 in the paper's unit.
 
     ``subset``: 'aliasing' (every tap) or 'no-aliasing' (``no_aliasing_mask``). Raises
-    tactile_common.dataset.DatasetError for a missing or malformed file.
+    tactile_common.dataset.DatasetError for a missing or malformed file, and for NaN in the
+    displacement (lost markers of an older conversion; the message says how to fill them).
+    Lost markers that a converter filled (``extra/n_filled``) train as they are.
     """
     if subset not in SUBSETS:
         raise ValueError(f'unknown subset {subset!r}: choose one of {", ".join(SUBSETS)}')
     column = quantity(quantity_name).column
     data = load_dataset(path)
+    require_finite(data, path)
     x = data.displacement.astype(np.float32)
     y = getattr(data, column).astype(np.float64)
     if subset == 'no-aliasing':

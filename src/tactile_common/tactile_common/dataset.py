@@ -6,9 +6,13 @@ x1, y1, ...), labels ``position_mm``, ``orientation_deg``, ``lroc`` (float32),
 per-row columns live in the group ``extra/``, each of kind 'float' (float64),
 'int' (int64) or 'str' (UTF-8): further labels of a lab's table, the number of
 markers matched, source file names. Files without the group (written before it
-existed) read as having no extra columns. File attributes: ``format_version``,
-``n_markers``, ``source`` ('sim', 'recording' or 'images'), ``params_json``,
-``seed``, ``complete``.
+existed) read as having no extra columns. ``n_filled`` (int), where present,
+counts the tap's lost markers whose displacement the converter filled by the
+one lost-marker rule (``tactile_common.lost_markers``); -1 = not known. The
+displacement is finite: a file with NaN there (lost markers written as NaN by an
+``images_to_dataset`` before the rule) is named by ``require_finite``. File
+attributes: ``format_version``, ``n_markers``, ``source`` ('sim', 'recording' or
+'images'), ``params_json``, ``seed``, ``complete``.
 
 A writer fills ``PATH.partial``; only ``finish()`` marks it complete, fsyncs
 it and renames it to ``PATH``. So a file at ``PATH`` is always whole, and an
@@ -37,6 +41,8 @@ DTYPES = {
     'contact': np.bool_,
 }
 SOURCES = ('sim', 'recording', 'images')
+#: The extra column counting each tap's filled lost markers (-1 = not known).
+FILLED_COLUMN = 'n_filled'
 EXTRA_GROUP = 'extra'
 EXTRA_KINDS = {
     'float': np.dtype(np.float64),
@@ -319,6 +325,39 @@ class Dataset:
     def params(self) -> dict:
         """``params_json`` decoded."""
         return json.loads(self.attrs.get('params_json', '{}'))
+
+    @property
+    def n_filled(self) -> np.ndarray | None:
+        """(N,) lost markers filled per tap (-1 = not known), or None when not recorded."""
+        return self.extra.get(FILLED_COLUMN)
+
+
+def require_finite(data: Dataset, path) -> None:
+    """Raise DatasetError, saying how to fill them, when the displacement holds NaN or inf.
+
+    Converters fill lost markers by the one rule (``tactile_common.lost_markers``) from the
+    reference lattice, which a data set does not hold; so an older set with NaN for its lost
+    markers is converted again rather than filled on load.
+    """
+    bad = ~np.isfinite(data.displacement)
+    if not bad.any():
+        return
+    rows = int(bad.any(axis=1).sum())
+    markers = int(bad.reshape(len(data), -1, 2).any(axis=2).sum())
+    source = data.attrs.get('source')
+    how = {
+        'images': 'convert the folder again with the current `ros2 run marker_tracker '
+        'images_to_dataset` (same arguments; its --min-matched is now a quality gate, '
+        'default 80 % of the markers)',
+        'recording': 'convert the recording again with the current `ros2 run tactip_driver '
+        'mcap_to_dataset`',
+    }.get(source, 'regenerate or convert it again with the current tools')
+    raise DatasetError(
+        f'{os.fspath(path)}: {markers} lost markers in {rows} of {len(data)} taps are '
+        f'NaN or inf (written before lost markers were filled from their neighbours); {how}: '
+        'it fills them by the one rule (tactile_common.lost_markers) and counts them in '
+        f'extra/{FILLED_COLUMN}'
+    )
 
 
 def _extra_kinds(handle: h5py.File) -> dict[str, str]:

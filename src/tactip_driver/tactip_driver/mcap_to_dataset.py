@@ -8,6 +8,13 @@ the scene file: the nearest crest gives the stimulus, x minus its crest x the
 position, the yaw (folded into [-90, 90) deg, a ridge looks the same turned by
 180 deg) the orientation, and the stimulus's radius the LROC. ``contact`` is
 true where the largest marker displacement exceeds a threshold.
+
+Lost markers: the tracker fills them by the one rule (``tactile_common.lost_markers``)
+and says how many in the observation's ``n_filled``, written per tap in the extra column
+``n_filled`` (-1 for a recording made before the field existed). A displacement that
+still holds NaN or inf (another producer) is filled here by the same rule, from the
+reference lattice of a recorded MarkerFrame (``/tactip/displacement``: positions minus
+displacement); without one such taps are skipped, counted with the reason.
 """
 
 from __future__ import annotations
@@ -21,8 +28,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from tactile_common.conversions import stamp_to_ns, yaw_of
+from tactile_common.dataset import FILLED_COLUMN, DatasetError, DatasetWriter
 from tactile_common.dataset import LABELS as LABEL_COLUMNS
-from tactile_common.dataset import DatasetError, DatasetWriter
+from tactile_common.lost_markers import FillError, Neighbourhood, fill_lost
 from tactile_common.plate import Plate, PlateError
 from tqdm import tqdm
 
@@ -32,9 +40,11 @@ from .mcap_io import McapIoError, McapRecording, decode
 
 OBSERVATION_TYPE = 'tactile_msgs/msg/TapObservation'
 POSE_TYPE = 'geometry_msgs/msg/PoseStamped'
+FRAME_TYPE = 'tactile_msgs/msg/MarkerFrame'
 #: Topics as a recording of the default namespace names them.
 TAP_TOPIC = topics.resolved(topics.TAP_OBSERVATION)
 POSE_TOPIC = topics.resolved(topics.ROBOT_POSE)
+FRAME_TOPIC = topics.resolved(topics.DISPLACEMENT)
 
 
 class ConversionError(Exception):
@@ -47,6 +57,7 @@ class Observation:
     stamp_ns: int
     displacement: np.ndarray
     pose: tuple | None  # (x, y, yaw) in the work frame, m and rad; None if unknown
+    n_filled: int = -1  # markers the tracker filled; -1 = not known (an older recording)
 
 
 @dataclass
@@ -54,6 +65,11 @@ class Report:
     observations: int = 0
     written: int = 0
     skipped: dict = field(default_factory=dict)
+    #: Taps with filled lost markers, and the filled values (two per marker), by the tracker
+    #: or here; taps whose count is not known (an older recording).
+    filled_taps: int = 0
+    filled_values: int = 0
+    filled_unknown: int = 0
 
     def skip(self, reason: str) -> None:
         self.skipped[reason] = self.skipped.get(reason, 0) + 1
@@ -73,9 +89,10 @@ def read_observations(
     pose_topic: str = POSE_TOPIC,
     report: Report | None = None,
     progress: bool = True,
-) -> list[Observation]:
+) -> tuple[list[Observation], np.ndarray | None]:
     """The recording's tap observations, each with the sensor pose it carries or the last robot
-    pose before it."""
+    pose before it, and the tracker's reference positions ((n, 2) px, from the first recorded
+    MarkerFrame; None when none was recorded)."""
     report = report or Report()
     try:
         recording = McapRecording(path)
@@ -87,10 +104,16 @@ def read_observations(
             f'{path} has no {OBSERVATION_TYPE} topic {tap_topic!r} (topics: {listing})'
         )
     wanted = [tap_topic] + ([pose_topic] if recording.topics.get(pose_topic) == POSE_TYPE else [])
-    observations, seen, last_pose = [], set(), None
+    if recording.topics.get(FRAME_TOPIC) == FRAME_TYPE:
+        wanted.append(FRAME_TOPIC)
+    observations, seen, last_pose, reference = [], set(), None, None
     for message in tqdm(
         recording.messages(wanted), desc='reading taps', unit='msg', disable=not progress
     ):
+        if message.topic == FRAME_TOPIC:
+            if reference is None:
+                reference = _reference_of(decode(message))
+            continue
         decoded = decode(message)
         if message.topic == pose_topic:
             last_pose = _pose_of(decoded.pose)
@@ -110,6 +133,7 @@ def read_observations(
                 stamp_to_ns(decoded.header.stamp),
                 displacement,
                 _pose_of(decoded.sensor_pose) or last_pose,
+                int(getattr(decoded, 'n_filled', -1)),
             )
         )
     if not recording.complete:
@@ -118,7 +142,35 @@ def read_observations(
             f'read up to its last complete chunk',
             file=sys.stderr,
         )
-    return observations
+    return observations, reference
+
+
+def _reference_of(frame) -> np.ndarray | None:
+    """The reference positions a MarkerFrame implies (positions - displacement), if whole."""
+    positions = np.asarray(frame.positions, dtype=np.float64).reshape(-1, 2)
+    reference = positions - np.asarray(frame.displacement, dtype=np.float64).reshape(-1, 2)
+    if len(reference) < 2 or not np.isfinite(reference).all():
+        return None
+    return reference
+
+
+def fill_observation(observation: Observation, reference: Neighbourhood | None) -> str | None:
+    """Fill a NaN/inf displacement in place by the one rule; the reason it cannot be."""
+    rows = observation.displacement.reshape(-1, 2)
+    lost = ~np.isfinite(rows).all(axis=1)
+    if not lost.any():
+        return None
+    if reference is None or reference.n_markers != len(rows):
+        return (
+            'NaN displacement and no MarkerFrame of this reference in the recording to fill it '
+            f'from (record {FRAME_TOPIC})'
+        )
+    try:
+        observation.displacement = fill_lost(rows, reference, lost).reshape(-1).astype(np.float32)
+    except FillError as error:
+        return f'NaN displacement: {error}'
+    observation.n_filled = max(observation.n_filled, 0) + int(lost.sum())
+    return None
 
 
 def read_labels(path: str) -> dict[int, dict]:
@@ -212,7 +264,8 @@ def convert(
     if os.path.exists(out) and not overwrite:
         raise ConversionError(f'{out} already exists; choose another name or allow overwriting')
     report = Report()
-    observations = read_observations(recording, tap_topic, pose_topic, report, progress)
+    observations, reference = read_observations(recording, tap_topic, pose_topic, report, progress)
+    lattice = None if reference is None else Neighbourhood(reference)
     if not observations:
         raise ConversionError(f'{recording}: no usable tap observations on {tap_topic}')
     given = read_labels(labels) if labels else {}
@@ -222,10 +275,14 @@ def convert(
     )
     plate = load_plate(scene_path) if needs_scene else None
     n_markers = observations[0].displacement.shape[0] // 2
-    columns = {name: [] for name in ('displacement',) + LABEL_COLUMNS}
+    columns = {name: [] for name in ('displacement', FILLED_COLUMN) + LABEL_COLUMNS}
     for observation in observations:
         if observation.displacement.shape[0] != 2 * n_markers:
             report.skip(f'not {n_markers} markers like the first tap')
+            continue
+        refused = fill_observation(observation, lattice)
+        if refused:
+            report.skip(refused)
             continue
         row = label_row(
             observation, given.get(observation.tap_id, {}), plate, contact_threshold_px
@@ -234,6 +291,10 @@ def convert(
             report.skip('no labels in the CSV and no sensor pose')
             continue
         columns['displacement'].append(observation.displacement)
+        columns[FILLED_COLUMN].append(observation.n_filled)
+        report.filled_taps += observation.n_filled > 0
+        report.filled_values += 2 * max(observation.n_filled, 0)
+        report.filled_unknown += observation.n_filled < 0
         for name in LABEL_COLUMNS:
             columns[name].append(row[name])
     if not columns['displacement']:
@@ -245,14 +306,21 @@ def convert(
         'tap_topic': tap_topic,
         'pose_topic': pose_topic,
         'contact_threshold_px': contact_threshold_px,
+        'lost_markers': 'filled: the mean displacement of the measured reference neighbours '
+        '(tactile_common.lost_markers), counted per tap in extra/n_filled (-1 = not known)',
     }
     try:
         writer = DatasetWriter(
-            out, n_markers=n_markers, attrs={'source': 'recording', 'params_json': params}
+            out,
+            n_markers=n_markers,
+            attrs={'source': 'recording', 'params_json': params},
+            extra_columns={FILLED_COLUMN: 'int'},
         )
         with writer:
             writer.append(
-                np.stack(columns['displacement']), *(columns[name] for name in LABEL_COLUMNS)
+                np.stack(columns['displacement']),
+                *(columns[name] for name in LABEL_COLUMNS),
+                extra={FILLED_COLUMN: columns[FILLED_COLUMN]},
             )
             report.written = writer.n_written
             writer.finish()
@@ -313,12 +381,20 @@ def main(args=None) -> int:
         f'{options.out}; '
         f'skipped: {skipped}'
     )
+    unknown = f'; not known for {report.filled_unknown} taps' if report.filled_unknown else ''
+    print(
+        f'mcap_to_dataset: lost markers filled from their neighbours: {report.filled_values} '
+        f'values in {report.filled_taps} taps{unknown}'
+    )
     print(
         json.dumps(
             {
                 'written': report.written,
                 'observations': report.observations,
                 'skipped': report.skipped,
+                'filled_taps': report.filled_taps,
+                'filled_values': report.filled_values,
+                'filled_unknown': report.filled_unknown,
             }
         )
     )
