@@ -6,7 +6,13 @@ import numpy as np
 import pytest
 from mdn_perception.mixture import Mixture
 from mdn_perception.model_file import ModelFileError, save_model
-from mdn_perception.predictor_core import InputRejected, PredictorCore, model_paths, to_si
+from mdn_perception.predictor_core import (
+    InputRejected,
+    NoModelYet,
+    PredictorCore,
+    model_paths,
+    to_si,
+)
 
 
 def test_checks_name_the_reason(tiny_models):
@@ -43,14 +49,20 @@ def test_si_conversion_of_orientation_and_curvature():
 
 def test_model_paths_and_mismatched_input_lengths(tmp_path, tiny_models):
     save_model(tiny_models['mdn'], tmp_path / 'a.pt')
+    save_model(tiny_models['mdn'], tmp_path / 'b.pt')
     (tmp_path / 'notes.txt').write_text('not a model')
-    assert model_paths(str(tmp_path)) == [str(tmp_path / 'a.pt')]
+    assert model_paths(str(tmp_path)) == [str(tmp_path / 'a.pt'), str(tmp_path / 'b.pt')]
     assert model_paths(f' {tmp_path}/a.pt , {tmp_path}/b.pt') == [
         f'{tmp_path}/a.pt',
         f'{tmp_path}/b.pt',
     ]
     with pytest.raises(ModelFileError, match='no model files'):
         model_paths('')
+    with pytest.raises(NoModelYet, match='missing'):
+        model_paths(f'{tmp_path}/a.pt,{tmp_path}/c.pt')
+    (tmp_path / 'empty').mkdir()
+    with pytest.raises(NoModelYet, match='holds no'):
+        model_paths(str(tmp_path / 'empty'))
     other = tiny_models['nn']
     other.quantity = 'curvature'
     other.input_length = 7

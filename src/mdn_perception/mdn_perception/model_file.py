@@ -5,14 +5,17 @@ Layout: a magic line, one JSON header line, then a ``torch.save`` payload::
     MDN-PERCEPTION-MODEL\\n
     {"format_version": 1, "kind": "mdn", "quantity": "position", "unit": "mm",
      "input_length": 254, "payload_bytes": N, "sha256": "..."}\\n
-    <N bytes: torch.save({'kind': ..., 'state': model.state()})>
+    <N bytes: torch.save({'kind': ..., 'state': model.state(), 'input_spread': ...})>
 
-The payload holds the kind's ``state()``: weights, config, input length,
-target, unit and normalisation. It is read with ``torch.load(weights_only=True)``,
-which only rebuilds tensors and plain containers, so a file from elsewhere
-cannot execute anything. The header's length and SHA-256 tell a truncated
-file from a corrupt one before torch sees a byte. Files are written to a
-temporary name, fsynced and renamed, so a crash never leaves half a model.
+The payload holds the kind's ``state()``: weights, config, input length, target,
+unit and normalisation; and, where training recorded it, the training inputs'
+per-input minimum and maximum (``input_spread``: {'low': [...], 'high': [...]}), against
+which the predictor refuses out-of-range taps. Files without it (written before it
+existed) load with ``input_spread`` None. It is read with
+``torch.load(weights_only=True)``, which only rebuilds tensors and plain containers,
+so a file from elsewhere cannot execute anything. The header's length and SHA-256
+tell a truncated file from a corrupt one before torch sees a byte. Files are written
+to a temporary name, fsynced and renamed, so a crash never leaves half a model.
 """
 
 from __future__ import annotations
@@ -25,7 +28,7 @@ import os
 import torch
 from tactile_common.atomic_file import write_atomically
 
-from .trained import TrainedModel, kind_class
+from .trained import InputSpread, TrainedModel, kind_class
 
 MAGIC = b'MDN-PERCEPTION-MODEL\n'
 FORMAT_VERSION = 1
@@ -40,7 +43,10 @@ def save_model(model: TrainedModel, path) -> str:
     """Write ``model`` atomically to ``path``; returns the path."""
     path = os.fspath(path)
     buffer = io.BytesIO()
-    torch.save({'kind': model.kind, 'state': model.state()}, buffer)
+    contents = {'kind': model.kind, 'state': model.state()}
+    if model.input_spread is not None:
+        contents['input_spread'] = model.input_spread.state()
+    torch.save(contents, buffer)
     payload = buffer.getvalue()
     header = {
         'format_version': FORMAT_VERSION,
@@ -142,5 +148,12 @@ def load_model(path, quantity: str | None = None, input_length: int | None = Non
         ) from None
     if model.quantity != header['quantity'] or model.input_length != int(header['input_length']):
         raise ModelFileError(f'model file {path} is mismatched: payload and header disagree')
+    if 'input_spread' in contents:
+        try:
+            model.input_spread = InputSpread.from_state(contents['input_spread'])
+        except (KeyError, TypeError, ValueError) as error:
+            raise ModelFileError(f'model file {path} is corrupt (input spread: {error})') from None
+        if model.input_spread.low.shape != (model.input_length,):
+            raise ModelFileError(f'model file {path} is mismatched: input spread of other length')
     model.model_id = f'{os.path.basename(path)}@{header["sha256"][:12]}'
     return model

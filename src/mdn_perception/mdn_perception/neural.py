@@ -9,7 +9,9 @@ A few taps at a time (the predictor's case) go through a folded numpy copy of
 the network instead of torch: batchnorm and the input standardisation folded
 into the dense layers (in float64, stored as float32 like torch's), the heads in
 one matrix. Same numbers, a fraction of torch's per-call overhead; batches above
-SMALL_BATCH use torch.
+SMALL_BATCH use torch. ``StackedForward`` runs the folded networks of several models
+that take the same taps together (the predictor's three quantities): one matrix product
+for all their first layers, then each model's own layers and heads.
 """
 
 from __future__ import annotations
@@ -101,6 +103,18 @@ class NeuralModel(TrainedModel):
         """The network's outputs from the heads' concatenated pre-activations ``z``."""
         raise NotImplementedError
 
+    def components(self, outputs: tuple[np.ndarray, ...]) -> tuple[np.ndarray, ...]:
+        """(weights, means, sigmas), each (N, K), in paper units from the network's outputs."""
+        raise NotImplementedError
+
+    def predict(self, x) -> Mixture:
+        return Mixture(*self.components(self._forward(x)), period=self.period)
+
+    def target_spread(self) -> tuple[float, float] | None:
+        if self.period is not None:
+            return None
+        return self.norm.y_center, self.norm.y_scale
+
     def weights_changed(self) -> None:
         """Drop the folded copy; call after changing the network's weights."""
         self._folded = None
@@ -169,11 +183,15 @@ class NeuralModel(TrainedModel):
         body = [[w.astype(np.float32, order='C'), b.astype(np.float32)] for w, b in body]
         return body, weight.astype(np.float32, order='C'), bias.astype(np.float32)
 
-    def _folded_forward(self, x: np.ndarray) -> tuple[np.ndarray, ...]:
+    def folded(self):
+        """(body [[weight, bias], ...], head weight, head bias): the folded float32 network."""
         if self._folded is None:
             with torch.no_grad():
                 self._folded = self._fold()
-        body, head_weight, head_bias = self._folded
+        return self._folded
+
+    def _folded_forward(self, x: np.ndarray) -> tuple[np.ndarray, ...]:
+        body, head_weight, head_bias = self.folded()
         h = x
         for weight, bias in body:
             h = _elu(h @ weight + bias)
@@ -209,14 +227,13 @@ class MDNModel(NeuralModel):
         log_weights = logits - peak - np.log(np.exp(logits - peak).sum(axis=1, keepdims=True))
         return log_weights, means, np.logaddexp(0.0, sigmas) + self.network.sigma_floor
 
-    def predict(self, x) -> Mixture:
-        log_weights, means, sigmas = self._forward(x)
+    def components(self, outputs):
+        log_weights, means, sigmas = outputs
         scale = self.norm.y_scale
-        return Mixture(
+        return (
             np.exp(log_weights),
             means * scale + self.norm.y_center,
             sigmas * (scale * self.sigma_scale),
-            period=self.period,
         )
 
     def state(self) -> dict:
@@ -252,11 +269,11 @@ class NNModel(NeuralModel):
     def split_heads(self, z: np.ndarray) -> tuple[np.ndarray, ...]:
         return (z[:, 0],)
 
-    def predict(self, x) -> Mixture:
-        (prediction,) = self._forward(x)
+    def components(self, outputs):
+        (prediction,) = outputs
         means = prediction * self.norm.y_scale + self.norm.y_center
         ones = np.ones((means.shape[0], 1))
-        return Mixture(ones, means[:, None], ones * self.residual_rms, period=self.period)
+        return ones, means[:, None], ones * self.residual_rms
 
     def state(self) -> dict:
         return {**super().state(), 'residual_rms': self.residual_rms}
@@ -266,6 +283,40 @@ class NNModel(NeuralModel):
         model = super().from_state(state)
         model.residual_rms = float(state['residual_rms'])
         return model
+
+
+class StackedForward:
+    """The folded networks of several neural models on the same taps, run as one pass.
+
+    Their first layers are one matrix (inputs x all their first-layer units): one product
+    and one ELU for all; then each model's own further layers and heads. Equal to each
+    model's own folded pass up to float32 rounding.
+    """
+
+    def __init__(self, models: list[NeuralModel]):
+        folded = [model.folded() for model in models]
+        firsts = [body[0] for body, _, _ in folded]
+        self.weight = np.ascontiguousarray(np.concatenate([w for w, _ in firsts], axis=1))
+        self.bias = np.concatenate([b for _, b in firsts])
+        edges = np.cumsum([0] + [w.shape[1] for w, _ in firsts])
+        self.parts = [
+            (model, slice(int(start), int(stop)), body[1:], head_weight, head_bias)
+            for model, (body, head_weight, head_bias), start, stop in zip(
+                models, folded, edges[:-1], edges[1:], strict=True
+            )
+        ]
+
+    def __call__(self, x: np.ndarray) -> list[tuple[np.ndarray, ...]]:
+        """Per model, (weights, means, sigmas) in paper units for float32 taps ``x`` (N, L)."""
+        first = _elu(x @ self.weight + self.bias)
+        out = []
+        for model, columns, body, head_weight, head_bias in self.parts:
+            h = first[:, columns]
+            for weight, bias in body:
+                h = _elu(h @ weight + bias)
+            z = (h @ head_weight + head_bias).astype(np.float64)
+            out.append(model.components(model.split_heads(z)))
+        return out
 
 
 register_kind('mdn', MDNModel)

@@ -2,28 +2,70 @@
 
 Models come from files or directories (every ``*.pt`` in a directory); each
 quantity may appear once and all models must take the same input length. A tap
-is refused with a reason code ('wrong_length', 'not_finite') before any model
-sees it. Estimates are converted from the paper's units to the messages' SI
-units (position m, orientation rad, curvature LROC), entropy included: the
-entropy of the density in SI units is the one in paper units plus log(scale).
+is refused with a reason code before any model sees it: 'wrong_length',
+'not_finite', 'out_of_range' (a value outside the training inputs' range with
+its margin, or beyond +/- MAX_DISPLACEMENT_PX for a model that does not know
+that range); and after, when an answer would hold a non-finite value
+('non_finite_output') or a point estimate far outside the training targets
+('absurd_output'). Estimates are converted from the paper's units to the
+messages' SI units (position m, orientation rad, curvature LROC), entropy
+included: the entropy of the density in SI units is the one in paper units plus
+log(scale).
+
+For a few taps, the neural models run as one stacked pass (``StackedForward``) and
+the quantities that share a period are summarised as one ``Mixture`` of several
+rows, so a tap costs a handful of numpy calls; ``predict`` and ``to_si`` are the
+per-model path it equals. ``TapHandler`` is what the node runs per message: it
+never raises, counts every refusal by reason (and 'internal_error' for any
+exception), and notes gaps in the tap ids. ``ModelSource`` loads the models a
+path names and reloads them when its files change.
 """
 
 from __future__ import annotations
 
 import os
+import traceback
 from dataclasses import dataclass
 
 import numpy as np
+from tactile_common.health import HealthCounters
 
 from .data import QUANTITIES
 from .mixture import Mixture
 from .model_file import ModelFileError, load_model
-from .trained import InputRejected, TrainedModel, check_displacements
+from .neural import SMALL_BATCH, NeuralModel, StackedForward
+from .trained import (
+    ABSURD_OUTPUT_SCALES,
+    InputRejected,
+    TrainedModel,
+    check_displacements,
+    check_range,
+)
 
-__all__ = ['Estimate', 'InputRejected', 'PredictorCore', 'model_paths', 'to_si']
+__all__ = [
+    'Estimate',
+    'InputRejected',
+    'ModelSource',
+    'NoModelYet',
+    'PredictorCore',
+    'TapHandler',
+    'TapSequence',
+    'model_paths',
+    'to_si',
+]
 
 #: The order estimates are published in.
 QUANTITY_ORDER = tuple(QUANTITIES)
+#: How to make models, for a predictor that has none yet.
+MAKE_MODELS = (
+    'tactile_ws/demo.sh trains models/ (or: ros2 run mdn_perception train --data DATA.h5 '
+    '--quantity position --out models/position.pt, and orientation, curvature), or '
+    'ros2 param set /predictor models PATH names trained ones'
+)
+
+
+class NoModelYet(ModelFileError):
+    """The path names no model file yet (missing, or a directory without *.pt)."""
 
 
 @dataclass
@@ -42,7 +84,10 @@ class Estimate:
 
 
 def model_paths(spec) -> list[str]:
-    """Files named by ``spec`` (a path, comma-separated paths or a list); a dir gives its *.pt."""
+    """Files named by ``spec`` (a path, comma-separated paths or a list); a dir gives its *.pt.
+
+    NoModelYet when a path does not exist or a directory holds no *.pt.
+    """
     if isinstance(spec, str):
         spec = [part.strip() for part in spec.split(',') if part.strip()]
     paths = []
@@ -52,8 +97,10 @@ def model_paths(spec) -> list[str]:
                 os.path.join(entry, name) for name in os.listdir(entry) if name.endswith('.pt')
             )
             if not found:
-                raise ModelFileError(f'model directory {entry} holds no *.pt model file')
+                raise NoModelYet(f'model directory {entry} holds no *.pt model file')
             paths += found
+        elif not os.path.exists(entry):
+            raise NoModelYet(f'model file {entry} is missing')
         else:
             paths.append(entry)
     if not paths:
@@ -105,6 +152,27 @@ class PredictorCore:
         self.input_length = lengths.pop()
         self.models = {q: by_quantity[q] for q in QUANTITY_ORDER if q in by_quantity}
         self.model_id = ','.join(model.model_id or model.kind for model in self.models.values())
+        # A tap must suit every model: the narrowest of their accepted ranges.
+        bounds = [model.accepted_inputs() for model in self.models.values()]
+        self.accept_low = np.max([low for low, _ in bounds], axis=0)
+        self.accept_high = np.min([high for _, high in bounds], axis=0)
+        self.spread_known = all(m.input_spread is not None for m in self.models.values())
+        neural = [m for m in self.models.values() if isinstance(m, NeuralModel)]
+        self._stacked = StackedForward(neural) if neural else None
+        self._layout = self._summary_layout()
+
+    def _summary_layout(self):
+        """Per period in SI units: the quantities summarised together, with their SI scale,
+        unit and (centre, scale) of their training targets in SI units (or None)."""
+        groups: dict[float | None, list] = {}
+        for name, model in self.models.items():
+            spec = QUANTITIES[name]
+            factor = spec.si_scale
+            period = None if model.period is None else model.period * factor
+            target = model.target_spread()
+            target = None if target is None else (target[0] * factor, target[1] * factor)
+            groups.setdefault(period, []).append((name, factor, spec.si_unit, target))
+        return list(groups.items())
 
     @classmethod
     def from_paths(cls, spec, input_length: int | None = None) -> PredictorCore:
@@ -113,15 +181,238 @@ class PredictorCore:
 
     def check(self, x) -> np.ndarray:
         """``x`` as a float32 (N, input_length) array, or InputRejected with the reason."""
-        return check_displacements(x, self.input_length)
+        x = check_displacements(x, self.input_length)
+        check_range(x, self.accept_low, self.accept_high)
+        return x
 
     def predict(self, x) -> dict[str, Mixture]:
         """The mixture of every quantity for each row of ``x``, in the paper's units."""
         x = self.check(x)
         return {name: model.predict(x) for name, model in self.models.items()}
 
+    def components(self, x: np.ndarray) -> dict[str, tuple[np.ndarray, ...]]:
+        """(weights, means, sigmas) (N, K) of every quantity in paper units, checked ``x``."""
+        stacked = self._stacked is not None and len(x) <= SMALL_BATCH
+        outputs = iter(self._stacked(x) if stacked else ())
+        found = {}
+        for name, model in self.models.items():
+            if stacked and isinstance(model, NeuralModel):
+                found[name] = next(outputs)
+            elif isinstance(model, NeuralModel):
+                found[name] = model.components(model._forward(x))
+            else:
+                try:
+                    mixture = model.predict(x)
+                except ValueError as error:  # Mixture refuses non-finite outputs
+                    raise InputRejected('non_finite_output', f'{name}: {error}') from None
+                found[name] = (mixture.weights, mixture.means, mixture.sigmas)
+        return found
+
     def estimates(self, x) -> list[list[Estimate]]:
-        """Per row of ``x``, one SI Estimate per quantity (in QUANTITY_ORDER)."""
-        mixtures = self.predict(x)
-        per_quantity = [to_si(mixture, name) for name, mixture in mixtures.items()]
-        return [list(row) for row in zip(*per_quantity, strict=True)]
+        """Per row of ``x``, one SI Estimate per quantity (in QUANTITY_ORDER).
+
+        InputRejected for a refused input, or for an answer that would hold a non-finite
+        value ('non_finite_output') or a mode or mean beyond ABSURD_OUTPUT_SCALES training
+        stds ('absurd_output').
+        """
+        x = self.check(x)
+        n = len(x)
+        components = self.components(x)
+        found = {}
+        for period, members in self._layout:
+            found.update(self._summarise(components, members, period, n))
+        return [[found[name][row] for name in self.models] for row in range(n)]
+
+    @staticmethod
+    def _summarise(components, members, period, n) -> dict[str, list[Estimate]]:
+        """Estimates of the quantities ``members`` (one period) from one Mixture of all their
+        rows; components of a quantity with fewer are padded with weight-0 copies."""
+        k = max(components[name][0].shape[1] for name, *_ in members)
+        shape = (len(members) * n, k)
+        weights, means, sigmas = np.zeros(shape), np.empty(shape), np.empty(shape)
+        for index, (name, factor, _, _) in enumerate(members):
+            w, m, s = components[name]
+            rows, width = slice(index * n, (index + 1) * n), w.shape[1]
+            weights[rows, :width] = w
+            means[rows, :width] = m * factor
+            sigmas[rows, :width] = s * factor
+            means[rows, width:] = means[rows, :1]
+            sigmas[rows, width:] = sigmas[rows, :1]
+        names = '/'.join(name for name, *_ in members)
+        try:
+            mixture = Mixture(weights, means, sigmas, period=period)
+        except ValueError as error:
+            raise InputRejected('non_finite_output', f'{names}: {error}') from None
+        summary = np.stack([mixture.mode(), mixture.mean(), mixture.std(), mixture.entropy()])
+        if not np.all(np.isfinite(summary)):
+            raise InputRejected('non_finite_output', f'{names}: a summary is not finite')
+        found = {}
+        for index, (name, _, unit, target) in enumerate(members):
+            rows = slice(index * n, (index + 1) * n)
+            width = components[name][0].shape[1]
+            if target is not None:
+                centre, scale = target
+                far = np.abs(summary[:2, rows] - centre).max()
+                if far > ABSURD_OUTPUT_SCALES * scale:
+                    raise InputRejected(
+                        'absurd_output',
+                        f'{name}: estimate {far / scale:.3g} training stds from the '
+                        f'training mean (at most {ABSURD_OUTPUT_SCALES:g})',
+                    )
+            found[name] = [
+                Estimate(
+                    name,
+                    unit,
+                    *summary[:, row].tolist(),
+                    mixture.weights[row, :width],
+                    mixture.means[row, :width],
+                    mixture.sigmas[row, :width],
+                )
+                for row in range(rows.start, rows.stop)
+            ]
+        return found
+
+
+class ModelSource:
+    """The models a ``spec`` names, loaded again whenever its files change."""
+
+    def __init__(self, spec):
+        self.spec = spec
+        self.error = ''
+        self._signature = None
+
+    def load(self) -> PredictorCore | None:
+        """A core of the current files if they changed since the last call, else None.
+
+        ModelFileError (NoModelYet when there is no model file) says why they do not load;
+        the same files are not tried twice.
+        """
+        try:
+            paths = model_paths(self.spec)
+            signature = [
+                (path, os.stat(path).st_mtime_ns, os.stat(path).st_size) for path in paths
+            ]
+        except OSError as error:
+            self.error = f'model file {error.filename} is missing'
+            raise NoModelYet(self.error) from None
+        except ModelFileError as error:
+            self.error = str(error)
+            raise
+        if signature == self._signature:
+            if self.error:
+                raise ModelFileError(self.error)
+            return None
+        self._signature = signature
+        try:
+            core = PredictorCore.from_paths(paths)
+        except ModelFileError as error:
+            self.error = str(error)
+            raise
+        self.error = ''
+        return core
+
+
+class TapSequence:
+    """Gaps in tap ids, which one tracker numbers consecutively: taps lost on the way."""
+
+    def __init__(self):
+        self.last: int | None = None
+        self.gaps = 0
+        self.missing = 0
+        self.restarts = 0
+
+    def observe(self, tap_id: int) -> int:
+        """How many ids were skipped just before ``tap_id`` (0 when it follows the last)."""
+        last, self.last = self.last, tap_id
+        if last is None or tap_id == last + 1:
+            return 0
+        if tap_id <= last:  # the tracker started again (or sent an id twice)
+            self.restarts += 1
+            return 0
+        self.gaps += 1
+        self.missing += tap_id - last - 1
+        return tap_id - last - 1
+
+
+@dataclass
+class Outcome:
+    """What handling one tap gave: the estimates to publish (None: answer nothing) and a
+    line to log now ('' when none is due; ``error`` for an internal error)."""
+
+    estimates: list[Estimate] | None
+    log: str = ''
+    error: bool = False
+
+
+class TapHandler:
+    """One tap at a time: refusals counted by reason, tap-id gaps noted, nothing raised."""
+
+    def __init__(self, core: PredictorCore | None = None):
+        self.core = core
+        self.health = HealthCounters()
+        self.taps = TapSequence()
+        self._errors_logged: set[str] = set()
+        self._reported = (0, 0)
+
+    def handle(self, tap_id: int, displacement, n_markers: int | None = None) -> Outcome:
+        """Estimates for one tap, or None with the refusal counted (reason 'no_model' while
+        there is no core; 'n_markers_mismatch' when ``n_markers`` disagrees with the length)."""
+        note = ''
+        try:
+            missing = self.taps.observe(int(tap_id))
+            if missing:
+                note = f'{missing} tap(s) before tap {tap_id} never arrived (tap-id gap)'
+            if self.core is None:
+                raise InputRejected('no_model', f'no model loaded: {MAKE_MODELS}')
+            if n_markers is not None and 2 * n_markers != len(displacement):
+                raise InputRejected(
+                    'n_markers_mismatch',
+                    f'n_markers {n_markers} but {len(displacement)} displacement values',
+                )
+            (estimates,) = self.core.estimates(displacement)
+        except InputRejected as rejected:
+            due = self.health.reject(rejected.reason)
+            lines = [note, f'tap {tap_id} rejected: {rejected}' if due else '']
+            return Outcome(None, '; '.join(line for line in lines if line))
+        except Exception as error:
+            return self.internal_error(error)
+        self.health.accept('taps')
+        return Outcome(estimates, note)
+
+    def internal_error(self, error: Exception) -> Outcome:
+        """Count an exception while handling a tap; its traceback is logged once per kind."""
+        self.health.reject('internal_error')
+        kind = type(error).__name__
+        if kind in self._errors_logged:
+            return Outcome(None)
+        self._errors_logged.add(kind)
+        trace = ''.join(traceback.format_exception(error)).rstrip()
+        return Outcome(None, f'internal error on a tap, answered nothing: {trace}', error=True)
+
+    def status(self, source: ModelSource | None) -> tuple[str, str, dict]:
+        """(level, message, values) for ~/status: WARN while there is no model (message
+        'no model: ...' with how to make one), or when refusals or id gaps are new."""
+        core = self.core
+        values = {
+            'models_loaded': 'true' if core else 'false',
+            'models': core.model_id if core else '',
+            'models_path': '' if source is None else str(source.spec),
+            'models_error': '' if source is None else source.error,
+            'input_length': core.input_length if core else '',
+            'input_spread': ('stored' if core.spread_known else 'absolute bound') if core else '',
+            'last_tap_id': '' if self.taps.last is None else self.taps.last,
+            'tap_id_gaps': self.taps.gaps,
+            'taps_missing': self.taps.missing,
+            'tap_id_restarts': self.taps.restarts,
+            **self.health.snapshot(),
+        }
+        rejected, gaps = self.health.total_rejected, self.taps.gaps
+        new = (rejected, gaps) != self._reported
+        self._reported = (rejected, gaps)
+        if core is None:
+            why = source.error if source is not None and source.error else 'none named'
+            return 'warn', f'no model ({why}): {MAKE_MODELS}', values
+        text = f'{sum(self.health.accepted.values())} taps predicted, {rejected} rejected'
+        if gaps:
+            text += f', {self.taps.missing} missing in {gaps} tap-id gap(s)'
+        return ('warn' if new else 'ok'), text, values

@@ -1,23 +1,32 @@
 """predictor node: TapObservation in, TactilePrediction (one estimate per quantity) out.
 
-Subscribes ``/tactip/tap`` (tactile_msgs/TapObservation, reliable) and
-publishes ``/tactip/prediction`` (tactile_msgs/TactilePrediction, reliable)
-with the observation's stamp and tap_id, and ``~/status``
-(diagnostic_msgs/DiagnosticStatus, every ``status_period_s``) with the counts
-of accepted and rejected taps by reason. All logic is in ``predictor_core``.
+Subscribes ``/tactip/tap`` (tactile_msgs/TapObservation, EVENT_QOS: reliable,
+keep-all) and publishes ``/tactip/prediction`` (tactile_msgs/TactilePrediction,
+EVENT_QOS) with the observation's stamp and tap_id, and ``~/status``
+(diagnostic_msgs/DiagnosticStatus, every ``status_period_s``) with
+``models_loaded`` ('true'/'false'), the counts of predicted and refused taps by
+reason, and gaps in the tap ids. All logic is in ``predictor_core``; no message
+can stop the node (any exception is counted as 'internal_error').
 
-Parameters (read-only):
-  models           model files or directories, comma-separated (default: models/ of the workspace)
-  threads          torch CPU threads (default 1: lowest latency for one tap)
-  status_period_s  seconds between ~/status messages
+Parameters:
+  models           model files or directories, comma-separated (default: models/ of the
+                   workspace). Live: ``ros2 param set /predictor models PATH`` loads PATH or
+                   is refused with the reason (the old models stay).
+  model_poll_s     seconds between looks at the models' files: models that appear are
+                   loaded, changed ones reloaded (read-only)
+  threads          torch CPU threads (read-only; default 1: lowest latency for one tap)
+  status_period_s  seconds between ~/status messages (read-only)
 
-A missing or mismatched model stops the node at start with the reason (exit 2).
+With no model file yet the node starts, answers nothing (each tap counted as
+'no_model') and says on ~/status how to make one; a corrupt, truncated,
+mismatched or duplicated model at start stops it with the reason (exit 2).
 """
 
 from __future__ import annotations
 
 import os
 import time
+from array import array
 from collections import deque
 from pathlib import Path
 
@@ -25,7 +34,6 @@ import numpy as np
 import torch
 from diagnostic_msgs.msg import DiagnosticStatus
 from rclpy.node import Node
-from tactile_common.health import HealthCounters
 from tactile_common.node_support import declare, spin_node, status_message
 from tactile_common.qos import EVENT_QOS, STATUS_QOS
 
@@ -33,18 +41,19 @@ from tactile_common import topics
 from tactile_msgs.msg import GaussianMixture, QuantityEstimate, TactilePrediction, TapObservation
 
 from .model_file import ModelFileError
-from .predictor_core import Estimate, InputRejected, PredictorCore
+from .predictor_core import Estimate, ModelSource, NoModelYet, TapHandler
 
 
 def default_models_path() -> str:
     """models/ at the workspace root (TACTILE_WS_ROOT, else the source tree this file is in)."""
     root = os.environ.get('TACTILE_WS_ROOT')
-    if root and (Path(root) / 'models').is_dir():
+    if root:
         return str(Path(root) / 'models')
     return str(Path(__file__).resolve().parents[3] / 'models')
 
 
 def estimate_message(estimate: Estimate) -> QuantityEstimate:
+    """The QuantityEstimate of ``estimate``; arrays go in as array('d') (no per-value checks)."""
     return QuantityEstimate(
         name=estimate.name,
         unit=estimate.unit,
@@ -53,86 +62,127 @@ def estimate_message(estimate: Estimate) -> QuantityEstimate:
         std=estimate.std,
         entropy=estimate.entropy,
         mixture=GaussianMixture(
-            weights=estimate.weights.tolist(),
-            means=estimate.means.tolist(),
-            sigmas=estimate.sigmas.tolist(),
+            weights=array('d', estimate.weights.tobytes()),
+            means=array('d', estimate.means.tobytes()),
+            sigmas=array('d', estimate.sigmas.tobytes()),
         ),
     )
 
 
 class PredictorNode(Node):
-    """Thin ROS wrapper around PredictorCore."""
+    """Thin ROS wrapper around TapHandler and ModelSource."""
 
     def __init__(self, **kwargs):
         super().__init__('predictor', **kwargs)
-        models = declare(
+        self._handler = TapHandler()
+        self._source: ModelSource | None = None
+        self._pending: tuple[ModelSource, object] | None = None
+        self._starting = True
+        declare(
             self,
             'models',
             default_models_path(),
-            'model files or directories (every *.pt), comma-separated; one model per quantity',
-            read_only=True,
+            'model files or directories (every *.pt), comma-separated; one model per quantity;'
+            ' a set loads them or is refused with the reason',
+            validate=self._check_models,
+            on_change=lambda _: self._use_pending(),
         )
-        threads = declare(self, 'threads', 1, 'torch CPU threads for inference', read_only=True)
+        self._starting = False
+        poll = declare(
+            self,
+            'model_poll_s',
+            3.0,
+            'seconds between looks at the model files (new ones loaded, changed ones reloaded)',
+            value_range=(0.1, 3600.0),
+        )
+        threads = declare(
+            self, 'threads', 1, 'torch CPU threads for inference', value_range=(1, 256)
+        )
         self._status_period = declare(
-            self, 'status_period_s', 1.0, 'seconds between ~/status messages', read_only=True
+            self,
+            'status_period_s',
+            1.0,
+            'seconds between ~/status messages',
+            value_range=(0.01, 3600.0),
         )
-        if threads < 1:
-            raise ValueError(f'threads must be >= 1, got {threads}')
-        if self._status_period <= 0:
-            raise ValueError(f'status_period_s must be > 0, got {self._status_period}')
         torch.set_num_threads(threads)
-        try:
-            self._core = PredictorCore.from_paths(models)
-        except ModelFileError as error:
-            raise ValueError(f'predictor cannot start: {error}') from None
-        self._health = HealthCounters()
         self._latency = deque(maxlen=200)
-        self._last_tap_id = None
-        self._rejected_at_last_status = 0
         self._pub = self.create_publisher(TactilePrediction, topics.PREDICTION, EVENT_QOS)
         self._pub_status = self.create_publisher(DiagnosticStatus, topics.STATUS, STATUS_QOS)
         self.create_subscription(TapObservation, topics.TAP_OBSERVATION, self._on_tap, EVENT_QOS)
         self.create_timer(self._status_period, self._publish_status)
-        quantities = ', '.join(
-            f'{name} ({model.kind})' for name, model in self._core.models.items()
-        )
-        self.get_logger().info(f'predicting {quantities} from {self._core.model_id}')
+        self.create_timer(poll, self._poll_models)
+        self._use_pending()
+        if self._handler.core is None:
+            self.get_logger().warning(f'no model yet ({self._source.error}); waiting for one')
+        self._logged_error = self._source.error
+
+    def _check_models(self, spec: str) -> None:
+        """Load ``spec`` (kept for ``_use_pending``); ValueError with the reason if it does
+        not load. At start, a path with no model file yet is accepted: the node waits."""
+        source = ModelSource(spec)
+        try:
+            core = source.load()
+        except NoModelYet as error:
+            if not self._starting:
+                raise ValueError(str(error)) from None
+            core = None
+        except ModelFileError as error:
+            raise ValueError(str(error)) from None
+        self._pending = (source, core)
+
+    def _use_pending(self) -> None:
+        source, core = self._pending
+        self._pending = None
+        self._source = source
+        if core is not None:
+            self._install(core)
+
+    def _install(self, core) -> None:
+        self._handler.core = core
+        quantities = ', '.join(f'{name} ({model.kind})' for name, model in core.models.items())
+        spread = 'training input range' if core.spread_known else 'absolute bound only'
+        self.get_logger().info(f'predicting {quantities} from {core.model_id} ({spread})')
+
+    def _poll_models(self) -> None:
+        try:
+            core = self._source.load()
+        except ModelFileError:
+            core = None
+        if core is not None:
+            self._install(core)
+        error = self._source.error
+        if error and error != self._logged_error and self._handler.core is not None:
+            self.get_logger().warning(f'models not reloaded, the loaded ones stay: {error}')
+        self._logged_error = error
 
     def _on_tap(self, msg: TapObservation) -> None:
         started = time.perf_counter()
+        handler = self._handler
         try:
-            x = self._core.check(np.frombuffer(msg.displacement, dtype=np.float32))
-        except InputRejected as rejected:
-            if self._health.reject(rejected.reason):
-                self.get_logger().warning(f'tap {msg.tap_id} rejected: {rejected}')
-            return
-        (estimates,) = self._core.estimates(x)
-        self._pub.publish(
-            TactilePrediction(
-                header=msg.header,
-                tap_id=msg.tap_id,
-                model_id=self._core.model_id,
-                estimates=[estimate_message(e) for e in estimates],
-            )
-        )
-        self._health.accept('taps')
-        self._last_tap_id = msg.tap_id
-        self._latency.append(time.perf_counter() - started)
+            displacement = np.frombuffer(msg.displacement, dtype=np.float32)
+            outcome = handler.handle(msg.tap_id, displacement, msg.n_markers)
+            if outcome.estimates is not None:
+                self._pub.publish(
+                    TactilePrediction(
+                        header=msg.header,
+                        tap_id=msg.tap_id,
+                        model_id=handler.core.model_id,
+                        estimates=[estimate_message(e) for e in outcome.estimates],
+                    )
+                )
+                self._latency.append(time.perf_counter() - started)
+        except Exception as error:  # never let one message stop the node
+            outcome = handler.internal_error(error)
+        if outcome.log:
+            log = self.get_logger()
+            (log.error if outcome.error else log.warning)(outcome.log)
 
     def _publish_status(self) -> None:
         latency_ms = np.array(self._latency) * 1e3
-        values = {
-            'models': self._core.model_id,
-            'input_length': self._core.input_length,
-            'last_tap_id': '' if self._last_tap_id is None else self._last_tap_id,
-            'predict_ms_median': f'{np.median(latency_ms):.3f}' if len(latency_ms) else 'nan',
-            'predict_ms_max': f'{latency_ms.max():.3f}' if len(latency_ms) else 'nan',
-            **self._health.snapshot(),
-        }
-        rejected = self._health.total_rejected
-        level = 'warn' if rejected > self._rejected_at_last_status else 'ok'
-        self._rejected_at_last_status = rejected
-        text = f'{sum(self._health.accepted.values())} taps predicted, {rejected} rejected'
+        level, text, values = self._handler.status(self._source)
+        values['predict_ms_median'] = f'{np.median(latency_ms):.3f}' if len(latency_ms) else 'nan'
+        values['predict_ms_max'] = f'{latency_ms.max():.3f}' if len(latency_ms) else 'nan'
         self._pub_status.publish(status_message(self.get_name(), level, text, values))
 
 

@@ -13,7 +13,8 @@ same gradient). Deterministic under ``seed`` for a given thread count.
 An MDN is then calibrated (``calibrate``, on by default): one factor on every
 predicted sigma, fitted on the validation split by maximum likelihood
 (calibration.py), so that its intervals and entropies are not those of a
-network still widened by dropout.
+network still widened by dropout. The model keeps the training inputs' per-input range
+(``input_spread``), which its file stores and the predictor checks taps against.
 """
 
 from __future__ import annotations
@@ -31,7 +32,7 @@ from .data import quantity as lookup_quantity
 from .mixture import difference
 from .networks import l2_parameters, mixture_nll, regression_mse
 from .neural import MDNModel, NeuralModel, NNModel, Normalisation
-from .trained import TrainedModel
+from .trained import InputSpread, TrainedModel
 
 ORIENTATION_MODES = ('linear', 'wrap')
 NEURAL_KINDS = {'mdn': MDNModel, 'nn': NNModel}
@@ -143,6 +144,8 @@ def train_model(
     train_rows, val_rows = _split(len(y), config.val_fraction, rng)
     norm = Normalisation.fit(x[train_rows], y[train_rows], period_for(config, quantity))
     model = NEURAL_KINDS[config.kind](quantity, x.shape[1], config.to_dict(), norm)
+    # Every row, validation included: the predictor refuses taps well outside these.
+    model.input_spread = InputSpread.of(x)
     x_all = model.standardise_x(x)
     y_all = model.standardise_y(y)
     x_train, y_train = x_all[train_rows], y_all[train_rows]

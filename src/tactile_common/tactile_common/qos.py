@@ -11,10 +11,15 @@ from rclpy.qos import (
 #: Camera images and per-frame marker data: drop rather than queue.
 SENSOR_QOS = qos_profile_sensor_data
 
-#: Taps, observations, predictions, decisions, robot events: every message counts.
+#: Taps, observations, predictions, decisions, robot events: every message counts, so none
+#: is ever dropped for want of room. Reliable and keep-all: a writer keeps each message until
+#: every reader has it, and a reader queues what its callback has not taken yet, however
+#: deep the backlog (a recording replayed at full speed, a burst of 1000 taps: the
+#: predictor's flood test). A reader that falls far behind slows its writer instead
+#: (publish waits for room) rather than losing messages.
 EVENT_QOS = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST,
-    depth=20,
+    history=HistoryPolicy.KEEP_ALL,
+    depth=0,
     reliability=ReliabilityPolicy.RELIABLE,
     durability=DurabilityPolicy.VOLATILE,
 )
