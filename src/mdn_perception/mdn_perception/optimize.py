@@ -283,7 +283,25 @@ def run_trials(
     finally:
         optuna.logging.set_verbosity(verbosity)
         bar.close()
+    _wait_for_running_trials(study)
     return study
+
+
+def _wait_for_running_trials(study: optuna.Study, poll_s: float = 0.5) -> None:
+    """Wait until no trial of the study runs, so that every worker summarises (and retrains)
+    the whole study's best, not the best before another worker's last trial ended.
+
+    A dead worker's trial is failed once its heartbeat is older than the grace period.
+    """
+    running = _count(study, (TrialState.RUNNING,))
+    if running:
+        print(f'optimize: waiting for {running} trial(s) still running on other workers')
+    while running:
+        time.sleep(poll_s)
+        with warnings.catch_warnings():
+            warnings.simplefilter('ignore', optuna.exceptions.ExperimentalWarning)
+            optuna.storages.fail_stale_trials(study)
+        running = _count(study, (TrialState.RUNNING,))
 
 
 def _best_or_none(study: optuna.Study):
