@@ -3,10 +3,11 @@
 Pipeline (all OpenCV, one pass over the image):
 gray -> optional crop -> optional 2x2 averaging (``downscale``) -> Gaussian pre-blur -> subtract
 the local mean (box filter, which flattens uneven LED lighting) -> threshold at ``threshold`` gray
-levels above it -> optional circular mask -> connected components -> shape filter (area,
-compactness, elongation: rejects rim glare arcs and noise specks) -> intensity-weighted centroids
-over each blob's pixels, weighted by their height above the local mean (sub-pixel, unbiased for a
-symmetric blob).
+levels above it -> connected components -> shape filter (area, compactness, elongation: rejects
+rim glare arcs and noise specks) -> intensity-weighted centroids over each blob's pixels, weighted
+by their height above the local mean (sub-pixel, unbiased for a symmetric blob) -> optional
+circular mask on those centres (a blob is kept or dropped whole, so a housing arc the circle
+crosses is judged as the arc it is, not cut into marker-sized pieces).
 
 The detector never assumes a marker count: it returns every blob that passes
 the filters. Choosing the reference set of ``n_markers`` is ``ordering``'s job.
@@ -114,12 +115,10 @@ class DetectionError(ValueError):
 
 
 class MarkerDetector:
-    """Finds marker centres in mono8 frames; caches the mask for the frame size."""
+    """Finds marker centres in mono8 frames."""
 
     def __init__(self, config: DetectorConfig | None = None):
         self.config = (config or DetectorConfig()).validated()
-        self._mask_key = None
-        self._mask = None
 
     def _roi(self, gray: np.ndarray) -> tuple[np.ndarray, int, int]:
         crop = self.config.crop
@@ -132,33 +131,15 @@ class MarkerDetector:
             )
         return gray[y : y + h, x : x + w], x, y
 
-    def _circular_mask(self, shape, roi_shape) -> np.ndarray | None:
-        """The mask for the (possibly downscaled) working image ``shape`` of an ROI
-        ``roi_shape``."""
+    def _in_mask(self, cx: np.ndarray, cy: np.ndarray, roi_shape) -> np.ndarray | None:
+        """Which blob centres (full-resolution ROI px) lie inside the circular mask; None
+        without a mask."""
         cfg = self.config
         if cfg.mask_radius <= 0.0:
             return None
-        key = (shape, roi_shape, cfg.mask_radius, cfg.mask_center)
-        if key != self._mask_key:
-            h, w = roi_shape
-            cx, cy = (
-                cfg.mask_center if cfg.mask_center is not None else ((w - 1) / 2.0, (h - 1) / 2.0)
-            )
-            scale = cfg.downscale
-            cx, cy = (cx + 0.5) / scale - 0.5, (cy + 0.5) / scale - 0.5
-            radius = cfg.mask_radius * min(w, h) / 2.0 / scale
-            mask = np.zeros(shape, np.uint8)
-            cv2.circle(
-                mask,
-                (int(round(cx * 16)), int(round(cy * 16))),
-                int(round(radius * 16)),
-                255,
-                -1,
-                lineType=cv2.LINE_8,
-                shift=4,
-            )
-            self._mask_key, self._mask = key, mask
-        return self._mask
+        h, w = roi_shape
+        mx, my = cfg.mask_center if cfg.mask_center is not None else ((w - 1) / 2.0, (h - 1) / 2.0)
+        return np.hypot(cx - mx, cy - my) <= cfg.mask_radius * min(w, h) / 2.0
 
     def detect(self, gray: np.ndarray) -> np.ndarray:
         """Return the (M, 2) float64 sub-pixel centres (x, y) in frame px of every marker found."""
@@ -195,9 +176,6 @@ class MarkerDetector:
             smooth, background
         )  # saturates at 0: only bright-above-background remains
         _, binary = cv2.threshold(height, cfg.threshold, 255, cv2.THRESH_BINARY)
-        mask = self._circular_mask(roi.shape, roi_shape)
-        if mask is not None:
-            binary = cv2.bitwise_and(binary, mask)
         # connectedComponentsWithStats is several times slower than labelling alone here;
         # the statistics come from bincounts over the foreground pixels instead.
         count, labels = cv2.connectedComponents(binary, connectivity=8, ltype=cv2.CV_32S)
@@ -239,11 +217,14 @@ class MarkerDetector:
             & (compactness >= cfg.min_fill)
             & (elongation <= cfg.max_aspect)
         )
+        # A working pixel i covers full-resolution pixels scale*i ... scale*i + scale - 1.
+        cx, cy = (cx + 0.5) * scale - 0.5, (cy + 0.5) * scale - 0.5
+        inside = self._in_mask(cx, cy, roi_shape)
+        if inside is not None:  # whole blobs by their centre: an arc the circle crosses stays one
+            keep &= inside
         if not keep.any():
             return np.empty((0, 2)), np.empty(0)
-        # A working pixel i covers full-resolution pixels scale*i ... scale*i + scale - 1.
-        cx, cy = (cx[keep] + 0.5) * scale - 0.5, (cy[keep] + 0.5) * scale - 0.5
-        return np.column_stack([cx + x0, cy + y0]), area[keep].astype(np.float64)
+        return np.column_stack([cx[keep] + x0, cy[keep] + y0]), area[keep].astype(np.float64)
 
 
 def detector_config_yaml(config: DetectorConfig, comment: str = '') -> str:

@@ -1,38 +1,61 @@
-"""Canonical marker order of a TacTip's hexagonal pin lattice.
+"""Canonical marker order of a TacTip's hexagonal pin lattice, and the lattice test.
 
 Index i must name the same physical pin in every session, data set and
 restart, so the order is defined by the lattice itself, not by detection order:
 
 1. Centre pin = the detection nearest ``centre_hint`` (default: the median of all
    detections). Ring 0.
-2. Neighbour graph: pins i, j are neighbours when their distance is below
-   ``NEIGHBOUR_FACTOR`` x the geometric mean of their nearest-neighbour distances
-   (local, so the compressed lattice near the rim of the dome still links up
-   while second neighbours, at sqrt(3) spacings, do not).
-3. Ring k = graph hops from the centre. In a hex lattice this is the hexagonal
-   ring index (1 + 6 + 12 + ... pins: 127 = rings 0-6, 331 = rings 0-10).
-4. Within a ring, by angle about the centre pin, counter-clockwise as seen in
-   the image (from image +x towards image up, i.e. -y), starting at the lattice
-   axis (ring-corner direction) nearest ``start_angle_deg`` (0 = image +x, 90 =
-   image up). This is sim_tactip's order (docs/sim_tactip.md: start at the
-   sensor +x corner, go towards sensor +y, which the camera shows as image up),
-   so simulated data sets and live tracking agree index for index. The cut is placed half a pin gap
-   before that direction, so no pin sits near it and noise cannot move a pin from the end of a ring
-   to its start.
+2. Lattice coordinates (``lattice_coordinates``): every pin gets the hexagonal
+   lattice position (a, b) it occupies, grown ring by ring from the centre pin. A
+   position's image point is predicted by an affine map fitted to the pins
+   already placed within two lattice steps of it, and the nearest unused
+   detection within ``CAPTURE`` x the local pin spacing of that prediction takes
+   it. The fit is local, so it follows a real dome's smooth compression towards
+   the rim (the outer rings' radial spacing half the centre's and less), where
+   a distance-threshold neighbour graph breaks links and counts a pin one hop
+   too far.
+3. Ring k = the hexagonal distance of (a, b) from the centre (1 + 6 + 12 + ...
+   pins: 127 = rings 0-6, 331 = rings 0-10).
+4. Within a ring, along the ring counter-clockwise as seen in the image (from
+   image +x towards image up, i.e. -y), starting at the ring's corner on the
+   lattice axis nearest ``start_angle_deg`` (0 = image +x, 90 = image up). The
+   walk is in lattice coordinates, so no pixel noise or compression can move a
+   pin from the end of a ring to its start. This is sim_tactip's order
+   (docs/sim_tactip.md: start at the sensor +x corner, go towards sensor +y,
+   which the camera shows as image up), so simulated data sets and live tracking
+   agree index for index.
 
 When there are more detections than ``n_markers`` (glare, dust), the reference
-keeps the ``n_markers`` with the fewest hops, ties broken by distance from the
-centre pin; detections not connected to the centre pin come last.
+keeps the ``n_markers`` with the lowest ring, ties broken by distance from the
+centre pin; detections the lattice does not reach come last.
 """
 
 from __future__ import annotations
 
-from collections import deque
-
 import numpy as np
 from scipy.spatial import cKDTree
 
+#: Neighbour factor of the local neighbour graph that ``correspondence`` uses.
 NEIGHBOUR_FACTOR = 1.4
+
+#: A detection takes a lattice position when it lies within this many local pin spacings of
+#: the position's prediction (the nearest other pin is about one spacing away).
+CAPTURE = 0.4
+
+#: Lattice steps (a, b) of the six directions 0, 60, ..., 300 deg from the lattice axis.
+HEX_STEPS = np.array([(1, 0), (0, 1), (-1, 1), (-1, 0), (0, -1), (1, -1)])
+
+#: Two consecutive edges along one lattice line may differ in length by this factor at most
+#: (the dome's compression changes smoothly; noise and glare blobs do not).
+EDGE_RATIO = 1.8
+
+#: A pin may sit at most this many local spacings off the midpoint of its two neighbours
+#: along a lattice line (lattice lines bend gently on the dome).
+BEND = 0.35
+
+#: The mean edge length of ring k may exceed the smallest of the rings inside it by this factor
+#: at most: a dome keeps or shrinks its spacing from the centre out, within pixel noise.
+GROWTH = 1.2
 
 
 class OrderingError(ValueError):
@@ -45,38 +68,54 @@ def nearest_neighbour_distances(points: np.ndarray) -> np.ndarray:
     return distances[:, 1]
 
 
-def ring_indices(points: np.ndarray, centre: int) -> np.ndarray:
-    """Graph hops from ``centre`` over the local neighbour graph; -1 where unreachable."""
-    nn = nearest_neighbour_distances(points)
-    tree = cKDTree(points)
-    candidates = tree.query_ball_point(points, r=NEIGHBOUR_FACTOR * np.sqrt(nn * nn.max()))
-    hops = np.full(len(points), -1, dtype=np.int64)
-    hops[centre] = 0
-    queue = deque([centre])
-    while queue:
-        i = queue.popleft()
-        for j in candidates[i]:
-            if hops[j] >= 0:
-                continue
-            if np.hypot(*(points[j] - points[i])) < NEIGHBOUR_FACTOR * np.sqrt(nn[i] * nn[j]):
-                hops[j] = hops[i] + 1
-                queue.append(j)
-    return hops
+def rings_for(n_markers: int) -> int:
+    """The number of hexagonal rings around the centre that ``n_markers`` pins need."""
+    rings = 0
+    while 1 + 3 * rings * (rings + 1) < n_markers:
+        rings += 1
+    return rings
 
 
-def lattice_direction(points: np.ndarray, hops: np.ndarray, start: float) -> float:
+def hex_distance(coords: np.ndarray) -> np.ndarray:
+    """Ring index of lattice coordinates (..., 2): steps from (0, 0) on the hexagonal lattice."""
+    a, b = coords[..., 0], coords[..., 1]
+    return (np.abs(a) + np.abs(b) + np.abs(a + b)) // 2
+
+
+def ring_walk(ring: int) -> np.ndarray:
+    """(6 ring, 2) lattice coordinates of ring ``ring`` in canonical order (one (0, 0) for 0)."""
+    if ring == 0:
+        return np.zeros((1, 2), np.int64)
+    walk = [
+        ring * HEX_STEPS[side] + j * (HEX_STEPS[(side + 2) % 6])
+        for side in range(6)
+        for j in range(ring)
+    ]
+    return np.array(walk, np.int64)
+
+
+def _axis_vectors(theta: float) -> np.ndarray:
+    """(2, 2) image vectors (columns) of lattice steps (1, 0) and (0, 1) for axis ``theta``."""
+    return np.array(
+        [[np.cos(theta), np.cos(theta + np.pi / 3)], [-np.sin(theta), -np.sin(theta + np.pi / 3)]]
+    )
+
+
+def lattice_direction(points: np.ndarray, centre: int, start: float) -> float:
     """The lattice axis (a ring-corner direction, radians) nearest ``start``.
 
     The hex orientation is the circular mean of 6 x the neighbour-edge angles of
-    the inner rings (hops <= 3, least distorted by the dome), which averages the
-    noise of some hundred edges instead of trusting one ring-1 pin.
+    the 37 pins nearest the centre pin (rings 0-3, least distorted by the dome),
+    which averages the noise of some hundred edges instead of trusting one ring-1 pin.
     """
-    inner = np.flatnonzero((hops >= 0) & (hops <= 3))
+    tree = cKDTree(points)
+    _, inner = tree.query(points[centre], k=min(37, len(points)))
+    inner = np.atleast_1d(inner)
     if len(inner) < 2:
         return start
     nn = nearest_neighbour_distances(points)
     k = min(7, len(points))
-    distances, neighbours = cKDTree(points).query(points[inner], k=k)
+    distances, neighbours = tree.query(points[inner], k=k)
     edges = points[neighbours[:, 1:]] - points[inner][:, None, :]
     linked = distances[:, 1:] < NEIGHBOUR_FACTOR * nn[inner][:, None]
     angles = np.arctan2(-edges[..., 1], edges[..., 0])[linked]
@@ -85,6 +124,119 @@ def lattice_direction(points: np.ndarray, hops: np.ndarray, start: float) -> flo
     axis = np.angle(np.mean(np.exp(6j * angles))) / 6.0
     turns = np.round((start - axis) / (np.pi / 3.0))
     return float(axis + turns * np.pi / 3.0)
+
+
+#: Lattice offsets within two steps of a position (its neighbourhood for the local fit).
+_NEAR = np.array(
+    [(a, b) for a in range(-2, 3) for b in range(-2, 3) if 0 < hex_distance(np.array([a, b])) <= 2]
+)
+
+#: Marks a point the lattice does not reach in ``lattice_coordinates``.
+UNREACHED = np.iinfo(np.int64).min
+
+
+def lattice_coordinates(
+    points: np.ndarray, centre: int, rings: int, theta: float = 0.0
+) -> np.ndarray:
+    """(n, 2) int lattice coordinates (a, b) of each point, grown from ``centre`` over ``rings``
+    rings with the lattice axis near ``theta``; ``UNREACHED`` where the lattice does not
+    reach."""
+    points = np.asarray(points, dtype=np.float64)
+    coords = np.full((len(points), 2), UNREACHED, np.int64)
+    coords[centre] = 0
+    if len(points) < 2 or rings < 1:
+        return coords
+    tree = cKDTree(points)
+    spacing = float(np.median(tree.query(points[centre], k=min(7, len(points)))[0][1:]))
+    seed = spacing * _axis_vectors(theta)
+    size = 2 * rings + 5  # the grid of lattice positions, (0, 0) at its middle
+    grid = np.full((size, size), -1, np.int64)
+    grid[rings + 2, rings + 2] = centre
+    used = np.zeros(len(points), bool)
+    used[centre] = True
+    for ring in range(1, rings + 1):
+        pending = ring_walk(ring)
+        for _ in range(2):  # a position with too few placed neighbours gets a second try
+            pending = _place(pending, points, tree, grid, rings + 2, used, seed)
+            if not len(pending):
+                break
+    placed = np.argwhere(grid >= 0)
+    coords[grid[placed[:, 0], placed[:, 1]]] = placed - (rings + 2)
+    return coords
+
+
+def _place(targets, points, tree, grid, origin, used, seed) -> np.ndarray:
+    """Give each lattice position in ``targets`` the detection its placed neighbourhood
+    predicts (an affine fit to the placed pins within two steps); the targets left unplaced."""
+    near = targets[:, None, :] + _NEAR[None] + origin  # (m, 18, 2) grid indices
+    index = grid[near[..., 0], near[..., 1]]
+    have = index >= 0
+    count = have.sum(axis=1)
+    weight = have.astype(np.float64)
+    lattice = _NEAR[None].astype(np.float64)  # neighbour offsets from the target
+    image = points[np.maximum(index, 0)]
+    mean_q = (lattice * weight[..., None]).sum(axis=1) / np.maximum(count, 1)[:, None]
+    mean_p = (image * weight[..., None]).sum(axis=1) / np.maximum(count, 1)[:, None]
+    dq = (lattice - mean_q[:, None]) * weight[..., None]
+    dp = (image - mean_p[:, None]) * weight[..., None]
+    scatter = np.einsum('mki,mkj->mij', dq, dq)  # (m, 2, 2)
+    cross = np.einsum('mki,mkj->mij', dp, dq)  # (m, 2, 2): image x lattice
+    fit = (count >= 3) & (np.linalg.eigvalsh(scatter)[:, 0] >= 0.2)  # not all on one line
+    linear = np.broadcast_to(seed, (len(targets), 2, 2)).copy()
+    linear[fit] = cross[fit] @ np.linalg.inv(scatter[fit])
+    # The target sits at offset 0: predicted = mean_p + linear (0 - mean_q).
+    predicted = mean_p - np.einsum('mij,mj->mi', linear, mean_q)
+    alone = ~fit & (count > 0)
+    if alone.any():  # too few placed neighbours for a fit: the centre's spacing and axis
+        first = np.argmax(have[alone], axis=1)
+        base = image[alone, first]
+        predicted[alone] = base - np.einsum('ij,mj->mi', seed, _NEAR[first].astype(np.float64))
+    edges = np.einsum('mij,jk->mik', linear, HEX_STEPS[:3].T.astype(np.float64))
+    local = np.hypot(edges[:, 0], edges[:, 1]).min(axis=1)
+    distances, candidates = tree.query(predicted, k=min(3, len(points)))
+    distances, candidates = (
+        distances.reshape(len(targets), -1),
+        candidates.reshape(len(targets), -1),
+    )
+    missed = []
+    for t in range(len(targets)):
+        if count[t] == 0:
+            missed.append(t)
+            continue
+        for distance, candidate in zip(distances[t], candidates[t], strict=True):
+            if distance > CAPTURE * local[t]:
+                missed.append(t)
+                break
+            if not used[candidate]:
+                used[candidate] = True
+                grid[targets[t, 0] + origin, targets[t, 1] + origin] = candidate
+                break
+        else:
+            missed.append(t)
+    return targets[missed]
+
+
+def ring_indices(points: np.ndarray, centre: int, rings: int | None = None) -> np.ndarray:
+    """The hexagonal ring of each point around ``centre`` (``rings`` default: as many as
+    ``len(points)`` pins fill); -1 where the lattice does not reach."""
+    points = np.asarray(points, dtype=np.float64)
+    rings = rings_for(len(points)) if rings is None else rings
+    coords = lattice_coordinates(points, centre, rings, lattice_direction(points, centre, 0.0))
+    reached = coords[:, 0] != UNREACHED
+    return np.where(reached, hex_distance(np.where(reached[:, None], coords, 0)), -1)
+
+
+def _walk_position(coords: np.ndarray) -> np.ndarray:
+    """Position of each lattice coordinate along its ring's canonical walk."""
+    position = np.zeros(len(coords), np.int64)
+    ring = hex_distance(coords)
+    for k in np.unique(ring):
+        if k == 0:
+            continue
+        index = {tuple(q): i for i, q in enumerate(ring_walk(int(k)))}
+        members = np.flatnonzero(ring == k)
+        position[members] = [index[tuple(q)] for q in coords[members]]
+    return position
 
 
 def canonical_order(
@@ -105,52 +257,109 @@ def canonical_order(
         else np.asarray(centre_hint, dtype=np.float64)
     )
     centre = int(np.argmin(np.hypot(*(points - hint).T)))
-    hops = ring_indices(points, centre)
+    theta = lattice_direction(points, centre, np.deg2rad(start_angle_deg))
+    coords = lattice_coordinates(points, centre, rings_for(n_markers), theta)
+    reached = coords[:, 0] != UNREACHED
+    safe = np.where(reached[:, None], coords, 0)
     radius = np.hypot(*(points - points[centre]).T)
-    unreachable = hops < 0
-    ring = np.where(unreachable, np.iinfo(np.int64).max, hops)
+    ring = np.where(reached, hex_distance(safe), np.iinfo(np.int64).max)
     chosen = np.lexsort((radius, ring))[:n_markers]
-
-    rel = points[chosen] - points[centre]
-    angle = np.arctan2(-rel[:, 1], rel[:, 0])  # counter-clockwise on screen
-    ring_chosen = ring[chosen]
-    theta0 = lattice_direction(points, hops, np.deg2rad(start_angle_deg))
-    key = np.zeros(len(chosen))
-    for k in np.unique(ring_chosen):
-        members = ring_chosen == k
-        half_gap = np.pi / members.sum()
-        key[members] = np.mod(angle[members] - theta0 + half_gap, 2 * np.pi)
-    return chosen[np.lexsort((key, ring_chosen))]
+    walk = np.where(reached[chosen], _walk_position(safe[chosen]), 0)
+    # Unreached detections keep their distance order at the end.
+    key = np.where(reached[chosen], walk, np.argsort(np.argsort(radius[chosen])))
+    return chosen[np.lexsort((key, ring[chosen]))]
 
 
 def lattice_defect(points: np.ndarray) -> str | None:
-    """Why ``points`` (canonical order, centre pin first) are not a hexagonal pin lattice, or None.
+    """Why ``points`` (centre pin first) are not a TacTip's hexagonal pin lattice, or None.
 
-    A TacTip's pins form hexagonal rings around the centre pin: ring k of the
-    neighbour graph holds 6k pins, every ring inside the outermost is full, and the pin
-    spacing varies smoothly (the dome compresses it towards the rim, never by a
-    factor of two between neighbours). Blobs of noise, glare or dust almost never
-    pass all three, so a reference is only built from frames that do.
+    What a real dome keeps and noise, glare or a random blob field cannot fake:
+
+    - every pin takes a lattice position grown from the centre pin (each interior pin
+      then has its six neighbours), and every ring inside the outermost is full (6k);
+    - the map from lattice to image does not fold: every lattice triangle keeps its
+      orientation;
+    - spacing changes smoothly: consecutive edges along a lattice line differ by less
+      than ``EDGE_RATIO``, lattice lines bend by less than ``BEND`` spacings at a pin,
+      and no ring's mean spacing exceeds the rings inside it by more than ``GROWTH``
+      (the dome shrinks it towards the rim).
+
+    Exact graph-hop rings are not required: the dome's compression breaks them.
     """
     points = np.asarray(points, dtype=np.float64)
-    hops = ring_indices(points, 0)
-    if (hops < 0).any():
-        return f'{int((hops < 0).sum())} of {len(points)} markers are not linked to the lattice'
-    full = 0  # the last ring inside the outermost: 1 + 3 k (k + 1) pins fill rings 0..k
-    while 1 + 3 * (full + 1) * (full + 2) < len(points):
-        full += 1
-    counts = np.bincount(hops, minlength=full + 1)
-    # Rings inside the outermost must be full; the dome compresses the outermost ring so much
-    # that its pins' links can break and a pin count one hop further out.
-    for ring in range(full + 1):
-        expected = 1 if ring == 0 else 6 * ring
-        if counts[ring] != expected:
-            return f'ring {ring} has {counts[ring]} markers, a hexagonal lattice has {expected}'
-    spacing = nearest_neighbour_distances(points)
-    ratio = spacing / np.median(spacing)
-    if ratio.min() < 0.5 or ratio.max() > 2.0:
+    n = len(points)
+    rings = rings_for(n)
+    coords = lattice_coordinates(points, 0, rings, lattice_direction(points, 0, 0.0))
+    reached = coords[:, 0] != UNREACHED
+    if not reached.all():
+        return f'{int((~reached).sum())} of {n} markers are not linked to the lattice'
+    ring = hex_distance(coords)
+    counts = np.bincount(ring, minlength=rings + 1)
+    full = rings if 1 + 3 * rings * (rings + 1) == n else rings - 1
+    for k in range(full + 1):
+        expected = 1 if k == 0 else 6 * k
+        if counts[k] != expected:
+            return f'ring {k} has {counts[k]} markers, a hexagonal lattice has {expected}'
+    return _geometry_defect(points, coords)
+
+
+def lattice_geometry(points: np.ndarray, coords: np.ndarray) -> dict[str, float]:
+    """How far ``points`` at lattice ``coords`` stray from a smooth lattice (worst cases):
+
+    - ``folds``: lattice triangles whose orientation the image reverses;
+    - ``edge_ratio``: the largest ratio of two consecutive edges along a lattice line;
+    - ``bend``: the largest distance of a pin from the midpoint of its two neighbours along
+      a lattice line, in units of that line's local edge length;
+    - ``growth``: the largest ratio of a ring's mean edge length to the smallest of the
+      rings inside it.
+    """
+    at = {tuple(q): i for i, q in enumerate(coords)}
+    steps = [np.array([at.get(tuple(q), -1) for q in coords + d]) for d in HEX_STEPS]
+    folds = 0
+    for j in (0, 1):  # the two triangles (q, q + d_j, q + d_(j+1)) of each lattice cell
+        u, v = steps[j], steps[j + 1]
+        ok = (u >= 0) & (v >= 0)
+        eu, ev = points[u[ok]] - points[ok], points[v[ok]] - points[ok]
+        folds += int((eu[:, 1] * ev[:, 0] - eu[:, 0] * ev[:, 1] <= 0).sum())  # CCW on screen
+    edge = np.full((6, len(points)), np.nan)
+    for j in range(6):
+        ok = steps[j] >= 0
+        edge[j, ok] = np.hypot(*(points[steps[j][ok]] - points[ok]).T)
+    edge_ratio, bend = 1.0, 0.0
+    for j in range(3):
+        back, forward = edge[j + 3], edge[j]
+        both = np.flatnonzero(np.isfinite(back) & np.isfinite(forward))
+        if not len(both):
+            continue
+        ratio = np.maximum(back[both] / forward[both], forward[both] / back[both])
+        edge_ratio = max(edge_ratio, float(ratio.max()))
+        middle = 0.5 * (points[steps[j][both]] + points[steps[j + 3][both]])
+        off = np.hypot(*(points[both] - middle).T) / (0.5 * (back[both] + forward[both]))
+        bend = max(bend, float(off.max()))
+    ring = hex_distance(coords)
+    mean = [float(np.nanmean(edge[:, ring == k])) for k in range(1, int(ring.max()) + 1)]
+    growth = max([mean[k] / min(mean[:k]) for k in range(1, len(mean))], default=1.0)
+    return {'folds': folds, 'edge_ratio': edge_ratio, 'bend': bend, 'growth': growth}
+
+
+def _geometry_defect(points: np.ndarray, coords: np.ndarray) -> str | None:
+    """The fold, edge-ratio, bend and growth tests of ``lattice_defect``."""
+    worst = lattice_geometry(points, coords)
+    if worst['folds']:
+        return f'the lattice folds over at {worst["folds"]} triangles'
+    if worst['edge_ratio'] > EDGE_RATIO:
         return (
-            f'marker spacing varies from {ratio.min():.2f} to {ratio.max():.2f} times the '
-            'median, a pin lattice varies smoothly'
+            f'neighbouring pin spacings differ by a factor of {worst["edge_ratio"]:.2f}, '
+            f'a pin lattice by less than {EDGE_RATIO}'
+        )
+    if worst['bend'] > BEND:
+        return (
+            f'a pin sits {worst["bend"]:.2f} spacings off the line of its neighbours, '
+            f'a pin lattice less than {BEND}'
+        )
+    if worst['growth'] > GROWTH:
+        return (
+            f'a ring is spaced {worst["growth"]:.2f} times the rings inside it, a dome keeps '
+            'or shrinks its spacing towards the rim'
         )
     return None

@@ -26,7 +26,13 @@ import cv2
 import numpy as np
 
 from .detection import DetectorConfig, MarkerDetector
-from .ordering import OrderingError, canonical_order, lattice_defect, nearest_neighbour_distances
+from .ordering import (
+    OrderingError,
+    canonical_order,
+    lattice_defect,
+    nearest_neighbour_distances,
+    rings_for,
+)
 
 _GREY_THRESHOLDS = (4.0, 6.0, 8.0, 12.0, 16.0, 24.0, 32.0, 48.0, 64.0)
 _BINARY_THRESHOLDS = (32.0, 64.0, 96.0, 128.0)
@@ -47,13 +53,8 @@ class Suggestion:
     markers: np.ndarray
     #: True when the frame held only 0 and 255 (thresholded by the collection pipeline).
     binary: bool = False
-
-
-def _rings(n_markers: int) -> int:
-    rings = 0
-    while 1 + 3 * rings * (rings + 1) < n_markers:
-        rings += 1
-    return rings
+    #: Which side of the threshold the pins are on, and the evidence (both sides are swept).
+    polarity: str = ''
 
 
 def _odd(value: float, low: int = 3) -> int:
@@ -61,16 +62,21 @@ def _odd(value: float, low: int = 3) -> int:
 
 
 def _lattice(points: np.ndarray, n_markers: int, start_angle_deg: float):
-    """The n pins of ``points`` in canonical order, or None when they form no lattice."""
+    """The n pins of ``points`` in canonical order, or the reason they form no lattice."""
     try:
         chosen = points[canonical_order(points, n_markers, start_angle_deg)]
-    except OrderingError:
-        return None
-    return None if lattice_defect(chosen) else chosen
+    except OrderingError as error:
+        return str(error)
+    return lattice_defect(chosen) or chosen
 
 
 def suggest_config(image: np.ndarray, n_markers: int, start_angle_deg: float = 0.0) -> Suggestion:
-    """Find a detector configuration that gives ``n_markers`` pins in ``image``."""
+    """Find a detector configuration that gives ``n_markers`` pins in ``image``.
+
+    Polarity is decided by the frame: both sides of the threshold are swept, and the
+    side on which the pins form the lattice at more thresholds wins (bright pins on
+    dark gel, or dark pins on a bright membrane); neither is assumed.
+    """
     if image.ndim == 3:
         image = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
     if image.dtype != np.uint8 or image.ndim != 2:
@@ -79,7 +85,7 @@ def suggest_config(image: np.ndarray, n_markers: int, start_angle_deg: float = 0
         raise SuggestError(f'--markers must be >= 7 to recognise a lattice, got {n_markers}')
     height, width = image.shape
     binary = bool(np.isin(np.unique(image), (0, 255)).all())
-    spacing = 0.85 * min(height, width) / max(2 * _rings(n_markers), 1)
+    spacing = 0.85 * min(height, width) / max(2 * rings_for(n_markers), 1)
     diameter = 0.45 * spacing
     base = DetectorConfig(
         blur_sigma=0.0 if binary else min(1.0, diameter / 6.0),
@@ -89,36 +95,51 @@ def suggest_config(image: np.ndarray, n_markers: int, start_angle_deg: float = 0
         downscale=2 if diameter >= 12.0 and not binary else 1,
     )
     thresholds = _BINARY_THRESHOLDS if binary else _GREY_THRESHOLDS
-    best = None
-    reasons = []
+    sides = {}
     for invert in (False, True):
+        candidates, counts, reasons = [], [], []
         for threshold in thresholds:
             config = base.updated(invert=invert, threshold=threshold)
             points, areas = MarkerDetector(config).detect_with_areas(image)
+            counts.append(len(points))
             if len(points) < n_markers:
-                reasons.append(f'invert={invert} threshold={threshold:g}: {len(points)} blobs')
                 continue
             chosen = _lattice(points, n_markers, start_angle_deg)
-            if chosen is None:
-                reasons.append(f'invert={invert} threshold={threshold:g}: no lattice')
+            if isinstance(chosen, str):
+                reasons.append(f'threshold {threshold:g}: {chosen}')
                 continue
             candidate = _masked(image, config, points, areas, chosen, n_markers, start_angle_deg)
-            if candidate is None:
-                continue
-            key = (candidate.found != n_markers, abs(candidate.found - n_markers))
-            if best is None or key < best[0]:
-                best = (key, [candidate])
-            elif key == best[0] and candidate.config.invert == best[1][0].config.invert:
-                best[1].append(candidate)
-    if best is None:
+            if candidate is not None:
+                candidates.append(candidate)
+        sides[invert] = (candidates, counts, reasons)
+    invert = max(sides, key=lambda side: (len(sides[side][0]), side is False))
+    candidates = sides[invert][0]
+    if not candidates:
         raise SuggestError(
             f'no threshold gives a {n_markers}-marker lattice in this frame ('
-            + '; '.join(reasons[-4:])
+            + '; '.join(_side_summary(sides, side, thresholds) for side in sides)
             + '); is it a no-contact reference frame with all markers in view?'
         )
-    chosen = best[1][len(best[1]) // 2]
+    exact = [c for c in candidates if c.found == n_markers]
+    pool = exact or sorted(candidates, key=lambda c: abs(c.found - n_markers))[:1]
+    chosen = pool[len(pool) // 2]
     chosen.binary = binary
+    chosen.polarity = (
+        f'{"dark" if invert else "bright"} pins: the lattice at {len(candidates)} of '
+        f'{len(thresholds)} thresholds, {len(sides[not invert][0])} with '
+        f'{"bright" if invert else "dark"} pins'
+    )
     return chosen
+
+
+def _side_summary(sides, invert, thresholds) -> str:
+    """One polarity's sweep in words, for the refusal."""
+    _, counts, reasons = sides[invert]
+    name = 'dark pins (invert)' if invert else 'bright pins'
+    text = f'{name}: {min(counts)}-{max(counts)} blobs over thresholds {thresholds[0]:g}-' + (
+        f'{thresholds[-1]:g}'
+    )
+    return text + (f', {reasons[len(reasons) // 2]}' if reasons else '')
 
 
 def _masked(image, config, points, areas, chosen, n_markers, start_angle_deg):
@@ -157,6 +178,6 @@ def _masked(image, config, points, areas, chosen, n_markers, start_angle_deg):
     if len(found) < n_markers:
         return None
     markers = _lattice(found, n_markers, start_angle_deg)
-    if markers is None:
+    if isinstance(markers, str):
         return None
     return Suggestion(config, len(found), len(points), markers)

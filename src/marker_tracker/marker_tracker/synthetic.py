@@ -18,6 +18,8 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+from .ordering import rings_for
+
 
 def hex_lattice(n_markers: int, spacing: float = 1.0) -> np.ndarray:
     """(n, 2) pin offsets from the centre pin, canonical order, image axes (y down)."""
@@ -39,11 +41,17 @@ def dome_positions(
     spacing: float = 28.0,
     dome_radius: float = 200.0,
     rotation_deg: float = 0.0,
+    jitter: np.ndarray | None = None,
 ) -> np.ndarray:
-    """Pins on a hemispherical tip seen from inside: the flat lattice wrapped on the dome."""
+    """Pins on a hemispherical tip seen from inside: the flat lattice wrapped on the dome.
+
+    ``jitter`` ((n, 2) px, optional) moves the pins on the dome's surface before the
+    wrapping (moulding tolerance), so the image compresses it with the lattice."""
     flat = hex_lattice(n_markers, spacing)
     c, s = np.cos(np.deg2rad(rotation_deg)), np.sin(np.deg2rad(rotation_deg))
     flat = flat @ np.array([[c, s], [-s, c]])
+    if jitter is not None:
+        flat = flat + jitter
     r = np.hypot(*flat.T)
     scale = np.where(
         r > 0,
@@ -163,9 +171,7 @@ def binary_frame(
     """A size x size frame thresholded to 0/255, white pins on black, white housing in the
     corners and ``rim_blobs`` white spots on the rim; (image, true pins)."""
     rng = rng if rng is not None else np.random.default_rng(0)
-    rings = 0
-    while 1 + 3 * rings * (rings + 1) < n_markers:
-        rings += 1
+    rings = rings_for(n_markers)
     centre = np.array([size / 2.0, size / 2.0])
     outer = 0.38 * size  # outermost ring's radius (px)
     dome = 1.6 * outer
@@ -188,3 +194,199 @@ def binary_frame(
     housing = np.hypot(xx - centre[0], yy - centre[1]) > 0.49 * size
     image = np.where((grey > 105) | housing, 255, 0).astype(np.uint8)
     return image, positions
+
+
+#: Variants of ``sensor_frame``: a camera frame in colour (BGR) or grey, or one thresholded
+#: to 0/255 by a collection pipeline.
+SENSOR_KINDS = ('colour', 'grey', 'binary')
+
+
+def _outer_ring(n_markers: int) -> np.ndarray:
+    """Indices of the outermost ring's pins in canonical order."""
+    rings = rings_for(n_markers)
+    return np.arange(1 + 3 * (rings - 1) * rings, n_markers)
+
+
+def sensor_frame(
+    n_markers: int = 127,
+    kind: str = 'binary',
+    rng: np.random.Generator | None = None,
+    dark_pins: bool = False,
+    rim_pin: str | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """A frame of a real TacTip as a lab records it, with seeded variation; (image, true pins).
+
+    The lattice is wrapped on a dome seen from inside (its outer ring at 0.7-1.1 rad, so
+    the rim's radial spacing is 0.45-0.75 of the centre's), rotated, offset, slightly
+    tilted (one axis 0.94-1 of the other), and its pins jittered on the dome by 3 % of a
+    spacing; rim pins are smaller. ``kind``: 'colour' (640x480 BGR, tinted, LED gradient,
+    a glare crescent, spots on the housing rim, noise and blur), 'grey' (the same in grey) or
+    'binary'
+    (256x256 thresholded to 0/255: pins of 3-4 px, bright arcs of the housing rim near
+    the border). ``dark_pins`` inverts the frame (dark pins on a bright membrane).
+    ``rim_pin``: 'clipped' hides the outer 30-50 % of one rim pin behind the housing
+    (still detected, its centre pulled inwards); 'merged' joins one rim pin to a
+    housing arc (that pin is then no compact blob: one fewer pin is found).
+    """
+    if kind not in SENSOR_KINDS:
+        raise ValueError(f'kind must be one of {SENSOR_KINDS}, got {kind!r}')
+    rng = rng if rng is not None else np.random.default_rng(0)
+    binary = kind == 'binary'
+    height, width = (256, 256) if binary else (480, 640)
+    outer_px = rng.uniform(0.36, 0.41) * min(height, width)  # outer ring radius in the image
+    angle = rng.uniform(0.7, 1.1)  # the outer ring's angle on the dome, rad
+    dome = outer_px / np.sin(angle)
+    spacing = dome * angle / rings_for(n_markers)
+    centre = np.array([width, height]) / 2.0 + rng.uniform(-0.04, 0.04, 2) * min(height, width)
+    jitter = rng.normal(0.0, 0.03 * spacing, (n_markers, 2))
+    truth = dome_positions(n_markers, centre, spacing, dome, rng.uniform(0.0, 60.0), jitter)
+    tilt_axis = rng.uniform(0.0, np.pi)
+    axis = np.array([np.cos(tilt_axis), np.sin(tilt_axis)])
+    rel = truth - centre
+    truth = centre + rel - (1.0 - rng.uniform(0.94, 1.0)) * (rel @ axis)[:, None] * axis
+    rho = np.hypot(*(truth - centre).T) / outer_px  # 0 at the centre, 1 at the outer ring
+    size = rng.uniform(1.6, 2.1) if binary else rng.uniform(0.16, 0.22) * spacing
+    radius = size * (1.0 - (0.2 if binary else 0.3) * rho**2) * rng.uniform(0.92, 1.08, n_markers)
+    tip = outer_px + 0.9 * spacing * np.cos(angle)  # the tip's edge, beyond the outer ring
+    yy, xx = np.mgrid[0:height, 0:width].astype(np.float32)
+    r = np.hypot(xx - centre[0], yy - centre[1]) / tip
+    if binary:
+        background = np.float32(30.0)
+    else:
+        lean = rng.uniform(-1.0, 1.0, 2)
+        gel = (
+            18.0
+            + 45.0 * np.clip(r, 0, 1) ** 4
+            + 14.0 * (lean[0] * (xx - centre[0]) + lean[1] * (yy - centre[1])) / tip
+        )
+        background = np.where(r < 1.0, gel, 6.0).astype(np.float32)
+        direction = np.degrees(np.arctan2(yy - centre[1], xx - centre[0]))
+        towards = rng.uniform(-180.0, 180.0)
+        off = np.abs((direction - towards + 180.0) % 360.0 - 180.0)
+        band = np.exp(-(((r - 1.0) * tip / 4.0) ** 2)) * (off < rng.uniform(20.0, 45.0))
+        background = cv2.GaussianBlur(background + 200.0 * band.astype(np.float32), (0, 0), 2.0)
+    amplitude = 180.0 - (0.0 if binary else 100.0) * rho**2
+    grey = render(
+        truth,
+        (height, width),
+        radius,
+        amplitude,
+        background,
+        blur_sigma=rng.uniform(0.4, 0.7) if binary else rng.uniform(0.6, 1.3),
+        noise_sigma=2.0 if binary else rng.uniform(1.0, 4.0),
+        rng=rng,
+    )
+    rim = _outer_ring(n_markers)
+    if rim_pin == 'clipped':
+        pin = truth[rng.choice(rim)]
+        outward = (pin - centre) / np.hypot(*(pin - centre))
+        depth = ((xx - pin[0]) * outward[0] + (yy - pin[1]) * outward[1]) / size
+        hidden = depth > 1.0 - 2.0 * rng.uniform(0.3, 0.5)
+        near = np.hypot(xx - pin[0], yy - pin[1]) < 2.0 * size
+        grey[hidden & near] = np.uint8(30 if binary else 6)
+    if binary:
+        image = np.where(grey > 90, 255, 0).astype(np.uint8)
+        arc_radius = outer_px + rng.uniform(1.0, 1.5) * spacing * np.cos(angle)
+        arc_radius = min(arc_radius, 0.49 * min(height, width))
+        for start in rng.uniform(0.0, 360.0, rng.integers(2, 5)):
+            cv2.ellipse(
+                image,
+                (int(round(centre[0])), int(round(centre[1]))),
+                (int(round(arc_radius)),) * 2,
+                0.0,
+                start,
+                start + rng.uniform(20.0, 120.0),
+                255,
+                int(rng.integers(2, 4)),
+            )
+        fragments = rim_spots(centre, arc_radius, int(rng.integers(0, 4)), rng.uniform(0, 6.3))
+        for x, y in fragments:
+            cv2.circle(image, (int(round(x)), int(round(y))), 2, 255, -1)
+        if rim_pin == 'merged':
+            pin = truth[rng.choice(rim)]
+            outward = (pin - centre) / np.hypot(*(pin - centre))
+            end = centre + outward * arc_radius
+            at = np.degrees(np.arctan2(outward[1], outward[0]))
+            cv2.ellipse(
+                image,
+                (int(round(centre[0])), int(round(centre[1]))),
+                (int(round(arc_radius)),) * 2,
+                0.0,
+                at - 25.0,
+                at + 25.0,
+                255,
+                2,
+            )
+            cv2.line(
+                image, tuple(int(round(v)) for v in pin), tuple(int(round(v)) for v in end), 255, 2
+            )
+    else:
+        spots = rim_spots(centre, tip + 4.0, int(rng.integers(0, 4)), rng.uniform(0, 6.3))
+        image = render(spots, grey.shape, 4.0, 160.0, grey.astype(np.float32), 0.0, 0.0)
+        if rim_pin == 'merged':
+            raise ValueError("rim_pin='merged' is drawn on binary frames only")
+    if dark_pins:
+        image = 255 - image
+    if kind == 'colour':
+        gains = rng.uniform([0.75, 0.95, 0.6], [0.95, 1.0, 0.8]).astype(np.float32)  # B, G, R
+        image = np.clip(image[..., None] * gains, 0, 255).astype(np.uint8)
+    return image, truth
+
+
+#: Kinds of ``negative_frame``: frames that hold no pin lattice.
+NEGATIVE_KINDS = ('noise', 'binary noise', 'glare', 'blob field', 'packed blob field')
+
+
+def negative_frame(
+    kind: str, n_markers: int = 127, rng: np.random.Generator | None = None, binary: bool = False
+) -> np.ndarray:
+    """A frame with no pin lattice that a reference check must refuse (mono8).
+
+    'noise': uniform random grey; 'binary noise': random 0/255 speckle; 'glare': dark gel
+    with bright crescents, patches and a few specks; 'blob field': exactly ``n_markers``
+    pin-like blobs at uniform random places in the tip's disc; 'packed blob field': the same
+    number at random but no closer than 0.8 of a lattice spacing (liquid-like, locally
+    hexagonal almost everywhere). ``binary`` thresholds the blob fields to 0/255.
+    """
+    rng = rng if rng is not None else np.random.default_rng(0)
+    size = (256, 256) if binary else (480, 640)
+    height, width = size
+    if kind == 'noise':
+        return rng.integers(0, 256, size, dtype=np.uint8)
+    if kind == 'binary noise':
+        return np.where(rng.random(size) < rng.uniform(0.05, 0.5), 255, 0).astype(np.uint8)
+    centre = np.array([width, height]) / 2.0
+    disc = 0.4 * min(height, width)
+    if kind == 'glare':
+        image = np.full(size, 20.0, np.float32)
+        for _ in range(rng.integers(2, 6)):
+            axes = tuple(int(v) for v in rng.uniform(10, 80, 2))
+            cv2.ellipse(
+                image,
+                tuple(int(v) for v in centre + rng.uniform(-disc, disc, 2)),
+                axes,
+                rng.uniform(0, 180),
+                0,
+                rng.uniform(60, 360),
+                float(rng.uniform(120, 255)),
+                int(rng.integers(-1, 12)) or -1,
+            )
+        specks = centre + rng.uniform(-disc, disc, (int(rng.integers(0, 30)), 2))
+        image = render(specks, size, 3.0, 150.0, image, 3.0, 3.0, rng=rng)
+        return image
+    if kind not in ('blob field', 'packed blob field'):
+        raise ValueError(f'kind must be one of {NEGATIVE_KINDS}, got {kind!r}')
+    spacing = disc * np.sqrt(np.pi / (n_markers * np.sqrt(3) / 2))  # a lattice's density
+    least = 0.8 * spacing if kind == 'packed blob field' else 0.35 * spacing
+    points = np.empty((0, 2))
+    while len(points) < n_markers:
+        candidate = rng.uniform(-disc, disc, 2)
+        if np.hypot(*candidate) > disc:
+            continue
+        if len(points) and np.hypot(*(points - candidate).T).min() < least:
+            least *= 0.999  # a dense packing may jam: relax very slowly
+            continue
+        points = np.vstack([points, candidate])
+    radius = (0.17 if binary else 0.2) * spacing
+    image = render(points + centre, size, radius, 180.0, 30.0, 0.7, 2.0, rng=rng)
+    return np.where(image > 105, 255, 0).astype(np.uint8) if binary else image
