@@ -1,22 +1,12 @@
-"""decision_node in a private rclpy context, with a fake bridge and a fake predictor.
-
-The fake bridge serves /robot/tap: for each goal it publishes AT_DEPTH with a
-fresh tap id, the fake predictor answers with a prediction made from the
-goal (the truth is the episode's start pose), and the goal succeeds (or
-fails, as each test asks).
-"""
+"""decision_node in a private rclpy context, with a fake bridge and a fake predictor
+(decision_support.FakeRig)."""
 
 import math
-import threading
-from pathlib import Path
 
 import pytest
+from decision_support import SCENE, make_rig, start
 from isolation import domain
-from rclpy.action import ActionServer
 from rclpy.parameter import Parameter
-
-ROOT = Path(__file__).resolve().parents[2]
-SCENE = str(ROOT / 'tactile_ws/params/sim_scene.yaml')
 
 
 @pytest.fixture(autouse=True)
@@ -24,113 +14,9 @@ def _domain(monkeypatch):
     monkeypatch.setenv('ROS_DOMAIN_ID', str(domain(46)))
 
 
-class FakeRig:
-    """Bridge + predictor stand-in: records goals, answers as ``mode`` says."""
-
-    def __init__(self, ros, plate):
-        from tactile_common.qos import EVENT_QOS
-
-        from tactile_msgs.action import Tap
-        from tactile_msgs.msg import Decision, TactilePrediction, TapEvent
-
-        self.plate = plate
-        self.node = ros.node('fake_rig')
-        self.goals = []
-        self.decisions = []
-        self.mode = 'sharp'  # 'sharp' | 'aliased' | 'silent' | 'fail' | 'hang'
-        self.tap_id = 0
-        self.lock = threading.Lock()
-        self.event_pub = self.node.create_publisher(TapEvent, '/robot/tap_event', EVENT_QOS)
-        self.prediction_pub = self.node.create_publisher(
-            TactilePrediction, '/tactip/prediction', EVENT_QOS
-        )
-        self.node.create_subscription(
-            Decision, '/tactip/decision', self.decisions.append, EVENT_QOS
-        )
-        self.server = ActionServer(
-            self.node, Tap, '/robot/tap', self.execute, handle_accepted_callback=self.accepted
-        )
-        self.hung = []
-        self._types = (Tap, TactilePrediction, TapEvent)
-
-    def accepted(self, handle):
-        if self.mode == 'hang':  # accepted, never executed: no result ever comes
-            self.hung.append(handle)
-            return
-        handle.execute()
-
-    def execute(self, handle):
-        Tap, TactilePrediction, TapEvent = self._types
-        goal = handle.request
-        with self.lock:
-            self.tap_id += 1
-            tap_id = self.tap_id
-            self.goals.append(goal)
-        result = Tap.Result(tap_id=tap_id)
-        if self.mode == 'fail':
-            handle.abort()
-            result.message = 'connection lost during the move to tap approach pose'
-            return result
-        self.event_pub.publish(TapEvent(tap_id=tap_id, phase=TapEvent.AT_DEPTH))
-        if self.mode != 'silent':
-            self.prediction_pub.publish(self.prediction(goal, tap_id))
-        handle.succeed()
-        result.success = True
-        return result
-
-    def prediction(self, goal, tap_id):
-        from tactile_msgs.msg import GaussianMixture, QuantityEstimate, TactilePrediction
-
-        label = self.plate.label(goal.x, goal.theta)
-        p, o = label.position_mm * 1e-3, math.radians(label.orientation_deg)
-        if self.mode == 'sharp':
-            position = GaussianMixture(weights=[1.0], means=[p], sigmas=[0.0003])
-        else:  # which side of the crest? both equally likely
-            position = GaussianMixture(
-                weights=[0.5, 0.5], means=[-0.012, 0.012], sigmas=[0.002] * 2
-            )
-        return TactilePrediction(
-            tap_id=tap_id,
-            model_id='fake',
-            estimates=[
-                QuantityEstimate(name='position', unit='m', mixture=position),
-                QuantityEstimate(
-                    name='orientation',
-                    unit='rad',
-                    mixture=GaussianMixture(weights=[1.0], means=[o], sigmas=[0.02]),
-                ),
-            ],
-        )
-
-
 @pytest.fixture
 def rig(ros):
-    from sequential_decision.decision_node import DecisionNode
-    from tactile_common.plate import Plate
-
-    def make(**params):
-        overrides = [
-            Parameter('scene', value=SCENE),
-            Parameter('seed', value=3),
-            Parameter('retry_delay_s', value=0.1),
-            Parameter('prediction_timeout_s', value=0.5),
-            *(Parameter(k, value=v) for k, v in params.items()),
-        ]
-        node = ros.add(DecisionNode(context=ros.context, parameter_overrides=overrides))
-        fake = FakeRig(ros, Plate.load(SCENE))
-        fake.decision = node
-        return fake
-
-    return make
-
-
-def start(ros, rig_, episodes=1):
-    from tactile_msgs.srv import StartEpisodes
-
-    client = rig_.node.create_client(StartEpisodes, '/decision/start')
-    assert client.wait_for_service(timeout_sec=10)
-    future = client.call_async(StartEpisodes.Request(episodes=episodes))
-    return ros.wait_for(lambda: future.done() and future.result(), timeout=10)
+    return lambda **params: make_rig(ros, **params)
 
 
 def test_an_episode_ends_in_one_decision_with_si_estimates(ros, rig):

@@ -8,9 +8,19 @@ takes the predictor's ``/tactip/prediction`` for each tap (matched by the
 tap id of the bridge's AT_DEPTH event on ``/robot/tap_event``), asks the
 policy, and ends in one ``tactile_msgs/Decision`` on ``/tactip/decision``
 (accepted, or given up with the reason). Per-tap progress and counters go
-to ``~/status``. The logic is in the ROS-free ``decision_core`` and
-``policies``; this node maps messages and parameters to them. Policy
-parameters take effect at the next decision when set with ``ros2 param set``.
+to ``~/status``. The logic is in the ROS-free ``decision_core``,
+``policies`` and ``prediction_check``; this node maps messages and parameters
+to them. Policy parameters take effect at the next decision when set with
+``ros2 param set``.
+
+No message stops the node: a prediction that is not whole, or is for a tap id
+the node never heard of, is refused and counted by reason
+(``rejected.prediction.<reason>``); a refused prediction for the tap an
+episode awaits fails that tap (retried or given up with the reason). Any
+exception in a callback is counted (``rejected.internal_error``, logged once
+per kind) and ends the running episode with a stated give-up. ``~/start`` is
+refused while the predictor's last ``~/status`` (``predictor_status_topic``)
+says ``models_loaded: false``; with no predictor status heard it is not.
 """
 
 from __future__ import annotations
@@ -23,9 +33,9 @@ import numpy as np
 from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
 from mdn_perception.data import QUANTITIES as SPECS
-from mdn_perception.mixture import Mixture
 from rclpy.action import ActionClient
 from rclpy.node import Node
+from tactile_common.callback_guard import CallbackGuard
 from tactile_common.conversions import yaw_of
 from tactile_common.health import HealthCounters
 from tactile_common.node_support import declare, pending_value, spin_node, status_message
@@ -45,11 +55,10 @@ from tactile_msgs.srv import StartEpisodes
 
 from .ambiguity import AmbiguityMap, AmbiguityMapError
 from .decision_core import EpisodeRunner, Pose2D, SendTap, TargetLimits, Timeouts
-from .fusion import PERIODS, QUANTITIES
+from .fusion import QUANTITIES
 from .policies import HUBER_GAP, POLICIES, PolicySettings, default_thresholds
+from .prediction_check import TO_PAPER_UNITS, PredictionRefused, prediction_mixtures
 
-#: Message (SI) -> paper units, per quantity.
-TO_PAPER_UNITS = {name: 1.0 / spec.si_scale for name, spec in SPECS.items()}
 POLICY_PARAMS = (
     'policy',
     'quantities',
@@ -62,31 +71,35 @@ POLICY_PARAMS = (
 )
 TIMEOUT_PARAMS = ('tap_timeout_s', 'prediction_timeout_s', 'retry_delay_s', 'max_tap_retries')
 LATENCY_WINDOW = 2000
+#: Callbacks an episode's progress runs in: an exception there ends the running episode.
+EPISODE_CALLBACKS = ('prediction', 'tap event', 'tick', 'tap goal', 'tap result')
 
 
-def mixtures_from_prediction(message: TactilePrediction) -> dict:
-    """The prediction's mixtures in the paper's units; ValueError on a malformed one."""
-    mixtures = {}
-    for estimate in message.estimates:
-        name = estimate.name
-        if name not in QUANTITIES:
-            continue
-        m = estimate.mixture
-        if not (len(m.weights) == len(m.means) == len(m.sigmas) >= 1):
-            raise ValueError(f'{name} mixture has mismatched or empty arrays')
-        scale = TO_PAPER_UNITS[name]
-        mixtures[name] = Mixture(
-            [list(m.weights)],
-            [[v * scale for v in m.means]],
-            [[v * scale for v in m.sigmas]],
-            period=PERIODS[name],
-        )
-    return mixtures
+#: EpisodeOutcome.outcome -> Decision.outcome.
+OUTCOMES = {
+    'localised': Decision.OUTCOME_LOCALISED,
+    'flat': Decision.OUTCOME_FLAT,
+    'gave_up': Decision.OUTCOME_GAVE_UP,
+}
+#: What a flat call ("nothing to localise") never claims.
+UNCLAIMED_WHEN_FLAT = ('position', 'orientation')
+#: Predictions held while the awaited tap's id is not known yet (AT_DEPTH still on its way).
+MAX_HELD = 50
+#: Tap ids remembered from AT_DEPTH events and tap results (a prediction for any other is
+#: for an unknown tap).
+MAX_KNOWN_TAPS = 1000
+
+
+def outcome_of(outcome) -> str:
+    """'localised', 'flat' or 'gave_up' of an EpisodeOutcome (from ``accepted`` when it
+    does not say)."""
+    return getattr(outcome, 'outcome', None) or ('localised' if outcome.accepted else 'gave_up')
 
 
 def estimate_message(estimate) -> QuantityEstimate:
-    """A fusion.Estimate (paper units) as a QuantityEstimate (SI)."""
+    """A fusion.Estimate (paper units) as a QuantityEstimate (SI), every mixture component."""
     scale = 1.0 / TO_PAPER_UNITS[estimate.name]
+    mixture = estimate.mixture
     # Entropy of the density in SI units: H_SI = H + log(scale).
     return QuantityEstimate(
         name=estimate.name,
@@ -96,11 +109,41 @@ def estimate_message(estimate) -> QuantityEstimate:
         std=estimate.std * scale,
         entropy=estimate.entropy + math.log(scale),
         mixture=GaussianMixture(
-            weights=[float(v) for v in estimate.mixture.weights[0]],
-            means=[float(v) * scale for v in estimate.mixture.means[0]],
-            sigmas=[float(v) * scale for v in estimate.mixture.sigmas[0]],
+            weights=[float(v) for v in mixture.weights[0]],
+            means=[float(v) * scale for v in mixture.means[0]],
+            sigmas=[float(v) * scale for v in mixture.sigmas[0]],
         ),
     )
+
+
+def finite_estimate(message: QuantityEstimate) -> bool:
+    m = message.mixture
+    values = (message.mode, message.mean, message.std, message.entropy)
+    return all(math.isfinite(v) for v in (*values, *m.weights, *m.means, *m.sigmas))
+
+
+def decision_message(outcome) -> tuple[Decision, list]:
+    """The Decision of an EpisodeOutcome (no stamp) and the names of the estimates left out
+    because a value was not finite. A flat call carries no position or orientation."""
+    name = outcome_of(outcome)
+    estimates, dropped = [], []
+    for estimate in outcome.estimates.values():
+        if name == 'flat' and estimate.name in UNCLAIMED_WHEN_FLAT:
+            continue
+        message = estimate_message(estimate)
+        (estimates if finite_estimate(message) else dropped).append(message)
+    reason = f'episode {outcome.episode} ({outcome.policy}): {outcome.reason}'
+    if dropped:
+        reason += f' [left out: {", ".join(m.name for m in dropped)}, not finite]'
+    decision = Decision(
+        tap_ids=[int(t) for t in outcome.tap_ids],
+        estimates=estimates,
+        accepted=name != 'gave_up',
+        outcome=OUTCOMES[name],
+        reason=reason,
+    )
+    decision.header.frame_id = 'episode'
+    return decision, [m.name for m in dropped]
 
 
 def percentiles_ms(values) -> dict:
@@ -188,6 +231,13 @@ class DecisionNode(Node):
         scene = declare(
             self, 'scene', '', 'stimulus plate file (default tactile_ws/params/sim_scene.yaml)'
         )
+        self.predictor_status_topic = declare(
+            self,
+            'predictor_status_topic',
+            '/predictor/status',
+            "the predictor's ~/status: ~/start is refused while it says models_loaded false",
+            read_only=True,
+        )
         self.plate = Plate.load(scene or None)  # PlateError is a ValueError: exit code 2
         if len(workspace) != 4 or len(yaw) != 2:
             raise ValueError('workspace needs 4 values and yaw_limits 2')
@@ -222,8 +272,19 @@ class DecisionNode(Node):
 
         self.rng = np.random.default_rng(seed if seed else None)
         self.health = HealthCounters()
+        self.guard = CallbackGuard(
+            self.health, self.get_logger().error, on_error=self._on_internal_error
+        )
         self.queue: deque = deque()
         self.runner: EpisodeRunner | None = None
+        #: The episode taken from the queue and not yet decided (also while its runner starts).
+        self.active_episode: int | None = None
+        #: Tap ids heard of (AT_DEPTH, tap results), oldest first; predictions held until the
+        #: awaited tap's id is known (tap id -> message or refusal text).
+        self.known_taps: dict = {}
+        self.held: dict = {}
+        #: The predictor's last ~/status: (models_loaded, message), None until one is heard.
+        self.predictor_state: tuple | None = None
         self.next_episode = 1
         self.goal_seq = 0
         self.goal_active = False
@@ -237,7 +298,9 @@ class DecisionNode(Node):
         }
         self.counts = {
             'episodes': 0,
-            'accepted': 0,
+            'accepted': 0,  # localised + flat
+            'localised': 0,
+            'flat': 0,
             'given_up': 0,
             'taps': 0,
             'failures': 0,  # every failed attempt: tap failed or timed out, no prediction
@@ -247,17 +310,33 @@ class DecisionNode(Node):
         self.last_event = 'idle'
         self.failures_seen = 0
 
+        guard = self.guard.wrap
         self.decision_pub = self.create_publisher(Decision, topics.DECISION, EVENT_QOS)
         self.status_pub = self.create_publisher(DiagnosticStatus, topics.STATUS, STATUS_QOS)
         self.tap_client = ActionClient(self, Tap, topics.ROBOT_TAP_ACTION)
         self.create_subscription(
-            TactilePrediction, topics.PREDICTION, self._on_prediction, EVENT_QOS
+            TactilePrediction,
+            topics.PREDICTION,
+            guard('prediction', self._on_prediction),
+            EVENT_QOS,
         )
-        self.create_subscription(TapEvent, topics.ROBOT_TAP_EVENT, self._on_tap_event, EVENT_QOS)
-        self.create_subscription(PoseStamped, topics.ROBOT_POSE, self._on_pose, EVENT_QOS)
-        self.create_service(StartEpisodes, '~/start', self._on_start)
-        self.create_timer(0.02, self._tick)
-        self.create_timer(1.0, self._publish_status)
+        self.create_subscription(
+            TapEvent, topics.ROBOT_TAP_EVENT, guard('tap event', self._on_tap_event), EVENT_QOS
+        )
+        self.create_subscription(
+            PoseStamped, topics.ROBOT_POSE, guard('pose', self._on_pose), EVENT_QOS
+        )
+        self.create_subscription(
+            DiagnosticStatus,
+            self.predictor_status_topic,
+            guard('predictor status', self._on_predictor_status),
+            STATUS_QOS,
+        )
+        self.create_service(
+            StartEpisodes, '~/start', guard('start', self._on_start, fallback=self._start_failed)
+        )
+        self.create_timer(0.02, guard('tick', self._tick))
+        self.create_timer(1.0, guard('status', self._publish_status))
         self.get_logger().info(
             f'decision node ready: policy {self.settings.policy}, quantities '
             f'{list(self.settings.quantities)}, max_taps {self.settings.max_taps}; '
@@ -354,6 +433,13 @@ class DecisionNode(Node):
 
     def _on_start(self, request, response):
         count = max(1, int(request.episodes))
+        if self.predictor_state is not None and self.predictor_state[0] == 'false':
+            response.accepted = False
+            response.message = (
+                f'the predictor has no model ({self.predictor_status_topic}): '
+                f'{self.predictor_state[1]}'
+            )
+            return response
         if self.runner is not None or self.queue:
             response.accepted = False
             response.message = (
@@ -381,6 +467,16 @@ class DecisionNode(Node):
         response.start_theta = [s.theta for s in starts]
         return response
 
+    def _start_failed(self, request, response):
+        response.accepted = False
+        response.message = 'internal error while starting episodes (see the log); none queued'
+        return response
+
+    def _on_predictor_status(self, message: DiagnosticStatus) -> None:
+        values = {kv.key: kv.value for kv in message.values}
+        if 'models_loaded' in values:
+            self.predictor_state = (values['models_loaded'].strip().lower(), message.message)
+
     def _random_start(self) -> Pose2D:
         stimulus = int(self.rng.choice(self.stimuli))
         offset = self.rng.uniform(-self.position_range_mm, self.position_range_mm) * 1e-3
@@ -395,8 +491,11 @@ class DecisionNode(Node):
             if self.goal_handle is not None:
                 self.goal_handle.cancel_goal_async()
             self.goal_active = False
+        if self.held and not self._awaiting_id():
+            self._release_held()
         if self.runner is None and self.queue and not self.goal_active:
             episode, start = self.queue.popleft()
+            self.active_episode = episode
             self.runner = EpisodeRunner(
                 episode,
                 start,
@@ -458,7 +557,9 @@ class DecisionNode(Node):
             approach_height=float(self.approach_height),
         )
         future = self.tap_client.send_goal_async(goal)
-        future.add_done_callback(lambda f: self._on_goal_response(seq, f))
+        future.add_done_callback(
+            self.guard.wrap('tap goal', lambda f: self._on_goal_response(seq, f))
+        )
 
     def _on_goal_response(self, seq: int, future) -> None:
         handle = future.result()
@@ -468,7 +569,9 @@ class DecisionNode(Node):
             self._tap_finished(seq, False, 0, 'goal rejected by the bridge (busy or not ready)')
             return
         self.goal_handle = handle
-        handle.get_result_async().add_done_callback(lambda f: self._on_goal_result(seq, f))
+        handle.get_result_async().add_done_callback(
+            self.guard.wrap('tap result', lambda f: self._on_goal_result(seq, f))
+        )
 
     def _on_goal_result(self, seq: int, future) -> None:
         wrapped = future.result()
@@ -481,63 +584,164 @@ class DecisionNode(Node):
     def _tap_finished(self, seq: int, success: bool, tap_id: int, message: str) -> None:
         if seq == self.goal_seq:
             self.goal_active = False
+        if success:
+            self._learn_tap(tap_id)
         if self.runner is not None and seq == self.goal_seq:
             self._dispatch(self.runner.on_tap_result(success, tap_id, message))
+        self._release_held()
 
     def _on_tap_event(self, message: TapEvent) -> None:
         if message.phase == TapEvent.AT_DEPTH:
-            self.at_depth_at[message.tap_id] = time.monotonic()
+            tap_id = int(message.tap_id)
+            self._learn_tap(tap_id)
+            self.at_depth_at[tap_id] = time.monotonic()
             while len(self.at_depth_at) > 100:
                 self.at_depth_at.pop(next(iter(self.at_depth_at)))
             if self.runner is not None and self.goal_active:
-                self._dispatch(self.runner.on_tap_id(message.tap_id))
+                self._dispatch(self.runner.on_tap_id(tap_id))
+            self._release_held()
 
     def _on_pose(self, message: PoseStamped) -> None:
         yaw = yaw_of(message.pose.orientation)
         self.robot_pose = Pose2D(message.pose.position.x, message.pose.position.y, yaw)
 
+    # -- predictions -------------------------------------------------------------------------
+
     def _on_prediction(self, message: TactilePrediction) -> None:
-        received = time.monotonic()
+        tap_id = int(message.tap_id)
         try:
-            mixtures = mixtures_from_prediction(message)
-        except ValueError as error:
-            if self.health.reject('malformed_prediction'):
-                self.get_logger().warning(f'prediction for tap {message.tap_id} rejected: {error}')
+            mixtures = prediction_mixtures(message.estimates, self.settings.quantities)
+        except PredictionRefused as refused:
+            self._refuse(tap_id, refused.reason, str(refused))
             return
+        if tap_id in self.known_taps:
+            self._use(tap_id, mixtures)
+        elif self._awaiting_id():
+            self._hold(tap_id, mixtures)  # perhaps the awaited tap's: AT_DEPTH may come later
+        else:
+            self._refuse_unknown(tap_id)
+
+    def _awaiting_id(self) -> bool:
+        """Whether the episode's tap is in flight and its id not known yet."""
+        runner = self.runner
+        return runner is not None and runner.state == 'tapping' and runner.tap_id is None
+
+    def _awaits(self, tap_id: int) -> bool:
+        """Whether the running episode waits for this tap's prediction."""
+        runner = self.runner
+        return (
+            runner is not None
+            and runner.state in ('tapping', 'awaiting_prediction')
+            and runner.prediction is None
+            and runner.tap_id == tap_id
+        )
+
+    def _learn_tap(self, tap_id: int) -> None:
+        self.known_taps[tap_id] = None
+        while len(self.known_taps) > MAX_KNOWN_TAPS:
+            self.known_taps.pop(next(iter(self.known_taps)))
+
+    def _hold(self, tap_id: int, item) -> None:
+        """Keep a prediction (mixtures) or a refusal (text) until the awaited tap's id is known."""
+        self.held[tap_id] = item
+        while len(self.held) > MAX_HELD:
+            oldest = next(iter(self.held))
+            if not isinstance(self.held.pop(oldest), str):
+                self._refuse_unknown(oldest)
+
+    def _release_held(self) -> None:
+        """Once no tap id is awaited: use, fail the tap of, or refuse each held prediction."""
+        if self._awaiting_id():
+            return
+        held, self.held = self.held, {}
+        for tap_id, item in held.items():
+            if isinstance(item, str):  # a refusal, counted when it came
+                if self._awaits(tap_id):
+                    self._fail_tap(item)
+            elif tap_id in self.known_taps:
+                self._use(tap_id, item)
+            else:
+                self._refuse_unknown(tap_id)
+
+    def _refuse_unknown(self, tap_id: int) -> None:
+        self._refuse(
+            tap_id,
+            'unknown_tap',
+            'no AT_DEPTH event or tap result has this id (a stale, replayed or foreign tap?)',
+        )
+
+    def _refuse(self, tap_id: int, reason: str, detail: str) -> None:
+        """Count a refused prediction; for the awaited tap it is a failed attempt."""
+        why = f'prediction for tap {tap_id} refused ({reason}: {detail})'
+        if self.health.reject(f'prediction.{reason}'):
+            self.get_logger().warning(why)
+        if reason == 'unknown_tap':
+            return
+        if self._awaits(tap_id):
+            self._fail_tap(why)
+        elif self._awaiting_id() and tap_id not in self.known_taps:
+            self._hold(tap_id, why)
+
+    def _fail_tap(self, why: str) -> None:
+        # The core's path for a failed attempt (retried after the delay, or given up with
+        # the reason), as for a prediction that never came.
+        self._dispatch(self.runner._failed(why))
+        self._publish_status()
+
+    def _use(self, tap_id: int, mixtures: dict) -> None:
+        """A whole prediction for a tap the node has heard of."""
         self.health.accept('predictions')
-        if message.tap_id in self.at_depth_at:
+        if tap_id in self.at_depth_at:
             self.latency['at_depth_to_prediction'].append(
-                received - self.at_depth_at.pop(message.tap_id)
+                time.monotonic() - self.at_depth_at.pop(tap_id)
             )
         if self.runner is None:
             return
-        self.last_event = (
-            f'episode {self.runner.episode}: prediction for tap {message.tap_id}: '
-            + (
-                ', '.join(
-                    f'{name} {m.mode()[0]:+.2f} (H {m.entropy()[0]:.2f})'
-                    for name, m in mixtures.items()
-                )
+        self.last_event = f'episode {self.runner.episode}: prediction for tap {tap_id}: ' + (
+            ', '.join(
+                f'{name} {m.mode()[0]:+.2f} (H {m.entropy()[0]:.2f})'
+                for name, m in mixtures.items()
             )
         )
-        self._dispatch(self.runner.on_prediction(message.tap_id, mixtures))
+        self._dispatch(self.runner.on_prediction(tap_id, mixtures))
         self._publish_status()
 
+    # -- decisions ---------------------------------------------------------------------------
+
     def _publish_decision(self, runner: EpisodeRunner) -> None:
-        outcome = runner.outcome
-        self.counts['accepted' if outcome.accepted else 'given_up'] += 1
+        message, dropped = decision_message(runner.outcome)
+        for _name in dropped:
+            self.health.reject('non_finite_estimate')
+        self._send_decision(message)
+
+    def _on_internal_error(self, callback: str, error: Exception) -> None:
+        """An exception in an episode's callback: the episode ends with a stated give-up."""
+        if callback not in EPISODE_CALLBACKS or self.active_episode is None:
+            return
+        runner, self.runner = self.runner, None
         message = Decision(
-            tap_ids=[int(t) for t in outcome.tap_ids],
-            estimates=[estimate_message(e) for e in outcome.estimates.values()],
-            accepted=outcome.accepted,
-            reason=f'episode {outcome.episode} ({outcome.policy}): {outcome.reason}',
+            tap_ids=[int(t.tap_id) for t in runner.taps] if runner else [],
+            accepted=False,
+            outcome=Decision.OUTCOME_GAVE_UP,
+            reason=(
+                f'episode {self.active_episode} ({self.settings.policy}): gave up: internal '
+                f'error in the {callback} callback ({type(error).__name__}: {error}; see the log)'
+            ),
         )
-        message.header.stamp = self.get_clock().now().to_msg()
         message.header.frame_id = 'episode'
+        self._send_decision(message)
+
+    def _send_decision(self, message: Decision) -> None:
+        self.active_episode = None
+        outcome = {v: k for k, v in OUTCOMES.items()}[message.outcome]
+        self.counts['given_up' if outcome == 'gave_up' else 'accepted'] += 1
+        if outcome != 'gave_up':
+            self.counts[outcome] += 1
+        message.header.stamp = self.get_clock().now().to_msg()
         self.decision_pub.publish(message)
         self.last_event = message.reason
         # rclpy ties a severity to each logging call site: one call per severity.
-        if outcome.accepted:
+        if message.accepted:
             self.get_logger().info(message.reason)
         else:
             self.get_logger().warning(message.reason)
@@ -567,7 +771,9 @@ class DecisionNode(Node):
         for name, samples in self.latency.items():
             for key, value in percentiles_ms(list(samples)).items():
                 values[f'latency_ms.{name}.{key}'] = value
-        if self.counts['failures']:
+        if self.predictor_state is not None:
+            values['predictor.models_loaded'] = self.predictor_state[0]
+        if self.counts['failures'] or (self.predictor_state or ('',))[0] == 'false':
             level = 'warn'
         self.status_pub.publish(status_message(self.get_name(), level, state, values))
 

@@ -34,9 +34,9 @@ from tactile_common import topics
 from tactile_msgs.msg import Decision, TactilePrediction, TapEvent, TapObservation
 from tactile_msgs.srv import StartEpisodes
 
-from .decision_node import TO_PAPER_UNITS, mixtures_from_prediction
 from .episode_metrics import EpisodeResult, label_truth, summarise, summary_lines
 from .fusion import UNITS
+from .prediction_check import TO_PAPER_UNITS, PredictionRefused, prediction_mixtures
 
 
 def percentiles(samples_s) -> dict:
@@ -99,9 +99,9 @@ class EpisodeWatcher(Node):
         if message.tap_id in self.at_depth_at:
             self.at_depth_to_prediction.append(now - self.at_depth_at.pop(message.tap_id))
         try:
-            mixtures = mixtures_from_prediction(message)
-        except ValueError as error:
-            self.echo(f'  tap {message.tap_id}: malformed prediction ({error})')
+            mixtures = prediction_mixtures(message.estimates)
+        except PredictionRefused as refused:
+            self.echo(f'  tap {message.tap_id}: refused prediction ({refused.reason}: {refused})')
             return
         parts = [
             f'{name} {m.mode()[0]:+7.2f} +/- {m.std()[0]:5.2f} {UNITS[name]} '
