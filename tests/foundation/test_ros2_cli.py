@@ -52,11 +52,8 @@ def publisher():
 
 
 def test_topic_list_with_types(publisher):
-    def check():
-        lines = ros2('topic', 'list', '-t').stdout.splitlines()
-        assert '/tactip/prediction [tactile_msgs/msg/TactilePrediction]' in lines
-
-    retry(check)
+    lines = ros2('topic', 'list', '-t').stdout.splitlines()
+    assert '/tactip/prediction [tactile_msgs/msg/TactilePrediction]' in lines
 
 
 def test_echo_once_prints_a_nested_prediction(publisher):
@@ -113,11 +110,7 @@ def test_topic_info(publisher):
 
 
 def test_node_list(publisher):
-    retry(lambda: _assert_in('/sample_publisher', ros2('node', 'list').stdout.splitlines()))
-
-
-def _assert_in(item, items):
-    assert item in items, items
+    assert '/sample_publisher' in ros2('node', 'list').stdout.splitlines()
 
 
 def test_param_list_get_and_set_change_the_live_node(publisher):
@@ -171,9 +164,15 @@ def test_param_describe_shows_constraints_and_read_only_set_fails(publisher):
 
 
 def test_param_on_a_missing_node_fails_clearly():
-    result = ros2('param', 'list', '/no_such_node', check=False, timeout=60)
+    result = ros2('param', 'list', '/no_such_node', '--spin-time', '2', check=False, timeout=60)
     assert result.returncode == 1
-    assert 'not available' in result.stderr
+    assert "Node '/no_such_node' not found after 2 s of discovery" in result.stderr
+
+
+def test_topic_info_on_a_missing_topic_fails_clearly():
+    result = ros2('topic', 'info', '/no/such/topic', '--spin-time', '2', check=False)
+    assert result.returncode == 1
+    assert "Unknown topic '/no/such/topic'" in result.stderr
 
 
 def test_interface_show_expands_nested_types():

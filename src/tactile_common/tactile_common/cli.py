@@ -12,15 +12,21 @@ this graph rely on, with ros2cli's syntax and output shape:
   ros2 node list
   ros2 param list NODE | get NODE NAME | describe NODE NAME... | set NODE NAME VALUE
   ros2 interface show TYPE
+
+``node list``, ``topic list``, ``topic info`` and the ``param`` verbs wait until
+discovery has settled rather than for a fixed time: see ``GraphClient.settle``
+and the ``ros2`` section of docs/tactile_common.md for why a fixed wait misses nodes.
 """
 
 from __future__ import annotations
 
 import argparse
+import hashlib
 import itertools
 import os
 import statistics
 import sys
+import tempfile
 import time
 
 from tactile_common.interfaces import PRIMITIVES, TypeNameError, import_type
@@ -98,14 +104,109 @@ def _nested_type(line: str, package: str) -> str | None:
 
 # ----------------------------------------------------------------------------- graph
 
+# The longest a verb waits for discovery (--spin-time). A remote participant that answered
+# this process's first announcement too early is only heard at its next periodic
+# announcement, every 3 s by Fast DDS's default, so the bound must exceed 3 s.
+DISCOVERY_BOUND_S = 6.0
+# The graph counts as settled once nothing has changed for this long, with every
+# participant on this host heard from (a participant's node names follow it in ~0.1 s).
+SETTLE_S = 0.5
+_DISCOVERY_TOPIC = 'ros_discovery_info'  # one writer per ROS participant (rmw_dds_common)
+
+# Fast DDS starts a participant's first announcement before it listens, so the immediate
+# answer of every participant already running is often lost, and the newcomer hears of it
+# only at its next periodic announcement (up to 3 s later). The CLI's own participant
+# therefore declares a short lease and leaves a gap after its first announcement: a
+# participant whose answer was lost drops it when the lease runs out, and the second
+# announcement, SECOND_ANNOUNCEMENT_S after the first, is news to it and answered again.
+LEASE_S = 0.6
+ANNOUNCE_EVERY_S = 0.15
+SECOND_ANNOUNCEMENT_S = 0.8
+_QUICK_DISCOVERY_XML = f"""<?xml version="1.0" encoding="UTF-8" ?>
+<dds xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
+  <profiles>
+    <participant profile_name="tactile_ros2_cli" is_default_profile="true">
+      <rtps>
+        <builtin>
+          <discovery_config>
+            <leaseDuration><sec>0</sec><nanosec>{int(LEASE_S * 1e9)}</nanosec></leaseDuration>
+            <leaseAnnouncement>
+              <sec>0</sec><nanosec>{int(ANNOUNCE_EVERY_S * 1e9)}</nanosec>
+            </leaseAnnouncement>
+            <initialAnnouncements>
+              <count>2</count>
+              <period><sec>0</sec><nanosec>{int(SECOND_ANNOUNCEMENT_S * 1e9)}</nanosec></period>
+            </initialAnnouncements>
+          </discovery_config>
+        </builtin>
+      </rtps>
+    </participant>
+  </profiles>
+</dds>
+"""
+_PROFILE_VARIABLES = ('FASTRTPS_DEFAULT_PROFILES_FILE', 'FASTDDS_DEFAULT_PROFILES_FILE')
+
+
+def use_quick_discovery() -> bool:
+    """Make the quick-discovery profile above the default of this process's DDS participants
+    (call before the first one exists). Not where the user chose a Fast DDS profile of their
+    own or another RMW. Returns whether it is in use."""
+    from tactile_common.atomic_file import write_atomically
+
+    if not os.environ.get('RMW_IMPLEMENTATION', 'rmw_fastrtps_cpp').startswith('rmw_fastrtps'):
+        return False
+    if any(os.environ.get(variable) for variable in _PROFILE_VARIABLES):
+        return False
+    digest = hashlib.sha256(_QUICK_DISCOVERY_XML.encode()).hexdigest()[:12]
+    path = os.path.join(tempfile.gettempdir(), f'tactile-ros2-cli-{os.getuid()}-{digest}.xml')
+    try:
+        with open(path, encoding='utf-8') as handle:
+            current = handle.read() == _QUICK_DISCOVERY_XML
+    except OSError:
+        current = False
+    if not current:
+        write_atomically(path, _QUICK_DISCOVERY_XML)
+    os.environ[_PROFILE_VARIABLES[0]] = path
+    return True
+
+
+def discovery_ports(domain_id: int) -> list[int]:
+    """The metatraffic unicast UDP port of each possible participant of a domain (RTPS 9.6.1.1:
+    7400 + 250 * domain + 10 + 2 * participant id, up to where the next domain's ports start)."""
+    base = 7400 + 250 * domain_id + 10
+    return [port for port in range(base, base + 240, 2) if port <= 65535]
+
+
+def bound_udp_ports(table: str = '/proc/net/udp') -> set[int] | None:
+    """The local ports of this network namespace's IPv4 UDP sockets; None where the kernel
+    table cannot be read (not Linux)."""
+    try:
+        with open(table, encoding='ascii') as handle:
+            rows = handle.read().splitlines()[1:]
+    except OSError:
+        return None
+    return {int(row.split()[1].rsplit(':', 1)[1], 16) for row in rows if row.strip()}
+
+
+def local_participant_count(domain_id: int) -> int | None:
+    """How many DDS participants of ``domain_id`` (this process's included) hold their discovery
+    port on this host; None where that cannot be known."""
+    bound = bound_udp_ports()
+    if bound is None:
+        return None
+    return sum(port in bound for port in discovery_ports(domain_id))
+
 
 class GraphClient:
     """A short-lived node in its own context for graph queries and subscriptions."""
 
-    def __init__(self):
+    def __init__(self, quick_discovery: bool = False):
+        """``quick_discovery``: use the profile of ``use_quick_discovery`` (only for a process of
+        its own, like the CLI's: it becomes the default of every later participant there)."""
         import rclpy
         from rclpy.executors import SingleThreadedExecutor
 
+        quick = quick_discovery and use_quick_discovery()
         self.rclpy = rclpy
         self.context = rclpy.Context()
         rclpy.init(context=self.context)
@@ -114,6 +215,9 @@ class GraphClient:
         )
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
+        # With the quick profile, participants that lost the first announcement's answer
+        # know this one again shortly after its second announcement.
+        self.stable_from = time.monotonic() + (SECOND_ANNOUNCEMENT_S + 0.2 if quick else 0.0)
 
     def spin_for(self, seconds: float) -> None:
         deadline = time.monotonic() + seconds
@@ -128,6 +232,76 @@ class GraphClient:
                 return value
             self.executor.spin_once(timeout_sec=0.05)
         return predicate()
+
+    def participant_count(self) -> int:
+        """ROS participants discovered so far, this one included (one discovery writer each)."""
+        infos = self.node.get_publishers_info_by_topic(_DISCOVERY_TOPIC, no_mangle=True)
+        return len({bytes(info.endpoint_gid[:12]) for info in infos})
+
+    def settle(self, timeout: float, snapshot, ready=None, settle: float = SETTLE_S) -> bool:
+        """Spin until discovery has settled: every participant bound on this host has been heard
+        from, ``ready()`` (if given) holds, and ``snapshot()`` has not changed for ``settle``
+        seconds. Returns False if ``timeout`` seconds pass first."""
+        domain_id = self.context.get_domain_id()
+        deadline = time.monotonic() + timeout
+        last, changed_at = None, time.monotonic()
+        while self.context.ok():
+            self.executor.spin_once(timeout_sec=0.05)
+            now = time.monotonic()
+            heard = self.participant_count()
+            expected = local_participant_count(domain_id)
+            state = (heard, snapshot())
+            if state != last:
+                last, changed_at = state, now
+            complete = (expected is None or heard >= expected) and (ready is None or ready())
+            if complete and now - changed_at >= settle:
+                return True
+            if now >= deadline:
+                return False
+        return False
+
+    def warn_unsettled(self, seconds: float) -> None:
+        """Say on stderr that the answer may be incomplete (after ``settle`` returned False)."""
+        heard = self.participant_count()
+        expected = local_participant_count(self.context.get_domain_id())
+        detail = (
+            f' ({heard - 1} of the {expected - 1} other participants on this host answered)'
+            if expected is not None and expected > heard
+            else ''
+        )
+        print(
+            f'warning: discovery had not settled after {seconds:g} s{detail}; '
+            'the answer may be incomplete (raise --spin-time)',
+            file=sys.stderr,
+        )
+
+    def node_services(self, full_name: str) -> list[str]:
+        """Service names a node offers, as far as discovery knows; [] for an unknown node."""
+        from rclpy.node import NodeNameNonExistentError
+
+        namespace, _, name = full_name.rpartition('/')
+        try:
+            services = self.node.get_service_names_and_types_by_node(name, namespace or '/')
+        except NodeNameNonExistentError:
+            return []
+        return [service for service, _types in services]
+
+    def wait_for_node_service(self, full_name: str, service: str, timeout: float) -> None:
+        """Spin until ``full_name`` offers ``service`` and every participant knows this one
+        for good (``stable_from``); CliError naming the node after ``timeout`` seconds."""
+        if not self.spin_until(
+            lambda: (
+                service in self.node_services(full_name) and time.monotonic() >= self.stable_from
+            ),
+            timeout,
+        ):
+            present = full_name in self.node_names()
+            raise CliError(
+                f"Node '{full_name}' "
+                + (f"offers no service '{service}'" if present else 'not found')
+                + f' after {timeout:g} s of discovery (is it running, with '
+                f'ROS_DOMAIN_ID={self.context.get_domain_id()}?)'
+            )
 
     def topic_types(self, topic: str) -> list[str]:
         return dict(self.node.get_topic_names_and_types()).get(topic, [])
@@ -165,15 +339,20 @@ class GraphClient:
         self.context.try_shutdown()
 
 
-def _with_graph(function):
-    def wrapper(args):
-        graph = GraphClient()
-        try:
-            return function(graph, args)
-        finally:
-            graph.close()
+def _with_graph(quick_discovery: bool = False):
+    """Run a verb with a GraphClient of its own, closed afterwards."""
 
-    return wrapper
+    def decorate(function):
+        def wrapper(args):
+            graph = GraphClient(quick_discovery)
+            try:
+                return function(graph, args)
+            finally:
+                graph.close()
+
+        return wrapper
+
+    return decorate
 
 
 def matching_qos(graph: GraphClient, topic: str):
@@ -203,24 +382,50 @@ def cmd_run(args) -> int:
     os.execv(path, [path, *args.argv])  # replaces this process, as ros2run does
 
 
-@_with_graph
+@_with_graph(quick_discovery=True)
 def cmd_topic_list(graph, args) -> int:
-    graph.spin_for(args.spin_time)
+    if not graph.settle(args.spin_time, lambda: sorted(graph.node.get_topic_names_and_types())):
+        graph.warn_unsettled(args.spin_time)
     for name, types in sorted(graph.node.get_topic_names_and_types()):
         print(f'{name} [{", ".join(types)}]' if args.show_types else name)
     return 0
 
 
-@_with_graph
-def cmd_topic_info(graph, args) -> int:
-    type_name = graph.wait_for_topic_type(args.topic, args.spin_time + 2.0)
-    graph.spin_for(args.spin_time)
-    publishers = graph.node.get_publishers_info_by_topic(args.topic)
+def _endpoints(graph: GraphClient, topic: str):
+    """(publishers, subscriptions) of a topic, without this CLI's own endpoints."""
+    publishers = graph.node.get_publishers_info_by_topic(topic)
     subscriptions = [
         s
-        for s in graph.node.get_subscriptions_info_by_topic(args.topic)
+        for s in graph.node.get_subscriptions_info_by_topic(topic)
         if not s.node_name.startswith('_ros2cli_')
     ]
+    return publishers, subscriptions
+
+
+def _endpoint_state(graph: GraphClient, topic: str):
+    return [
+        sorted((bytes(info.endpoint_gid), str(info.qos_profile)) for info in infos)
+        for infos in _endpoints(graph, topic)
+    ]
+
+
+@_with_graph(quick_discovery=True)
+def cmd_topic_info(graph, args) -> int:
+    settled = graph.settle(
+        args.spin_time,
+        lambda: (graph.topic_types(args.topic), _endpoint_state(graph, args.topic)),
+        ready=lambda: graph.topic_types(args.topic),
+    )
+    types = graph.topic_types(args.topic)
+    if not types:
+        raise CliError(
+            f"Unknown topic '{args.topic}': no publisher or subscription of it after "
+            f'{args.spin_time:g} s of discovery'
+        )
+    if not settled:
+        graph.warn_unsettled(args.spin_time)
+    type_name = types[0]
+    publishers, subscriptions = _endpoints(graph, args.topic)
     print(f'Type: {type_name}')
     for label, infos in (('Publisher', publishers), ('Subscription', subscriptions)):
         print(f'{label} count: {len(infos)}')
@@ -238,7 +443,7 @@ def cmd_topic_info(graph, args) -> int:
     return 0
 
 
-@_with_graph
+@_with_graph()
 def cmd_topic_echo(graph, args) -> int:
     from tactile_common.message_text import field_value, message_to_yaml, value_to_yaml
 
@@ -269,7 +474,7 @@ def cmd_topic_echo(graph, args) -> int:
     return 0
 
 
-@_with_graph
+@_with_graph()
 def cmd_topic_hz(graph, args) -> int:
     type_name = graph.wait_for_topic_type(args.topic, args.timeout)
     arrivals: list[float] = []
@@ -300,24 +505,28 @@ def cmd_topic_hz(graph, args) -> int:
     return 0
 
 
-@_with_graph
+@_with_graph(quick_discovery=True)
 def cmd_node_list(graph, args) -> int:
-    graph.spin_for(args.spin_time)
+    if not graph.settle(args.spin_time, graph.node_names):
+        graph.warn_unsettled(args.spin_time)
     for name in graph.node_names():
         print(name)
     return 0
 
 
-def _full_node_name(name: str) -> str:
-    return name if name.startswith('/') else '/' + name
+def _call_parameter_service(graph: GraphClient, args, srv_type, service: str, request):
+    """Call ``service`` of the node ``args.node`` once discovery has seen the node offer it."""
+    node = args.node if args.node.startswith('/') else '/' + args.node
+    graph.wait_for_node_service(node, f'{node}/{service}', args.spin_time)
+    return graph.call(srv_type, f'{node}/{service}', request)
 
 
-@_with_graph
+@_with_graph(quick_discovery=True)
 def cmd_param_list(graph, args) -> int:
     from rcl_interfaces.srv import ListParameters
 
-    result = graph.call(
-        ListParameters, f'{_full_node_name(args.node)}/list_parameters', ListParameters.Request()
+    result = _call_parameter_service(
+        graph, args, ListParameters, 'list_parameters', ListParameters.Request()
     )
     for name in sorted(result.result.names):
         print(f'  {name}')
@@ -337,15 +546,13 @@ _TYPE_LABELS = {
 }
 
 
-@_with_graph
+@_with_graph(quick_discovery=True)
 def cmd_param_get(graph, args) -> int:
     from rcl_interfaces.srv import GetParameters
     from rclpy.parameter import parameter_value_to_python
 
-    result = graph.call(
-        GetParameters,
-        f'{_full_node_name(args.node)}/get_parameters',
-        GetParameters.Request(names=[args.name]),
+    result = _call_parameter_service(
+        graph, args, GetParameters, 'get_parameters', GetParameters.Request(names=[args.name])
     )
     if not result.values or result.values[0].type == 0:
         print(f'Parameter not set: {args.name}')
@@ -393,13 +600,15 @@ def describe_lines(descriptor) -> list[str]:
     return lines
 
 
-@_with_graph
+@_with_graph(quick_discovery=True)
 def cmd_param_describe(graph, args) -> int:
     from rcl_interfaces.srv import DescribeParameters
 
-    result = graph.call(
+    result = _call_parameter_service(
+        graph,
+        args,
         DescribeParameters,
-        f'{_full_node_name(args.node)}/describe_parameters',
+        'describe_parameters',
         DescribeParameters.Request(names=args.names),
     )
     known = {d.name: d for d in result.descriptors if d.type != 0}
@@ -412,7 +621,7 @@ def cmd_param_describe(graph, args) -> int:
     return 1 if missing else 0
 
 
-@_with_graph
+@_with_graph(quick_discovery=True)
 def cmd_param_set(graph, args) -> int:
     import yaml
     from rcl_interfaces.srv import SetParameters
@@ -428,10 +637,8 @@ def cmd_param_set(graph, args) -> int:
         parameter = Parameter(args.name, value=value).to_parameter_msg()
     except (TypeError, ValueError) as error:
         raise CliError(f'Cannot set {args.name} to {args.value!r}: {error}') from None
-    result = graph.call(
-        SetParameters,
-        f'{_full_node_name(args.node)}/set_parameters',
-        SetParameters.Request(parameters=[parameter]),
+    result = _call_parameter_service(
+        graph, args, SetParameters, 'set_parameters', SetParameters.Request(parameters=[parameter])
     )
     outcome = result.results[0]
     if outcome.successful:
@@ -447,6 +654,16 @@ def cmd_interface_show(args) -> int:
 
 
 # ----------------------------------------------------------------------------- parser
+
+
+def _add_spin_time(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        '--spin-time',
+        type=float,
+        default=DISCOVERY_BOUND_S,
+        help='the longest to wait for discovery to settle, in seconds (default: %(default)s); '
+        'the verb answers as soon as it has',
+    )
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -470,9 +687,7 @@ def build_parser() -> argparse.ArgumentParser:
     listing.add_argument(
         '-t', '--show-types', action='store_true', help='also print each topic type'
     )
-    listing.add_argument(
-        '--spin-time', type=float, default=1.0, help='seconds to wait for discovery'
-    )
+    _add_spin_time(listing)
     listing.set_defaults(handler=cmd_topic_list)
 
     echo = topic.add_parser('echo', help='print the messages of a topic')
@@ -508,16 +723,14 @@ def build_parser() -> argparse.ArgumentParser:
     info.add_argument(
         '-v', '--verbose', action='store_true', help='also list endpoints with their QoS'
     )
-    info.add_argument('--spin-time', type=float, default=1.0, help='seconds to wait for discovery')
+    _add_spin_time(info)
     info.set_defaults(handler=cmd_topic_info)
 
     node = verbs.add_parser('node', help=VERBS['node']).add_subparsers(
         dest='node_verb', metavar='SUBVERB', required=True
     )
     node_list = node.add_parser('list', help='list the running nodes')
-    node_list.add_argument(
-        '--spin-time', type=float, default=1.5, help='seconds to wait for discovery'
-    )
+    _add_spin_time(node_list)
     node_list.set_defaults(handler=cmd_node_list)
 
     param = verbs.add_parser('param', help=VERBS['param']).add_subparsers(
@@ -525,21 +738,25 @@ def build_parser() -> argparse.ArgumentParser:
     )
     param_list = param.add_parser('list', help='list the parameters of a node')
     param_list.add_argument('node')
+    _add_spin_time(param_list)
     param_list.set_defaults(handler=cmd_param_list)
     param_get = param.add_parser('get', help='print a parameter value')
     param_get.add_argument('node')
     param_get.add_argument('name')
+    _add_spin_time(param_get)
     param_get.set_defaults(handler=cmd_param_get)
     param_describe = param.add_parser(
         'describe', help='show parameters\' types, descriptions and constraints'
     )
     param_describe.add_argument('node')
     param_describe.add_argument('names', nargs='+', metavar='NAME')
+    _add_spin_time(param_describe)
     param_describe.set_defaults(handler=cmd_param_describe)
     param_set = param.add_parser('set', help='set a parameter (value parsed as YAML)')
     param_set.add_argument('node')
     param_set.add_argument('name')
     param_set.add_argument('value')
+    _add_spin_time(param_set)
     param_set.set_defaults(handler=cmd_param_set)
 
     interface = verbs.add_parser('interface', help=VERBS['interface']).add_subparsers(
