@@ -1,31 +1,34 @@
-"""The three decision policies on the same seeded episodes, against the issue's goals.
+"""The decision policies on the same seeded episodes: taps per episode against accepted error.
 
-    .venv/bin/python benchmarks/policies.py [--episodes 300] [--models models] [--live 10]
+    .venv/bin/python benchmarks/policies.py [--episodes 500] [--seed 1] [--seeds 2]
+        [--models models] [--live 10]
 
 Runs the ROS-free loop (``decision_core.EpisodeRunner`` with the simulated
-TacTip's fast path and the trained models, no ROS) for the paper, fused and
-active policies on the same episodes: a random stimulus, a random start
-offset (+/-15 mm across the ridge, +/-90 deg). First it draws the paper's
-curve (single-tap RMS error and rejection rate against the entropy
-threshold, on a fresh simulated test set) and takes the threshold it
-recommends: the loosest whose accepted-tap RMS error meets the goal (0.7 mm,
-3 deg), or failing that the most accurate one rejecting at most half. The
-fused and active policies are run at that threshold plus offsets from 0 to
-1.5 nat (their entropy is the exact one of the grid posterior; Huber's
-estimate is 0.5 nat lower for a Gaussian); each is reported at the loosest
-offset whose errors are no worse than the paper policy's, and at the loosest
-within the goal (0.7 mm, 3 deg). Taps are counted per accepted decision,
-per episode (every episode ends in one Decision, a give-up after max_taps
-included, so the robot's cost is the taps per episode) and on the episodes
-both compared policies accept (a policy that rescues hard episodes the other
-gives up on pays for them per accepted decision).
+TacTip's fast path and the trained models, no ROS) on the same episodes for
+every policy: a random stimulus 1-9 (9 is flat: nothing to localise), a
+random start offset (+/-15 mm across the ridge, +/-90 deg). First it draws the
+paper's curve (single-tap RMS error and rejection against the entropy
+threshold, on a fresh simulated test set) and takes the thresholds it
+recommends (the loosest whose accepted-tap RMS meets 0.7 mm and 3 deg). Then
+each policy runs at those thresholds plus offsets (fused and active also plus
+the 0.5 nat Huber gap), which traces its curve of accepted RMS error
+(position, orientation) against taps per episode, with the give-up rate, the
+flat calls and the share of episodes ending in a correct answer (within 1 mm
+and 5 deg, or a flat stimulus called flat). Policies: ``paper`` (the paper's
+rule, no flat outcome: the baseline), ``paper+flat``, ``fused``,
+``fused+flat``, ``active+flat`` (needs the models' ambiguity map).
+
+Compared, per seed: at the paper policy's accepted accuracy, the fewest taps
+per episode each policy needs; at the paper policy's taps per episode, the
+lowest error each reaches; and active against fused at equal error. The
+active policy's decision time (``decide`` inside the runner) is measured.
+Writes a PNG of the curves (``--plot``, default docs/figures/policies.png).
 
 ``--live N`` also brings up the simulated graph (tactile_ws/up.sh --sim with
 the models) and runs N episodes through it with the ``episodes`` CLI for the
-latency figures (TapObservation -> TactilePrediction, prediction -> next Tap
-goal or Decision, AT_DEPTH -> prediction).
+latency figures.
 
-Needs trained models (``tactile_ws/demo.sh`` trains them into models/).
+Needs trained models (``tactile_ws/demo.sh`` trains them into models/, with the map).
 Prints readable figures, then one JSON line.
 """
 
@@ -78,19 +81,65 @@ torch.set_num_threads(1)
 GOALS = {'position': 0.7, 'orientation': 3.0}  # RMS, mm and deg
 QUANTITIES = ('position', 'orientation')
 THRESHOLDS = np.round(np.arange(-3.0, 5.01, 0.25), 2)
-FUSED_OFFSETS = tuple(HUBER_GAP + d for d in (-0.5, -0.25, 0.0, 0.25, 0.5, 0.75, 1.0))
+#: Offsets (nats) added to the recommended thresholds: each policy's curve.
+OFFSETS = (-1.5, -1.0, -0.75, -0.5, -0.25, 0.0, 0.25, 0.5)
+#: name -> (policy, flat outcome).
+POLICY_RUNS = {
+    'paper': ('paper', False),
+    'paper+flat': ('paper', True),
+    'fused': ('fused', False),
+    'fused+flat': ('fused', True),
+    'active+flat': ('active', True),
+}
 WORKSPACE = (-0.33, 0.33, -0.10, 0.10)
 YAW = (-np.pi / 2, np.pi / 2)
+RMS_KEYS = {'position': 'position_rms_mm', 'orientation': 'orientation_rms_deg'}
+#: The figures each setting reports in the JSON (the last line's shape).
+REPORTED = (
+    'threshold_offset',
+    'taps_per_episode',
+    'taps_per_decision',
+    'give_up_rate',
+    'position_rms_mm',
+    'orientation_rms_deg',
+    'ridges_called_flat',
+    'flat_called_correctly',
+    'flat_localised',
+    'wrong_accepted',
+    'correct_rate',
+)
 
 
 class SimulatedRig:
-    """Taps on the simulated plate, predicted by the trained models: the loop without ROS."""
+    """Taps on the simulated plate, predicted by the trained models: the loop without ROS.
+
+    ``first_taps`` holds each episode's first tap (at its start, the same for every
+    policy), simulated and predicted once as a batch; later taps are simulated one by one.
+    """
 
     def __init__(self, models: dict, plate: Plate, seed: int):
         self.models = models
         self.plate = plate
         self.sim = TacTipSim(seed=seed)
         self.tap_id = 0
+        self.first_taps: dict = {}
+
+    def prepare_first_taps(self, starts: list) -> None:
+        labels = [self.plate.label(s.x, s.theta) for s in starts]
+        stimuli = np.array([label.stimulus for label in labels])
+        x = np.zeros((len(starts), self.sim.skin.reference.size), dtype=np.float32)
+        for k in np.unique(stimuli):
+            rows = np.flatnonzero(stimuli == k)
+            x[rows], _ = self.sim.tap_batch(
+                int(k),
+                [labels[i].position_mm for i in rows],
+                [labels[i].orientation_deg for i in rows],
+                depth_mm=4.0,
+            )
+        predicted = {q: on_episode_circle(q, m.predict(x)) for q, m in self.models.items()}
+        self.first_taps = {
+            start: {q: m[i] for q, m in predicted.items()} for i, start in enumerate(starts)
+        }
 
     def observe(self, pose: Pose2D) -> np.ndarray:
         label = self.plate.label(pose.x, pose.theta)
@@ -109,19 +158,28 @@ class SimulatedRig:
         x = np.asarray(displacement, dtype=np.float32)[None, :]
         return {q: on_episode_circle(q, m.predict(x)) for q, m in self.models.items()}
 
+    def tap(self, send: SendTap, start: Pose2D) -> dict:
+        if send.move == (0.0, 0.0) and start in self.first_taps:
+            return self.first_taps[start]
+        return self.predict(self.observe(send.pose))
+
     def close(self):
         self.sim.close()
 
 
-def run_episode(rig: SimulatedRig, runner: EpisodeRunner) -> EpisodeRunner:
-    """Drive one runner to its end: each SendTap becomes a tap, an id and a prediction."""
+def run_episode(rig: SimulatedRig, runner: EpisodeRunner, decide_s: list) -> EpisodeRunner:
+    """Drive one runner to its end: each SendTap becomes a tap, an id and a prediction;
+    the time of each decision (the runner's ``decide`` on the prediction) goes to
+    ``decide_s``."""
     actions = runner.begin()
     while not runner.done:
         (send,) = [a for a in actions if isinstance(a, SendTap)]
         rig.tap_id += 1
-        mixtures = rig.predict(rig.observe(send.pose))
+        mixtures = rig.tap(send, runner.start)
         runner.on_tap_id(rig.tap_id)
+        started = time.perf_counter()
         runner.on_prediction(rig.tap_id, mixtures)
+        decide_s.append(time.perf_counter() - started)
         actions = runner.on_tap_result(True, rig.tap_id, '')
     return runner
 
@@ -140,7 +198,7 @@ def run_policy(rig, starts, settings, ambiguity, seed, label) -> dict:
     limits = TargetLimits(
         WORKSPACE, YAW, tuple(rig.plate.block(k) for k in range(1, N_STIMULI + 1))
     )
-    results = []
+    results, decide_s = [], []
     for index, start in enumerate(tqdm(starts, desc=label, leave=False, unit='ep')):
         runner = EpisodeRunner(
             index,
@@ -151,22 +209,26 @@ def run_policy(rig, starts, settings, ambiguity, seed, label) -> dict:
             np.random.default_rng([seed, index]),
             ambiguity,
         )
-        run_episode(rig, runner)
-        truth = rig.plate.label(start.x, start.theta)
+        run_episode(rig, runner, decide_s)
         outcome = runner.outcome
         results.append(
             EpisodeResult(
                 accepted=outcome.accepted,
                 n_taps=len(outcome.tap_ids),
-                truth=label_truth(truth),
+                truth=label_truth(rig.plate.label(start.x, start.theta)),
                 estimate={q: e.mode for q, e in outcome.estimates.items()},
                 reason=outcome.reason,
+                outcome=outcome.outcome,
             )
         )
-    # Per episode: its taps if accepted, else None (for comparisons on shared episodes).
+    ms = np.asarray(decide_s) * 1e3
     return {
         **summarise(results),
-        'accepted_taps': [r.n_taps if r.accepted else None for r in results],
+        'decision_ms': {
+            'p50': round(float(np.percentile(ms, 50)), 2),
+            'p99': round(float(np.percentile(ms, 99)), 2),
+            'max': round(float(ms.max()), 2),
+        },
     }
 
 
@@ -197,33 +259,154 @@ def recommended(error, entropy, goal) -> float:
 
 
 def no_worse(candidate: dict, reference: dict) -> bool:
-    for q, unit in (('position', 'mm'), ('orientation', 'deg')):
-        a, b = candidate[f'{q}_rms_{unit}'], reference[f'{q}_rms_{unit}']
+    """Both accepted RMS errors at or below the reference's (rounded as reported)."""
+    for key in RMS_KEYS.values():
+        a, b = candidate[key], reference[key]
         if a is None or (b is not None and a > b):
             return False
     return True
 
 
-WITHIN_GOALS = {'position_rms_mm': GOALS['position'], 'orientation_rms_deg': GOALS['orientation']}
+def fewest_taps(rows: list, reference: dict) -> dict | None:
+    """The setting with the fewest taps per episode among those no worse than ``reference``."""
+    matching = [row for row in rows if no_worse(row, reference)]
+    return min(matching, key=lambda r: r['taps_per_episode']) if matching else None
 
 
-def saving(candidate: dict | None, reference: dict | None, key: str) -> float | None:
-    """The fraction of ``key`` (taps per accepted decision or per episode) saved; for
-    'shared', of the taps on the episodes both policies accepted."""
+def most_accurate(rows: list, taps: float) -> dict | None:
+    """The setting with the lowest error (the larger of the two RMS over the goal) among
+    those taking at most ``taps`` per episode."""
+    matching = [r for r in rows if r['taps_per_episode'] <= taps and r['position_rms_mm']]
+    return (
+        min(matching, key=lambda r: max(r[k] / GOALS[q] for q, k in RMS_KEYS.items()))
+        if matching
+        else None
+    )
+
+
+def saving(candidate: dict | None, reference: dict | None) -> float | None:
+    """The fraction of the reference's taps per episode the candidate saves."""
     if not candidate or not reference:
         return None
-    if key == 'shared':
-        pairs = [
-            (a, b)
-            for a, b in zip(candidate['accepted_taps'], reference['accepted_taps'], strict=True)
-            if a is not None and b is not None
+    return round(1.0 - candidate['taps_per_episode'] / reference['taps_per_episode'], 3)
+
+
+def settings_for(name: str, thresholds: dict, offset: float) -> PolicySettings:
+    policy, flat = POLICY_RUNS[name]
+    return PolicySettings(
+        policy,
+        thresholds={q: v + offset for q, v in thresholds.items()},
+        fused_thresholds={q: v + HUBER_GAP + offset for q, v in thresholds.items()},
+        flat_outcome=flat,
+    )
+
+
+def reported(row: dict | None) -> dict | None:
+    return None if row is None else {key: row[key] for key in REPORTED}
+
+
+def run_seed(models, plate, ambiguity, thresholds, episodes: int, seed: int) -> dict:
+    """Every policy's sweep on one seed's episodes: name -> list of rows."""
+    rig = SimulatedRig(models, plate, seed=seed + 100)
+    starts = episode_starts(plate, episodes, seed)
+    rig.prepare_first_taps(starts)
+    sweeps = {}
+    for name in POLICY_RUNS:
+        if POLICY_RUNS[name][0] == 'active' and ambiguity is None:
+            continue
+        sweeps[name] = [
+            {
+                'threshold_offset': offset,
+                **run_policy(
+                    rig,
+                    starts,
+                    settings_for(name, thresholds, offset),
+                    ambiguity,
+                    seed,
+                    f'seed {seed} {name} {offset:+.2f}',
+                ),
+            }
+            for offset in OFFSETS
         ]
-        return (
-            round(1.0 - sum(a for a, _ in pairs) / sum(b for _, b in pairs), 3) if pairs else None
+    rig.close()
+    return sweeps
+
+
+def compare(sweeps: dict) -> dict:
+    """One seed's comparisons: at the paper policy's accuracy and taps, active vs fused."""
+    paper = next(r for r in sweeps['paper'] if r['threshold_offset'] == 0.0)
+    at_error = {name: fewest_taps(rows, paper) for name, rows in sweeps.items()}
+    at_taps = {
+        name: most_accurate(rows, paper['taps_per_episode']) for name, rows in sweeps.items()
+    }
+    result = {
+        'paper': reported(paper),
+        'at_paper_error': {name: reported(row) for name, row in at_error.items()},
+        'at_paper_error_fewer_taps_than_paper': {
+            name: saving(row, paper) for name, row in at_error.items()
+        },
+        'at_paper_taps': {name: reported(row) for name, row in at_taps.items()},
+    }
+    if 'active+flat' in sweeps:
+        # At equal error: for each fused+flat setting, the active setting no worse than it.
+        pairs = []
+        for fused in sweeps['fused+flat']:
+            active = fewest_taps(sweeps['active+flat'], fused)
+            pairs.append(
+                {
+                    'fused_offset': fused['threshold_offset'],
+                    'active_offset': active and active['threshold_offset'],
+                    'fewer_taps': saving(active, fused),
+                }
+            )
+        result['active_vs_fused_at_equal_error'] = pairs
+        result['active_vs_fused_at_paper_error'] = saving(
+            at_error['active+flat'], at_error['fused+flat']
         )
-    if not reference.get(key) or candidate.get(key) is None:
-        return None
-    return round(1.0 - candidate[key] / reference[key], 3)
+    return result
+
+
+def plot(path: Path, per_seed: dict, paper_refs: dict) -> None:
+    """Accepted RMS (position, orientation) against taps per episode, one line per policy
+    and seed."""
+    import matplotlib
+
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+
+    figure, axes = plt.subplots(1, 2, figsize=(11, 4.5))
+    colours = dict(
+        zip(POLICY_RUNS, plt.rcParams['axes.prop_cycle'].by_key()['color'], strict=False)
+    )
+    for (seed, sweeps), style in zip(per_seed.items(), ('-', '--', ':', '-.'), strict=False):
+        for name, rows in sweeps.items():
+            for axis, key in zip(axes, RMS_KEYS.values(), strict=True):
+                taps = [r['taps_per_episode'] for r in rows if r[key] is not None]
+                rms = [r[key] for r in rows if r[key] is not None]
+                axis.plot(
+                    taps,
+                    rms,
+                    style,
+                    marker='o',
+                    ms=3,
+                    color=colours[name],
+                    label=f'{name} (seed {seed})',
+                )
+        for axis, key in zip(axes, RMS_KEYS.values(), strict=True):
+            ref = paper_refs[seed]
+            axis.plot(ref['taps_per_episode'], ref[key], 'k*', ms=10)
+    for axis, (q, unit) in zip(axes, (('position', 'mm'), ('orientation', 'deg')), strict=True):
+        axis.set_xlabel('taps per episode')
+        axis.set_ylabel(f'accepted {q} RMS error ({unit})')
+        axis.axhline(GOALS[q], color='grey', lw=0.8)
+        axis.grid(alpha=0.3)
+    axes[0].set_ylim(0, 2.0)
+    axes[1].set_ylim(0, 8.0)
+    axes[1].legend(fontsize=6, ncol=2)
+    figure.suptitle('policies: threshold sweeps (star: the paper rule at its thresholds)')
+    figure.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    figure.savefig(path, dpi=110)
 
 
 @contextlib.contextmanager
@@ -296,122 +479,128 @@ def graph_model_params(models_dir: Path) -> str:
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
-    parser.add_argument('--episodes', type=int, default=300)
+    parser.add_argument('--episodes', type=int, default=500)
     parser.add_argument('--models', default=str(ROOT / 'models'))
-    parser.add_argument('--seed', type=int, default=1)
+    parser.add_argument('--seed', type=int, default=1, help='the first seed')
+    parser.add_argument('--seeds', type=int, default=2, help='seeds, from --seed on')
     parser.add_argument('--curve-taps', type=int, default=300, help='test taps per stimulus')
+    parser.add_argument('--plot', default=str(ROOT / 'docs/figures/policies.png'))
     parser.add_argument('--live', type=int, default=0, help='episodes through the live graph')
     args = parser.parse_args(argv)
     models_dir = Path(args.models).resolve()
     models = load_models(models_dir)
-    missing = [q for q in QUANTITIES if q not in models]
+    missing = [q for q in (*QUANTITIES, 'curvature') if q not in models]
     if missing:
         print(f'policies: no {", ".join(missing)} model in {models_dir}', file=sys.stderr)
         return 1
     plate = Plate.load()
-    rig = SimulatedRig(models, plate, seed=args.seed + 100)
     started = time.monotonic()
+    rig = SimulatedRig(models, plate, seed=args.seed + 200)
     single = paper_curve(rig, args.curve_taps, seed=args.seed + 200)
+    rig.close()
     chosen = {q: recommended(*single[q], GOALS[q]) for q in QUANTITIES}
     curves = {q: rejection_curve(*single[q], THRESHOLDS) for q in QUANTITIES}
     print('== the paper policy curve (single taps, simulated test set):')
     for q, unit in (('position', 'mm'), ('orientation', 'deg')):
         print(f'  {q}: threshold (nats) -> RMS ({unit}), rejected; recommended {chosen[q]:+.2f}')
-        curve = curves[q]
-        for threshold, rms, rejected in list(zip(*curve.as_dict().values(), strict=True))[::2]:
+        for threshold, rms, rejected in list(zip(*curves[q].as_dict().values(), strict=True))[::2]:
             print(f'    {threshold:+5.2f} -> {rms:6.2f}  {rejected:6.1%}')
     try:
         ambiguity = AmbiguityMap.load(models_dir / 'ambiguity.json')
     except AmbiguityMapError as error:
         print(f'  ({error}; the active policy is not run)')
         ambiguity = None
-
-    starts = episode_starts(plate, args.episodes, args.seed)
     thresholds = {**chosen, 'curvature': 0.0}
-    paper = run_policy(
-        rig, starts, PolicySettings('paper', thresholds=thresholds), None, args.seed, 'paper'
-    )
-    rows = {'paper': {'threshold_offset': 0.0, **paper}}
-    sweeps = {}
-    for policy in ('fused', 'active') if ambiguity else ('fused',):
-        sweeps[policy] = []
-        for offset in FUSED_OFFSETS:
-            settings = PolicySettings(
-                policy,
-                thresholds=thresholds,
-                fused_thresholds={q: v + offset for q, v in thresholds.items()},
-            )
-            figures = run_policy(
-                rig, starts, settings, ambiguity, args.seed, f'{policy} {offset:+.1f}'
-            )
-            sweeps[policy].append({'threshold_offset': offset, **figures})
-        for name, reference in ((policy, paper), (f'{policy}_within_goal', WITHIN_GOALS)):
-            matching = [row for row in sweeps[policy] if no_worse(row, reference)]
-            rows[name] = max(matching, key=lambda r: r['threshold_offset']) if matching else None
-    wide = None
-    if rows.get('active'):
-        # The same active policy with the re-tap region widened to the whole training range:
-        # does the choice of location gain more when it may move further?
-        offset = rows['active']['threshold_offset']
-        settings = PolicySettings(
-            'active',
-            thresholds=thresholds,
-            fused_thresholds={q: v + offset for q, v in thresholds.items()},
-            region_mm=15.0,
-        )
-        wide = {
-            'threshold_offset': offset,
-            'region_mm': 15.0,
-            **run_policy(rig, starts, settings, ambiguity, args.seed, 'active +-15 mm'),
-        }
-    rig.close()
+    seeds = list(range(args.seed, args.seed + args.seeds))
+    per_seed = {
+        seed: run_seed(models, plate, ambiguity, thresholds, args.episodes, seed) for seed in seeds
+    }
     elapsed = time.monotonic() - started
+    comparisons = {seed: compare(sweeps) for seed, sweeps in per_seed.items()}
 
-    print(f'\n== {args.episodes} seeded episodes per policy (ROS-free loop, {elapsed:.0f} s)')
-    for policy in ('paper', 'fused', 'active'):
-        for row in sweeps.get(policy, [rows['paper']] if policy == 'paper' else []):
-            tags = []
-            if row is rows.get(policy) and policy != 'paper':
-                tags.append("loosest no worse than the paper policy")
-            if row is rows.get(f'{policy}_within_goal'):
-                tags.append('loosest within 0.7 mm and 3 deg')
-            tag = f" <= {'; '.join(tags)}" if tags else ''
-            print(f"  {policy} (threshold +{row['threshold_offset']:.2f} nat){tag}:")
-            for line in summary_lines(row):
-                print(f'      {line}')
-    if wide:
-        print(f"  active, re-tap region +/-15 mm (threshold +{wide['threshold_offset']:.1f} nat):")
-        for line in summary_lines(wide):
-            print(f'      {line}')
-    goals = {'paper_within_0.7mm_3deg': no_worse(paper, WITHIN_GOALS)}
-    # Fused against the paper policy, active against fused: at the paper policy's errors and
-    # within the goal's; taps per accepted decision (the issue's figure) and per episode.
-    comparisons = (('fused', 'paper', 0.30), ('active', 'fused', 0.15))
-    for policy, baseline, wanted in comparisons:
-        for variant, label in (('', 'at_paper_error'), ('_within_goal', 'within_goal')):
-            row = rows.get(policy + variant)
-            reference = paper if baseline == 'paper' else rows.get(baseline + variant)
-            for per in ('decision', 'episode'):
-                saved = saving(row, reference, f'taps_per_{per}')
-                goals[f'{policy}_vs_{baseline}_{label}_fewer_taps_per_{per}'] = saved
-            saved = saving(row, reference, 'shared')
-            goals[f'{policy}_vs_{baseline}_{label}_fewer_taps_on_episodes_both_accept'] = saved
-            saved = goals[f'{policy}_vs_{baseline}_{label}_fewer_taps_per_decision']
-            goals[f'{policy}_{label}_goal_{wanted:.0%}_met'] = bool(saved and saved >= wanted)
+    print(f'\n== {args.episodes} seeded episodes per setting, seeds {seeds} ({elapsed:.0f} s)')
+    for seed, sweeps in per_seed.items():
+        print(
+            f'-- seed {seed}: offset: taps/episode, give-ups, RMS mm / deg, ridges called flat,'
+            ' flat called flat, wrong accepted, correct answers, decision ms p50/p99'
+        )
+        for name, rows in sweeps.items():
+            print(f'  {name}')
+            for r in rows:
+                print(
+                    f"    {r['threshold_offset']:+5.2f}: {r['taps_per_episode']:.2f} taps, "
+                    f"{r['give_up_rate']:.1%}, {r['position_rms_mm']} / "
+                    f"{r['orientation_rms_deg']}, {r['ridges_called_flat']:.1%}, "
+                    f"{r['flat_called_correctly']:.1%}, {r['wrong_accepted']:.1%}, "
+                    f"{r['correct_rate']:.1%}, {r['decision_ms']['p50']:.2f}/"
+                    f"{r['decision_ms']['p99']:.2f}"
+                )
+    first = per_seed[seeds[0]]
+    paper = next(r for r in first['paper'] if r['threshold_offset'] == 0.0)
+    print(f"\n== the paper rule at its thresholds, seed {seeds[0]}:")
+    for line in summary_lines(paper):
+        print(f'      {line}')
+    goals = {}
+    for seed, result in comparisons.items():
+        print(f'\n== seed {seed}: at the paper policy\'s accuracy, the fewest taps per episode')
+        for name, row in result['at_paper_error'].items():
+            saved = result['at_paper_error_fewer_taps_than_paper'][name]
+            print(f'  {name}: {row} -> {saved} fewer taps per episode than paper')
+        print(f'== seed {seed}: at the paper policy\'s taps per episode, the lowest error')
+        for name, row in result['at_paper_taps'].items():
+            print(f'  {name}: {row}')
+        if 'active_vs_fused_at_equal_error' in result:
+            print(f'== seed {seed}: active+flat against fused+flat at equal error')
+            for pair in result['active_vs_fused_at_equal_error']:
+                print(f'  {pair}')
+        best = {
+            name: row for name, row in result['at_paper_error'].items() if row and name != 'paper'
+        }
+        top = min(best.values(), key=lambda r: r['taps_per_episode']) if best else None
+        top_name = next((n for n, r in best.items() if r is top), None)
+        accurate = [r for r in result['at_paper_taps'].values() if r]
+        goals[seed] = {
+            'best_at_paper_error': top_name,
+            'best_fewer_taps_than_paper': saving(top, result['paper']),
+            'best_30pct_fewer_taps_met': bool(top and saving(top, result['paper']) >= 0.30),
+            'best_give_up_rate': top and top['give_up_rate'],
+            'best_ridges_called_flat': top and top['ridges_called_flat'],
+            'best_wrong_accepted': top and top['wrong_accepted'],
+            'best_rms_at_paper_taps': min(
+                ((r['position_rms_mm'], r['orientation_rms_deg']) for r in accurate),
+                key=lambda pair: max(pair[0] / GOALS['position'], pair[1] / GOALS['orientation']),
+                default=None,
+            ),
+            'active_vs_fused_at_paper_error': result.get('active_vs_fused_at_paper_error'),
+        }
     print('\n== goals')
-    for key, value in goals.items():
-        print(f'  {key}: {value}')
+    for seed, figures in goals.items():
+        for key, value in figures.items():
+            print(f'  seed {seed} {key}: {value}')
+    plot(Path(args.plot), per_seed, {s: c['paper'] for s, c in comparisons.items()})
+    print(f'curves: {args.plot}')
     output = {
         'episodes': args.episodes,
-        'seed': args.seed,
+        'seeds': seeds,
         'paper_thresholds_nats': chosen,
         'paper_curve': {q: c.as_dict() for q, c in curves.items()},
-        'policies': rows,
-        'sweeps': sweeps,
-        'active_wide_region': wide,
+        # Per policy, its setting with the fewest taps at the paper rule's accuracy (seed 1).
+        'policies': {
+            name: reported(row) for name, row in comparisons[seeds[0]]['at_paper_error'].items()
+        },
+        'comparisons': comparisons,
+        'sweeps': {
+            seed: {
+                name: [reported(r) | {'decision_ms': r['decision_ms']} for r in rows]
+                for name, rows in sweeps.items()
+            }
+            for seed, sweeps in per_seed.items()
+        },
         'goals': goals,
+        'plot': args.plot,
         'wall_s': round(elapsed, 1),
     }
+    output['policies']['paper'] = reported(paper)
     if args.live:
         live = live_latency(models_dir, args.live)
         output['live'] = live

@@ -87,3 +87,27 @@ def test_bad_input_is_refused():
         posterior.estimate()
     with pytest.raises(ValueError, match='unknown quantity'):
         QuantityPosterior('colour')
+
+
+def test_the_full_posterior_mixture_reproduces_the_grid_density():
+    # A bimodal position, an orientation across the wrap, a broad curvature.
+    cases = {
+        'position': [(bimodal(-6.0, 5.0, sigma=0.8), 0.0), (gaussian(2.0, 6.0), 0.0)],
+        'orientation': [(Mixture([[0.6, 0.4]], [[88.0, -40.0]], [[3.0, 8.0]], period=180.0), 0)],
+        'curvature': [(Mixture([[0.3, 0.7]], [[0.4, 2.1]], [[0.3, 0.1]]), 0.0)],
+    }
+    for name, taps in cases.items():
+        posterior = QuantityPosterior(name)
+        for mixture, shift in taps:
+            posterior.add(mixture, shift)
+        estimate = posterior.estimate()
+        p = posterior.probabilities()
+        fitted = estimate.mixture.pdf(posterior.points)[0] * posterior.grid.step
+        assert 2 <= estimate.mixture.n_components <= 16
+        assert np.abs(fitted - p).sum() < 0.05, name  # total variation below 2.5 %
+        # The summaries stay the grid posterior's own.
+        assert estimate.mode == pytest.approx(posterior.points[np.argmax(p)])
+    one = QuantityPosterior('position')
+    one.add(gaussian(3.0, 0.5))
+    summary = one.estimate(full=False).mixture
+    assert summary.n_components == 1 and summary.means[0, 0] == pytest.approx(3.0, abs=0.05)

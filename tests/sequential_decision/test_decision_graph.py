@@ -62,7 +62,11 @@ def models(tmp_path_factory):
         save_model(trained[quantity], folder / f'{quantity}.pt')
     taps = load_dataset(data)
     AmbiguityMap.from_models(
-        trained, np.asarray(taps.displacement, np.float32), taps.position_mm, taps.lroc
+        trained,
+        np.asarray(taps.displacement, np.float32),
+        taps.position_mm,
+        taps.lroc,
+        taps.orientation_deg,
     ).save(folder / 'ambiguity.json')
     data.unlink()  # the predictor loads every file of the folder it is given
     return folder

@@ -13,12 +13,33 @@ from sequential_decision.decision_core import (
     TargetLimits,
     Timeouts,
 )
-from sequential_decision.policies import MoveBounds, PolicySettings, TapRecord, decide
+from sequential_decision.fusion import EpisodeFusion
+from sequential_decision.policies import (
+    MoveBounds,
+    PolicySettings,
+    TapRecord,
+    decide,
+    expected_entropies,
+    flat_lroc,
+    fuse,
+)
+from tactile_common.plate import Plate
 
 BOUNDS = MoveBounds(-5.0, 5.0, -45.0, 45.0)
+FLAT_LROC = Plate.load().lroc(9)
 
 
-def tap(position, orientation, sigma_p=0.3, sigma_o=1.0, dx=0.0, dtheta=0.0, tap_id=1):
+def tap(
+    position,
+    orientation,
+    sigma_p=0.3,
+    sigma_o=1.0,
+    dx=0.0,
+    dtheta=0.0,
+    tap_id=1,
+    lroc=1.0,
+    sigma_c=0.05,
+):
     """A tap whose mixtures are Gaussians (one component) or lists of means (equal weights)."""
 
     def mix(means, sigma, period=None):
@@ -33,7 +54,7 @@ def tap(position, orientation, sigma_p=0.3, sigma_o=1.0, dx=0.0, dtheta=0.0, tap
         {
             'position': mix(position, sigma_p),
             'orientation': mix(orientation, sigma_o, period=180.0),
-            'curvature': mix(1.0, 0.1),
+            'curvature': mix(lroc, sigma_c),
         },
     )
 
@@ -75,25 +96,56 @@ def test_paper_policy_judges_each_tap_alone_fused_policy_combines_them():
 
 
 def ridge_map():
-    """A map where taps within 3 mm of the crest are sharp, everything else aliased."""
-    positions = np.linspace(-14.5, 14.5, 30)
-    lroc = np.zeros_like(positions)
-    entropy = np.where(np.abs(positions) < 3, 0.0, 3.0)
+    """A map of a ridge (LROC 1) where taps within 3 mm of the crest are sharp (0.3 mm, 2 deg)
+    and the others aliased: half the mass at the mirrored position, both 2 mm, 20 deg wide."""
+    truth = np.repeat(np.linspace(-19.5, 19.5, 40), 4)
+    sharp = np.abs(truth) < 3
+    position = Mixture(
+        np.where(sharp[:, None], [1.0, 0.0], [0.5, 0.5]) + 1e-9,
+        np.stack([truth, -truth], axis=1),
+        np.where(sharp[:, None], 0.3, 2.0) * np.ones((1, 2)),
+    )
+    orientation = Mixture(
+        np.ones((len(truth), 1)),
+        np.zeros((len(truth), 1)),
+        np.where(sharp, 2.0, 20.0)[:, None],
+        period=180.0,
+    )
     return AmbiguityMap.from_predictions(
-        positions, lroc, {'position': entropy, 'orientation': entropy}
+        truth,
+        np.ones_like(truth),
+        np.zeros_like(truth),
+        {'position': position, 'orientation': orientation},
     )
 
 
-def test_active_policy_moves_towards_where_the_model_is_sure():
+def test_active_policy_moves_where_the_expected_entropy_is_lowest():
     # The first tap says 'about 8 mm from the crest' (broad): the crest is 8 mm back.
-    first = tap(8.0, 0.0, sigma_p=2.0)
-    bounds = MoveBounds(-10.0, 10.0, -45.0, 45.0)
-    verdict = decide(settings('active'), [first], bounds, None, ridge_map())
+    first = tap(8.0, 0.0, sigma_p=3.0, sigma_o=15.0)
+    bounds = MoveBounds(-12.0, 12.0, -45.0, 45.0)
+    ridge = ridge_map()
+    verdict = decide(settings('active'), [first], bounds, None, ridge)
     assert verdict.action == 'retap'
-    assert verdict.move[0] == pytest.approx(-8.0, abs=1.0)
+    assert verdict.move[0] == pytest.approx(-8.0, abs=1.5)
     assert verdict.move[1] == 0.0
+    # The chosen move's expected entropy is below that of random moves in the bounds.
+    fusion = fuse([first])
+    random_moves = np.random.default_rng(0).uniform(bounds.dx_lo, bounds.dx_hi, 50)
+    quantities = ('position', 'orientation')
+    chosen = expected_entropies(fusion, ridge, quantities, [verdict.move[0]])[0]
+    assert chosen < expected_entropies(fusion, ridge, quantities, random_moves).mean() - 1.0
     with pytest.raises(ValueError, match='ambiguity map'):
         decide(settings('active'), [first], bounds, None, None)
+
+
+def test_expected_entropy_is_the_posterior_entropy_a_sure_tap_would_leave():
+    # A sure tap (0.3 mm, 2 deg) on a sharp prior leaves about the product's entropy.
+    ridge = ridge_map()
+    fusion = EpisodeFusion()
+    fusion.add_tap(tap(0.0, 0.0, sigma_p=0.3, sigma_o=2.0).mixtures, 0.0, 0.0)
+    [h] = expected_entropies(fusion, ridge, ('position',), [0.0])
+    gaussian = 0.5 * np.log(2 * np.pi * np.e * 0.3**2 / 2)  # two 0.3 mm taps fused
+    assert h == pytest.approx(gaussian, abs=0.3)
 
 
 def test_ambiguity_map_file_round_trip_and_corrupt_file(tmp_path):
@@ -101,12 +153,68 @@ def test_ambiguity_map_file_round_trip_and_corrupt_file(tmp_path):
     path = tmp_path / 'ambiguity.json'
     original.save(path)
     loaded = AmbiguityMap.load(path)
-    assert np.allclose(loaded.mean_entropy['position'], original.mean_entropy['position'])
-    path.write_text('{"format": "tactile-ambiguity-map/1", "position_edges_mm": [')
+    assert np.allclose(loaded.log_likelihood('position'), original.log_likelihood('position'))
+    path.write_text('{"format": "tactile-ambiguity-map/2", "lroc_levels": [')
     with pytest.raises(AmbiguityMapError, match='unreadable'):
+        AmbiguityMap.load(path)
+    path.write_text('{"format": "tactile-ambiguity-map/1"}')
+    with pytest.raises(AmbiguityMapError, match='older map'):
         AmbiguityMap.load(path)
     with pytest.raises(AmbiguityMapError, match='does not exist'):
         AmbiguityMap.load(tmp_path / 'none.json')
+
+
+def test_a_flat_surface_is_called_flat_and_a_ridge_is_not():
+    assert Plate.load().lroc(8) < flat_lroc() < FLAT_LROC
+    on_flat = tap([-10.0, 10.0], 0.0, sigma_p=6.0, sigma_o=30.0, lroc=FLAT_LROC)
+    on_ridge = tap([-12.0, 12.0], 0.0, sigma_p=2.0, lroc=1.0)
+    rng = np.random.default_rng(0)
+    for policy in ('paper', 'fused'):
+        verdict = decide(settings(policy), [on_flat], BOUNDS, rng)
+        assert verdict.action == 'flat'
+        assert set(verdict.estimates) == {'curvature'}  # no position or orientation claimed
+        assert verdict.reason.startswith('flat:')
+        assert decide(settings(policy), [on_ridge], BOUNDS, rng).action == 'retap'
+        off = settings(policy, flat_outcome=False)
+        assert decide(off, [on_flat], BOUNDS, rng).action == 'retap'
+    # The fused policy adds evidence up: two taps at the boundary say flat, one does not.
+    doubtful = tap([-10.0, 10.0], 0.0, sigma_p=6.0, lroc=flat_lroc() + 0.1, sigma_c=0.1)
+    strict = settings('fused', flat_threshold=0.9)  # one tap: P(flat) 0.84, two: 0.92
+    assert decide(strict, [doubtful], BOUNDS, rng).action == 'retap'
+    assert decide(strict, [doubtful, doubtful], BOUNDS, rng).action == 'flat'
+    with pytest.raises(ValueError, match='flat_threshold'):
+        PolicySettings(flat_threshold=0.2).validate()
+
+
+def test_a_flat_episode_ends_accepted_with_the_flat_outcome():
+    r = runner('fused')
+    r.begin()
+    r.on_tap_id(1)
+    r.on_prediction(1, tap([-10.0, 10.0], 0.0, sigma_p=6.0, lroc=FLAT_LROC).mixtures)
+    assert r.done and r.outcome.accepted and r.outcome.outcome == 'flat'
+    assert set(r.outcome.estimates) == {'curvature'}
+    sharp = runner('fused')
+    sharp.begin()
+    sharp.on_tap_id(1)
+    sharp.on_prediction(1, tap(4.0, 20.0).mixtures)
+    assert sharp.outcome.outcome == 'localised' and sharp.outcome.accepted
+    given_up = runner('paper', max_taps=1, flat_outcome=False)
+    given_up.begin()
+    given_up.on_tap_id(1)
+    given_up.on_prediction(1, tap([-10.0, 10.0], 0.0, sigma_p=6.0, lroc=FLAT_LROC).mixtures)
+    assert given_up.outcome.outcome == 'gave_up' and not given_up.outcome.accepted
+
+
+def test_final_verdicts_carry_the_full_fused_posterior():
+    taps = [tap([-4.0, 4.0], 0.0, sigma_p=1.5)]
+    accepting = settings('fused', fused_thresholds={'position': 9.0, 'orientation': 9.0})
+    verdict = decide(accepting, taps, BOUNDS, None)
+    assert verdict.action == 'accept'
+    position = verdict.estimates['position']
+    assert 2 <= position.mixture.n_components <= 16
+    assert set(np.round(position.mixture.mode_numerical(), 0)) <= {-4.0, 4.0}
+    retap = decide(settings('fused'), taps, BOUNDS, np.random.default_rng(0))
+    assert retap.action == 'retap' and retap.estimates['position'].mixture.n_components == 1
 
 
 def test_settings_are_validated():
@@ -271,6 +379,36 @@ def test_summary_figures_are_wrap_aware_and_count_give_ups():
     assert summary['curvature_rms_lroc'] is None
 
 
+def test_summary_counts_flat_calls_wrong_and_correct_answers():
+    from sequential_decision.episode_metrics import EpisodeResult, summarise
+
+    ridge = {'position': 0.0, 'orientation': 0.0, 'curvature': 1.0, 'flat': False}
+    flat = {'position': 3.0, 'orientation': 0.0, 'curvature': FLAT_LROC, 'flat': True}
+    results = [
+        EpisodeResult(True, 1, ridge, {'position': 0.5, 'orientation': 4.0}, outcome='localised'),
+        EpisodeResult(True, 1, ridge, {'position': 1.5, 'orientation': 1.0}, outcome='localised'),
+        EpisodeResult(True, 2, ridge, {'position': 0.2, 'orientation': 12.0}, outcome='localised'),
+        EpisodeResult(True, 1, ridge, {'curvature': 2.2}, outcome='flat'),
+        EpisodeResult(True, 1, flat, {'curvature': 2.2}, outcome='flat'),
+        EpisodeResult(True, 1, flat, {'curvature': 2.2}, outcome='flat'),
+        EpisodeResult(True, 1, flat, {'position': 3.0, 'orientation': 0.0}, outcome='localised'),
+        EpisodeResult(False, 6, flat, {}, outcome='gave_up'),
+    ]
+    summary = summarise(results)
+    assert summary['accepted'] == 7 and summary['given_up'] == 1
+    assert summary['flat_calls'] == 3 and summary['flat_episodes'] == 4
+    assert summary['flat_called_correctly'] == 0.5  # 2 of the 4 flat episodes
+    assert summary['ridges_called_flat'] == 0.25  # 1 of the 4 ridge episodes
+    assert summary['flat_localised'] == 1
+    # Wrong: 12 deg off, and the localised flat stimulus; of 4 localised decisions.
+    assert summary['wrong_accepted_count'] == 2 and summary['wrong_accepted'] == 0.5
+    # Correct: the first ridge localisation and the two right flat calls, of 8 episodes.
+    assert summary['correct_rate'] == pytest.approx(3 / 8)
+    # RMS over the ridges' localisations only.
+    expected = np.sqrt((0.25 + 2.25 + 0.04) / 3)
+    assert summary['position_rms_mm'] == pytest.approx(expected, abs=1e-3)
+
+
 def test_fused_retaps_stay_where_the_next_tap_is_inside_the_trusted_range():
     # 'About 11 mm from the crest': moving further out would leave the models' range.
     first = tap(11.0, 0.0, sigma_p=1.6)
@@ -309,7 +447,7 @@ def test_ambiguity_map_cli_from_model_files(tmp_path, tiny_models):
         writer.finish()
     out = tmp_path / 'ambiguity.json'
     assert main(['--models', str(tmp_path), '--data', str(data), '--out', str(out)]) == 0
-    assert set(AmbiguityMap.load(out).mean_entropy) == {'position'}
+    assert AmbiguityMap.load(out).quantities == ('position',)
     empty = tmp_path / 'empty'
     empty.mkdir()
     assert main(['--models', str(empty), '--data', str(data), '--out', str(out)]) == 1

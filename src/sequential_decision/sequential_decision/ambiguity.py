@@ -1,112 +1,170 @@
-"""Where taps are ambiguous, as a trained model sees it (ROS-free).
+"""What a tap would tell, as the trained models see it (ROS-free): the active policy's map.
 
-``AmbiguityMap`` holds the mean entropy (nats, paper units) a model predicts
-for taps binned by their true position across the ridge (mm) and curvature
-(LROC): high near the sharp ridges' free space and everywhere on the flat
-stimulus, low across a ridge's crest. It is measured by running the trained
-models over a labelled data set, so it is what the model learnt about
-aliasing. The active policy uses it to score candidate re-tap moves against
-its current posterior; positions outside the map (beyond the training
-range) cost the map's worst bin.
+``AmbiguityMap`` holds, for taps binned by stimulus (curvature level, LROC) and
+true position across the ridge (1 mm bins), a few of the models' own predictive
+mixtures of labelled taps, each expressed relative to its tap's truth (position:
+mixture over label minus true position, mm; orientation: minus true orientation,
+deg, on the circle). So for a hypothesised truth (stimulus, position p,
+orientation t) the map gives the likelihood the next tap would deliver:
+``M(value - truth)``, with the models' real widths, multimodality (aliasing) and
+biases where they have them. It is measured once by running the trained models
+over a labelled data set (``ambiguity_map`` CLI), saved atomically as JSON, and
+tabulated at load on fixed offset grids so that the active policy's
+expected-entropy scoring is array look-ups (``log_likelihood``).
 """
 
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
+from mdn_perception.mixture import Mixture
 from tactile_common.atomic_file import write_atomically
 
-FORMAT = 'tactile-ambiguity-map/1'
+FORMAT = 'tactile-ambiguity-map/2'
+#: Quantities the map holds, with the step (paper units) and reach of its offset grid.
+OFFSET_GRIDS = {'position': (0.5, 90.0), 'orientation': (1.0, None)}
+PERIODS = {'position': None, 'orientation': 180.0}
+#: Taps kept per (stimulus, position bin): the spread of the models' outputs there.
+PER_BIN = 4
 
 
 class AmbiguityMapError(Exception):
     """An ambiguity-map file is missing, corrupt or of another format."""
 
 
+def offsets(quantity: str) -> np.ndarray:
+    """The offset grid (value - truth) a quantity's likelihoods are tabulated on."""
+    step, reach = OFFSET_GRIDS[quantity]
+    if reach is None:  # the circle: [-period / 2, period / 2)
+        period = PERIODS[quantity]
+        return -period / 2 + step * np.arange(int(round(period / step)))
+    n = int(round(reach / step))
+    return step * np.arange(-n, n + 1)
+
+
 @dataclass
 class AmbiguityMap:
+    lroc_levels: np.ndarray  # (C,) curvature of each stimulus in the data (LROC)
     position_edges: np.ndarray  # (P + 1,) mm
-    lroc_edges: np.ndarray  # (C + 1,)
-    mean_entropy: dict  # quantity -> (P, C) nats
+    #: quantity -> (weights, means, sigmas), each (C, P, R, K); means relative to the truth
+    mixtures: dict
+    _tables: dict = field(default_factory=dict, repr=False, compare=False)
+
+    def __post_init__(self):
+        for name in self.mixtures:  # tabulated at load, not in the first decision
+            self.log_likelihood(name)
 
     @classmethod
     def from_predictions(
-        cls, position_mm, lroc, entropies: dict, position_bin_mm: float = 1.0
+        cls,
+        position_mm,
+        lroc,
+        orientation_deg,
+        mixtures: dict,
+        position_bin_mm: float = 1.0,
+        seed: int = 0,
     ) -> AmbiguityMap:
-        """Bin the predicted entropies of labelled taps by true position and curvature."""
+        """Keep ``PER_BIN`` labelled taps' mixtures per (curvature level, position bin).
+
+        ``mixtures``: quantity -> Mixture with one row per tap. An empty bin borrows the
+        nearest filled bin of the same curvature level.
+        """
         position_mm = np.asarray(position_mm, dtype=float)
-        lroc = np.asarray(lroc, dtype=float)
+        truths = {'position': position_mm, 'orientation': np.asarray(orientation_deg, float)}
+        levels, level_of = np.unique(
+            np.round(np.asarray(lroc, dtype=float), 6), return_inverse=True
+        )
         reach = np.ceil(np.abs(position_mm).max() / position_bin_mm) * position_bin_mm
-        position_edges = np.arange(-reach, reach + position_bin_mm / 2, position_bin_mm)
-        levels = np.unique(np.round(lroc, 6))
-        if len(levels) > 1:
-            middles = (levels[1:] + levels[:-1]) / 2
-            gap = np.min(np.diff(levels))
-            lroc_edges = np.concatenate([[levels[0] - gap / 2], middles, [levels[-1] + gap / 2]])
-        else:
-            lroc_edges = np.array([levels[0] - 0.5, levels[0] + 0.5])
-        p_index = np.clip(np.digitize(position_mm, position_edges) - 1, 0, len(position_edges) - 2)
-        c_index = np.clip(np.digitize(lroc, lroc_edges) - 1, 0, len(lroc_edges) - 2)
-        shape = (len(position_edges) - 1, len(lroc_edges) - 1)
-        counts = np.zeros(shape)
-        np.add.at(counts, (p_index, c_index), 1.0)
-        mean_entropy = {}
-        for name, values in entropies.items():
-            sums = np.zeros(shape)
-            np.add.at(sums, (p_index, c_index), np.asarray(values, dtype=float))
-            table = np.where(counts > 0, sums / np.maximum(counts, 1), np.nan)
-            # Empty bins take the worst value seen: nothing is known about them.
-            mean_entropy[name] = np.where(np.isnan(table), np.nanmax(table), table)
-        return cls(position_edges, lroc_edges, mean_entropy)
+        edges = np.arange(-reach, reach + position_bin_mm / 2, position_bin_mm)
+        bin_of = np.clip(np.digitize(position_mm, edges) - 1, 0, len(edges) - 2)
+        rng = np.random.default_rng(seed)
+        chosen = np.zeros((len(levels), len(edges) - 1, PER_BIN), dtype=int)
+        for c in range(len(levels)):
+            filled = {}
+            for b in range(len(edges) - 1):
+                members = np.flatnonzero((level_of == c) & (bin_of == b))
+                if len(members):
+                    filled[b] = rng.choice(members, PER_BIN, replace=len(members) < PER_BIN)
+            if not filled:
+                raise ValueError(f'no tap at curvature {levels[c]}')
+            known = np.array(sorted(filled))
+            for b in range(len(edges) - 1):
+                chosen[c, b] = filled[int(known[np.argmin(np.abs(known - b))])]
+        table = {}
+        for name, mixture in mixtures.items():
+            if name not in OFFSET_GRIDS:
+                continue
+            relative = mixture.means - truths[name][:, None]
+            if PERIODS[name] is not None:
+                relative = (relative + PERIODS[name] / 2) % PERIODS[name] - PERIODS[name] / 2
+            table[name] = tuple(
+                np.asarray(values)[chosen]
+                for values in (mixture.weights, relative, mixture.sigmas)
+            )
+        if not table:
+            raise ValueError(f'the map needs a model of one of {tuple(OFFSET_GRIDS)}')
+        return cls(levels, edges, table)
 
     @classmethod
-    def from_models(cls, models: dict, x, position_mm, lroc, chunk: int = 4096) -> AmbiguityMap:
-        """Run each quantity's model (``predict(x) -> Mixture``) over labelled taps and bin."""
-        entropies = {}
+    def from_models(
+        cls, models: dict, x, position_mm, lroc, orientation_deg, chunk: int = 4096
+    ) -> AmbiguityMap:
+        """Run each quantity's model (``predict(x) -> Mixture``) over labelled taps and keep
+        a few per bin."""
+        mixtures = {}
         for name, model in models.items():
-            entropies[name] = np.concatenate(
-                [model.predict(x[i : i + chunk]).entropy() for i in range(0, len(x), chunk)]
-            )
-        return cls.from_predictions(position_mm, lroc, entropies)
+            if name in OFFSET_GRIDS:
+                mixtures[name] = Mixture.concatenate(
+                    model.predict(x[i : i + chunk]) for i in range(0, len(x), chunk)
+                )
+        return cls.from_predictions(position_mm, lroc, orientation_deg, mixtures)
 
-    def expected_entropy(
-        self, quantity: str, label_probabilities: np.ndarray, labels_mm: np.ndarray, lroc_mass
-    ) -> float:
-        """Mean predicted entropy of a tap whose true position has the given distribution.
+    @property
+    def quantities(self) -> tuple:
+        return tuple(self.mixtures)
 
-        ``label_probabilities`` (G,) over ``labels_mm`` (G,), the posterior of the
-        position the next tap will have; ``lroc_mass`` (C,) the posterior mass of
-        each curvature bin. Labels off the map cost its worst bin.
-        """
-        table = self.mean_entropy[quantity]
-        index = np.digitize(labels_mm, self.position_edges) - 1
-        inside = (index >= 0) & (index < table.shape[0])
-        per_bin = np.bincount(
-            index[inside], weights=label_probabilities[inside], minlength=table.shape[0]
-        )
-        outside = float(label_probabilities[~inside].sum())
-        return float(per_bin @ table @ lroc_mass + outside * table.max())
+    def position_bin(self, position_mm: np.ndarray) -> np.ndarray:
+        """The bin of each true position; beyond the map, its edge bin."""
+        index = np.digitize(position_mm, self.position_edges) - 1
+        return np.clip(index, 0, len(self.position_edges) - 2)
 
-    def lroc_mass(self, lroc_points: np.ndarray, probabilities: np.ndarray) -> np.ndarray:
-        """Posterior mass of each curvature bin (C,), from a curvature posterior on a grid."""
-        index = np.clip(np.digitize(lroc_points, self.lroc_edges) - 1, 0, len(self.lroc_edges) - 2)
-        mass = np.bincount(index, weights=probabilities, minlength=len(self.lroc_edges) - 1)
+    def level_mass(self, lroc_points: np.ndarray, probabilities: np.ndarray) -> np.ndarray:
+        """Posterior mass of each curvature level (C,), each grid point to its nearest level."""
+        nearest = np.argmin(np.abs(lroc_points[:, None] - self.lroc_levels), axis=1)
+        mass = np.bincount(nearest, weights=probabilities, minlength=len(self.lroc_levels))
         return mass / mass.sum()
 
-    def uniform_lroc_mass(self) -> np.ndarray:
-        n = len(self.lroc_edges) - 1
-        return np.full(n, 1.0 / n)
+    def log_likelihood(self, quantity: str) -> np.ndarray:
+        """log M(offset) of every kept tap on the quantity's offset grid: (C, P, R, O)."""
+        if quantity not in self._tables:
+            weights, means, sigmas = self.mixtures[quantity]
+            shape = weights.shape[:3]
+            k = weights.shape[-1]
+            mixture = Mixture(
+                weights.reshape(-1, k),
+                means.reshape(-1, k),
+                sigmas.reshape(-1, k),
+                period=PERIODS[quantity],
+            )
+            grid = offsets(quantity)
+            self._tables[quantity] = mixture.log_pdf(grid).reshape(*shape, len(grid))
+        return self._tables[quantity]
 
     # -- file ------------------------------------------------------------------------------
 
     def to_json(self) -> dict:
         return {
             'format': FORMAT,
+            'lroc_levels': self.lroc_levels.tolist(),
             'position_edges_mm': self.position_edges.tolist(),
-            'lroc_edges': self.lroc_edges.tolist(),
-            'mean_entropy_nats': {k: v.tolist() for k, v in self.mean_entropy.items()},
+            'mixtures': {
+                name: dict(
+                    zip(('weights', 'means', 'sigmas'), (v.tolist() for v in values), strict=True)
+                )
+                for name, values in self.mixtures.items()
+            },
         }
 
     def save(self, path) -> None:
@@ -123,17 +181,29 @@ class AmbiguityMap:
         except (OSError, ValueError) as error:
             raise AmbiguityMapError(f'ambiguity map {path} is unreadable: {error}') from error
         if not isinstance(data, dict) or data.get('format') != FORMAT:
-            raise AmbiguityMapError(f'{path} is not a {FORMAT} file')
-        try:
-            result = cls(
-                np.asarray(data['position_edges_mm'], dtype=float),
-                np.asarray(data['lroc_edges'], dtype=float),
-                {k: np.asarray(v, dtype=float) for k, v in data['mean_entropy_nats'].items()},
+            raise AmbiguityMapError(
+                f'{path} is not a {FORMAT} file (an older map: run ambiguity_map again)'
             )
+        try:
+            levels = np.asarray(data['lroc_levels'], dtype=float)
+            edges = np.asarray(data['position_edges_mm'], dtype=float)
+            mixtures = {
+                name: tuple(
+                    np.asarray(values[k], dtype=float) for k in ('weights', 'means', 'sigmas')
+                )
+                for name, values in data['mixtures'].items()
+            }
         except (KeyError, TypeError, ValueError) as error:
             raise AmbiguityMapError(f'{path} is malformed: {error}') from error
-        shape = (len(result.position_edges) - 1, len(result.lroc_edges) - 1)
-        for name, table in result.mean_entropy.items():
-            if table.shape != shape or not np.all(np.isfinite(table)):
-                raise AmbiguityMapError(f'{path}: table {name} is not a finite {shape} array')
-        return result
+        shape = (len(levels), len(edges) - 1)
+        for name, values in mixtures.items():
+            if name not in OFFSET_GRIDS:
+                raise AmbiguityMapError(f'{path}: unknown quantity {name!r}')
+            if len({v.shape for v in values}) != 1 or values[0].shape[:2] != shape:
+                raise AmbiguityMapError(f'{path}: {name} tables are not {shape} x taps x K')
+            weights, means, sigmas = values
+            if not (np.all(np.isfinite(means)) and np.all(weights >= 0) and np.all(sigmas > 0)):
+                raise AmbiguityMapError(f'{path}: {name} holds invalid mixtures')
+        if not mixtures:
+            raise AmbiguityMapError(f'{path}: no quantity in the map')
+        return cls(levels, edges, mixtures)

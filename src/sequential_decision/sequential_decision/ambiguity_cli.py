@@ -3,10 +3,10 @@
     ros2 run sequential_decision ambiguity_map --models models/ --data data/train.h5 \\
         --out models/ambiguity.json
 
-Runs every model in ``--models`` over a labelled data set and writes the
-mean predicted entropy by true position and curvature (``AmbiguityMap``),
-atomically. The decision node's active policy reads it (parameter
-``ambiguity_map``).
+Runs the position and orientation models in ``--models`` over a labelled data
+set and writes a few of their predictive mixtures per true position and
+curvature, relative to each tap's truth (``AmbiguityMap``), atomically. The
+decision node's active policy reads it (parameter ``ambiguity_map``).
 """
 
 from __future__ import annotations
@@ -58,13 +58,19 @@ def main(argv=None) -> int:
         print(f'ambiguity_map: {error}', file=sys.stderr)
         return 1
     x = np.asarray(data.displacement, dtype=np.float32)
-    result = AmbiguityMap.from_models(models, x, data.position_mm, data.lroc)
+    try:
+        result = AmbiguityMap.from_models(
+            models, x, data.position_mm, data.lroc, data.orientation_deg
+        )
+    except ValueError as error:
+        print(f'ambiguity_map: {error}', file=sys.stderr)
+        return 1
     result.save(args.out)
-    for name, table in result.mean_entropy.items():
+    for name, (weights, _means, _sigmas) in result.mixtures.items():
+        levels, bins, taps, components = weights.shape
         print(
-            f'ambiguity_map: {name}: mean entropy {float(np.min(table)):.2f} to '
-            f'{float(np.max(table)):.2f} nats over {table.shape[0]} position x '
-            f'{table.shape[1]} curvature bins'
+            f'ambiguity_map: {name}: {taps} taps x {components} components in each of '
+            f'{levels} curvature x {bins} position bins'
         )
     print(f'ambiguity_map: wrote {args.out}')
     return 0

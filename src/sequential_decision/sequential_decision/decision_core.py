@@ -4,7 +4,9 @@ An episode starts with the sensor above a stimulus at a pose the perception
 does not know. The runner asks for a tap at the start pose, takes each tap's
 prediction, asks the policy (``policies.decide``) whether to accept, re-tap
 (at a move from the start, which the robot makes exactly) or give up, and
-ends with one ``EpisodeOutcome``. The node feeds it events (tap result, the
+ends with one ``EpisodeOutcome``: 'localised' (accepted with estimates),
+'flat' (accepted: nothing to localise, only the curvature estimate) or
+'gave_up' (with the reason). The node feeds it events (tap result, the
 tap's id from AT_DEPTH, the prediction) and calls ``poll`` on a timer; every
 wait has a deadline, and each failure ends in a retry or a give-up with the
 reason:
@@ -131,9 +133,19 @@ class SendTap:
     attempt: int
 
 
+#: How an episode may end; the first two are accepted.
+OUTCOMES = ('localised', 'flat', 'gave_up')
+#: The outcome of each final verdict.
+VERDICT_OUTCOMES = {'accept': 'localised', 'flat': 'flat', 'give_up': 'gave_up'}
+
+
 @dataclass
 class EpisodeOutcome:
-    """How an episode ended: accepted, or given up with the reason."""
+    """How an episode ended: ``outcome`` is one of OUTCOMES; ``accepted`` unless it gave up.
+
+    For 'flat', ``estimates`` holds no position or orientation claim (only the curvature
+    that supports the call) and ``reason`` starts with 'flat:'.
+    """
 
     episode: int
     accepted: bool
@@ -143,6 +155,7 @@ class EpisodeOutcome:
     start: Pose2D
     policy: str
     failures: list = field(default_factory=list)
+    outcome: str = 'gave_up'
 
 
 class EpisodeRunner:
@@ -195,7 +208,7 @@ class EpisodeRunner:
         pose = self.start.moved(*move)
         refusal = self.limits.refusal(pose, self.block)
         if refusal:
-            return self._finish(False, f'target refused before sending: {refusal}')
+            return self._finish('gave_up', f'target refused before sending: {refusal}')
         self.move = move
         self.state = 'tapping'
         self.tap_id = None
@@ -205,14 +218,15 @@ class EpisodeRunner:
         self.deadline = self.clock() + self.timeouts.tap_timeout_s
         return [SendTap(self.episode, pose, move, self.attempt)]
 
-    def _finish(self, accepted: bool, reason: str, estimates=None) -> list:
+    def _finish(self, outcome: str, reason: str, estimates=None) -> list:
         self.state = 'done'
         self.deadline = math.inf
         if estimates is None:
             estimates = self.last_verdict.estimates if self.last_verdict else {}
         self.outcome = EpisodeOutcome(
             episode=self.episode,
-            accepted=accepted,
+            accepted=outcome != 'gave_up',
+            outcome=outcome,
             reason=reason,
             estimates=estimates,
             tap_ids=[t.tap_id for t in self.taps],
@@ -238,14 +252,14 @@ class EpisodeRunner:
             self.deadline = self.clock() + delay
             return []
         tries = self.attempt + 1
-        return self._finish(False, f'gave up: {why} ({tries} attempt(s) at this target)')
+        return self._finish('gave_up', f'gave up: {why} ({tries} attempt(s) at this target)')
 
     # -- events ------------------------------------------------------------------------------
 
     def begin(self) -> list:
         refusal = self.limits.refusal(self.start, self.block)
         if refusal:
-            return self._finish(False, f'start pose refused: {refusal}')
+            return self._finish('gave_up', f'start pose refused: {refusal}')
         return self._send((0.0, 0.0))
 
     def on_tap_id(self, tap_id: int) -> list:
@@ -319,11 +333,11 @@ class EpisodeRunner:
         tap_id, mixtures, _received = self.prediction
         self.taps.append(TapRecord(tap_id, self.move[0], self.move[1], mixtures))
         settings = self.settings
-        bounds = self.limits.bounds(self.start, settings.region_mm, settings.region_deg)
+        bounds = self.limits.bounds(self.start, *settings.region())
         try:
             verdict = decide(settings, self.taps, bounds, self.rng, self.ambiguity)
         except ValueError as error:
-            return self._finish(False, f'cannot decide: {error}')
+            return self._finish('gave_up', f'cannot decide: {error}')
         self.last_verdict = verdict
         if verdict.action == 'retap':
             self.pending = verdict.move
@@ -334,10 +348,10 @@ class EpisodeRunner:
     def _after_verdict(self, ready_since: float) -> list:
         verdict = self.last_verdict
         self.ready_at = max(ready_since, self.prediction[2])
-        if verdict.action == 'accept':
-            return self._finish(True, verdict.reason, verdict.estimates)
-        if verdict.action == 'give_up':
-            return self._finish(False, verdict.reason, verdict.estimates)
+        if verdict.action in VERDICT_OUTCOMES:
+            return self._finish(
+                VERDICT_OUTCOMES[verdict.action], verdict.reason, verdict.estimates
+            )
         move, self.pending = self.pending, None
         self.attempt = 0
         return self._send(move)

@@ -8,7 +8,9 @@ predicts the label ``position_0 + dx_k`` and ``orientation_0 + dtheta_k``
 over the episode-frame value on the grid. The posterior is the product of
 the taps' likelihoods on a fixed grid per quantity (the orientation grid is
 a circle of period 180 deg, so the wrap is exact), each with a small uniform
-floor so that one confidently wrong tap cannot zero out the truth.
+floor so that one confidently wrong tap cannot zero out the truth. The
+posterior leaves the loop as a mixture of a few Gaussians fitted to the grid
+density (``grid_mixture``), so a decision carries what the loop believed.
 
 Units are the paper's: position mm, orientation deg, curvature LROC.
 """
@@ -20,7 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 from mdn_perception.data import QUANTITIES as SPECS
 from mdn_perception.mixture import Mixture, wrap
-from scipy.special import logsumexp
+from scipy.optimize import nnls
 
 QUANTITIES = tuple(SPECS)
 UNITS = {name: spec.unit for name, spec in SPECS.items()}
@@ -28,6 +30,15 @@ UNITS = {name: spec.unit for name, spec in SPECS.items()}
 PERIODS = {name: spec.period for name, spec in SPECS.items()}
 #: Weight of the uniform floor in each tap's likelihood (robustness to outliers).
 OUTLIER_WEIGHT = 1e-6
+#: The mixture a grid posterior leaves the loop as: at most this many components, each as
+#: wide as its neighbours' spacing times SPREAD before EM_STEPS refine them.
+POSTERIOR_COMPONENTS = 16
+SPREAD = 1.5
+EM_STEPS = 3
+#: The fit works on at most this many cells (a wide posterior's points merged).
+FIT_POINTS = 150
+#: Grid points below this fraction of the peak are left out of the fit (the floors' tails).
+SUPPORT_FRACTION = 1e-5
 
 
 @dataclass(frozen=True)
@@ -63,7 +74,7 @@ class Estimate:
     mean: float
     std: float
     entropy: float  # nats
-    mixture: Mixture  # one row; a grid posterior is summarised as one component
+    mixture: Mixture  # one row: a tap's own mixture, or the fitted grid posterior
 
     @property
     def unit(self) -> str:
@@ -94,6 +105,76 @@ def shift_mixture(mixture: Mixture, shift: float) -> Mixture:
     return Mixture(mixture.weights, mixture.means - shift, mixture.sigmas, period=mixture.period)
 
 
+def _unrolled_support(points: np.ndarray, p: np.ndarray, step: float, period: float | None):
+    """The span of points holding the mass, in cells of at most ``FIT_POINTS`` (a circle cut
+    at its least likely point and unrolled): (cell centres, normalised masses, cell width)."""
+    x, w = points, p
+    if period is not None:
+        cut = points[np.argmin(p)]
+        x = cut + (points - cut) % period
+        order = np.argsort(x)
+        x, w = x[order], w[order]
+    held = np.flatnonzero(w >= w.max() * SUPPORT_FRACTION)
+    x, w = x[held[0] : held[-1] + 1], w[held[0] : held[-1] + 1]
+    factor = -(-len(x) // FIT_POINTS)
+    if factor > 1:  # wide: neighbouring points merged into cells of `factor`
+        pad = (-len(x)) % factor
+        x = np.concatenate([x, x[-1] + step * np.arange(1, pad + 1)])
+        w = np.concatenate([w, np.zeros(pad)])
+        x, w, step = (
+            x.reshape(-1, factor).mean(axis=1),
+            w.reshape(-1, factor).sum(axis=1),
+            step * factor,
+        )
+    return x, w / w.sum(), step
+
+
+def grid_mixture(
+    points: np.ndarray, p: np.ndarray, step: float, period: float | None = None
+) -> Mixture:
+    """A one-row mixture of at most ``POSTERIOR_COMPONENTS`` Gaussians reproducing a grid
+    density (``p``: the mass at each of ``points``, spacing ``step``).
+
+    Components sit at equal-mass quantiles of the support, each as wide as the spacing of
+    its neighbours times ``SPREAD``; their weights are the non-negative least-squares fit
+    of the grid masses; a few weighted EM steps then refine them (each variance plus a
+    cell's own, step^2 / 12: the grid samples a smooth density). A circle's components are
+    wrapped normals of the period.
+    """
+    x, w, step = _unrolled_support(points, p, step, period)
+    k = max(1, min(POSTERIOR_COMPONENTS, len(x) // 2))
+    means = np.interp((np.arange(k) + 0.5) / k, np.cumsum(w) - 0.5 * w, x)
+    cell = step * step / 12.0
+    if k > 1:
+        gaps = np.diff(means)
+        spacing = 0.5 * (np.concatenate([gaps[:1], gaps]) + np.concatenate([gaps, gaps[-1:]]))
+        variances = (SPREAD * spacing) ** 2 + cell
+    else:
+        variances = np.array([np.sum(w * (x - means[0]) ** 2) + cell])
+    design = np.exp(-0.5 * (x[:, None] - means) ** 2 / variances) * (
+        step / np.sqrt(2.0 * np.pi * variances)
+    )
+    weights = nnls(design, w)[0]
+    if not weights.sum() > 0:
+        weights = np.ones(k)
+    for _ in range(EM_STEPS):
+        used = weights > 1e-12
+        weights, means, variances = weights[used], means[used], variances[used]
+        log_r = (
+            np.log(weights) - 0.5 * np.log(variances) - 0.5 * (x[:, None] - means) ** 2 / variances
+        )
+        r = np.exp(log_r - log_r.max(axis=1, keepdims=True))
+        r *= (w / r.sum(axis=1))[:, None]
+        weights = r.sum(axis=0)
+        means = (r.T @ x) / np.maximum(weights, 1e-300)
+        variances = (
+            np.einsum('gk,gk->k', r, (x[:, None] - means) ** 2) / np.maximum(weights, 1e-300)
+            + cell
+        )
+    used = weights > 1e-12
+    return Mixture([weights[used]], [means[used]], [np.sqrt(variances[used])], period=period)
+
+
 class QuantityPosterior:
     """The product of the taps' likelihoods of one quantity on its grid (log domain)."""
 
@@ -106,6 +187,7 @@ class QuantityPosterior:
         self.period = PERIODS[name]
         self.log_density = np.zeros(len(self.points))
         self.n_taps = 0
+        self._probabilities = None
 
     @property
     def span(self) -> float:
@@ -128,13 +210,19 @@ class QuantityPosterior:
         """Multiply in one tap whose label is the episode-frame value plus ``shift``."""
         self.log_density = self.log_density + self.likelihood(mixture, shift)
         self.n_taps += 1
+        self._probabilities = None
 
     def probabilities(self) -> np.ndarray:
-        """Normalised probability mass per grid point (G,)."""
-        return np.exp(self.log_density - logsumexp(self.log_density))
+        """Normalised probability mass per grid point (G,); computed once per tap added."""
+        if self._probabilities is None:
+            peak = self.log_density.max()
+            p = np.exp(self.log_density - peak)
+            self._probabilities = p / p.sum()
+        return self._probabilities
 
-    def estimate(self) -> Estimate:
-        """Mode, mean, std and differential entropy (nats) of the posterior."""
+    def estimate(self, full: bool = True) -> Estimate:
+        """Mode, mean, std and differential entropy (nats) of the posterior, with the
+        posterior as a fitted mixture (``full``) or, cheaper, one component at the mode."""
         if self.n_taps == 0:
             raise ValueError(f'no tap of {self.name} fused yet')
         p = self.probabilities()
@@ -150,8 +238,11 @@ class QuantityPosterior:
             std = float(np.sqrt(-2.0 * np.log(radius)) * self.period / (2.0 * np.pi))
         nonzero = p[p > 0]
         entropy = float(-np.sum(nonzero * np.log(nonzero)) + np.log(self.grid.step))
-        summary = Mixture([[1.0]], [[mode]], [[max(std, self.grid.step)]], period=self.period)
-        return Estimate(self.name, mode, mean, std, entropy, summary)
+        if full:
+            mixture = grid_mixture(self.points, p, self.grid.step, self.period)
+        else:
+            mixture = Mixture([[1.0]], [[mode]], [[max(std, self.grid.step)]], period=self.period)
+        return Estimate(self.name, mode, mean, std, entropy, mixture)
 
 
 class EpisodeFusion:
@@ -168,5 +259,5 @@ class EpisodeFusion:
             if name in mixtures:
                 posterior.add(mixtures[name], shifts[name])
 
-    def estimates(self) -> dict[str, Estimate]:
-        return {q: p.estimate() for q, p in self.posteriors.items() if p.n_taps}
+    def estimates(self, full: bool = True) -> dict[str, Estimate]:
+        return {q: p.estimate(full) for q, p in self.posteriors.items() if p.n_taps}

@@ -6,10 +6,17 @@
 - ``fused``: the paper's suggested improvement. Fuse every tap of the episode
   into one posterior (``fusion``) and accept on the posterior's entropy;
   re-tap at random like the paper.
-- ``active``: fused, but the next tap goes where the model expects the least
-  ambiguous tap under the current posterior (``ambiguity``).
+- ``active``: fused, but the next tap goes where the posterior's expected
+  entropy after it is lowest, simulated from the models' own predictive
+  mixtures (``ambiguity``) under the current posterior; it may move further
+  (``active_region_mm``), e.g. back onto the crest.
 
-Each gives up after ``max_taps`` taps with the reason. Entropies are nats in
+With ``flat_outcome`` any of them ends an episode with the verdict 'flat'
+(nothing to localise: accepted, no position claimed) when the surface under
+the tip is the flat stimulus with probability >= ``flat_threshold``: the
+curvature posterior's (paper: the latest tap's) mass nearer the flat
+stimulus's LROC than any ridge's. Each gives up after ``max_taps`` taps with
+the reason. Entropies are nats in
 the paper's units (mm, deg, LROC). The paper's thresholds are on its
 (Huber) mixture entropy; the fused posterior's entropy is the exact
 differential entropy of a grid density, which for a Gaussian is 0.5 nat
@@ -19,19 +26,41 @@ above Huber's value, so the fused policies have their own thresholds.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import lru_cache
 
 import numpy as np
+from mdn_perception.data import FLAT_STIMULUS
+from tactile_common.plate import Plate
 
 from .ambiguity import AmbiguityMap
-from .fusion import QUANTITIES, EpisodeFusion, Estimate, shift_mixture
+from .fusion import PERIODS, QUANTITIES, EpisodeFusion, Estimate, shift_mixture
 
 POLICIES = ('paper', 'fused', 'active')
+#: What a verdict may say: localised ('accept'), nothing to localise ('flat'), or not yet.
+ACTIONS = ('accept', 'flat', 'retap', 'give_up')
 #: Differential entropy of a Gaussian minus Huber's first-order estimate, nats.
 HUBER_GAP = 0.5
 #: Spacing of the active policy's candidate moves across the ridge (mm).
 CANDIDATE_STEP_MM = 0.5
+#: Spacing of the active policy's candidate moves (mm): it scores each.
+ACTIVE_STEP_MM = 1.0
 #: Active policy: cost per mm of travel, only to break ties towards short moves.
 TRAVEL_COST = 1e-3
+#: Active policy: truths drawn from the posterior per candidate move, the grids (mm, deg)
+#: the expected entropy is scored on, and the least mass (of the peak's) a point keeps there.
+HYPOTHESES = 32
+SCORING_STEP = {'position': 0.5, 'orientation': 1.0}
+SUPPORT = 1e-4
+
+
+@lru_cache(maxsize=1)
+def flat_lroc() -> float:
+    """The curvature (LROC) above which a surface is nearer the flat stimulus than any ridge:
+    halfway between the flat stimulus's label and the flattest ridge's (the plate's)."""
+    lrocs = sorted(Plate.load().lrocs)
+    flat = Plate.load().lroc(FLAT_STIMULUS)
+    ridges = [v for v in lrocs if v < flat]
+    return 0.5 * (flat + max(ridges))
 
 
 def default_thresholds() -> dict:
@@ -58,6 +87,11 @@ class PolicySettings:
     #: within +/- this of the crest (inside the models' training range, where they are
     #: unbiased), by the current posterior.
     trusted_range_mm: float = 12.0
+    #: active: the moves across the ridge it chooses among (mm from the start, +/-).
+    active_region_mm: float = 15.0
+    #: End with 'flat' (nothing to localise) when P(flat surface) >= flat_threshold.
+    flat_outcome: bool = True
+    flat_threshold: float = 0.95
 
     def validate(self) -> None:
         """Raise ValueError naming the bad field."""
@@ -81,6 +115,15 @@ class PolicySettings:
             raise ValueError('the re-tap region must have non-negative half-widths')
         if not self.trusted_range_mm > 0:
             raise ValueError('trusted_range_mm must be positive')
+        if not self.active_region_mm >= 0:
+            raise ValueError('active_region_mm must be non-negative')
+        if not 0.5 <= self.flat_threshold <= 1.0:
+            raise ValueError(f'flat_threshold must be in [0.5, 1], got {self.flat_threshold}')
+
+    def region(self) -> tuple:
+        """The half-widths (mm, deg) of the moves the policy may choose or draw from."""
+        reach = self.active_region_mm if self.policy == 'active' else self.region_mm
+        return reach, self.region_deg
 
 
 @dataclass(frozen=True)
@@ -108,7 +151,10 @@ class TapRecord:
 
 @dataclass(frozen=True)
 class Verdict:
-    """What to do after a tap: 'accept', 'retap' (to ``move``) or 'give_up'."""
+    """What to do after a tap: 'accept' (localised), 'flat' (nothing to localise: only the
+    curvature estimate, no position or orientation claimed), 'retap' (to ``move``) or
+    'give_up'. Final verdicts carry the full posteriors' mixtures, a re-tap one-component
+    summaries."""
 
     action: str
     estimates: dict  # quantity -> Estimate, episode frame
@@ -149,23 +195,29 @@ def random_move(bounds: MoveBounds, rng: np.random.Generator) -> tuple:
     )
 
 
-def candidate_moves(bounds: MoveBounds) -> np.ndarray:
-    """Moves across the ridge (mm) on a grid spanning the bounds."""
-    n = int(np.floor((bounds.dx_hi - bounds.dx_lo) / CANDIDATE_STEP_MM)) + 1
-    return bounds.dx_lo + CANDIDATE_STEP_MM * np.arange(n)
+def candidate_moves(bounds: MoveBounds, step: float = CANDIDATE_STEP_MM) -> np.ndarray:
+    """Moves across the ridge (mm) on a grid of ``step`` spanning the bounds."""
+    n = int(np.floor((bounds.dx_hi - bounds.dx_lo) / step)) + 1
+    return bounds.dx_lo + step * np.arange(n)
 
 
-def trusted_moves(fusion: EpisodeFusion, bounds: MoveBounds, trusted_range_mm: float):
+def trusted_moves(
+    fusion: EpisodeFusion,
+    bounds: MoveBounds,
+    trusted_range_mm: float,
+    step: float = CANDIDATE_STEP_MM,
+):
     """Candidate moves whose next tap is more likely than not inside the trusted range.
 
     Where none is, the candidates with the highest such probability.
     """
     position = fusion.posteriors['position']
-    p = position.probabilities()
-    candidates = candidate_moves(bounds)
-    inside = np.array(
-        [p[np.abs(position.points + dx) <= trusted_range_mm].sum() for dx in candidates]
-    )
+    cumulative = np.concatenate([[0.0], np.cumsum(position.probabilities())])
+    candidates = candidate_moves(bounds, step)
+    # Mass of the points x with -R <= x + dx <= R (the grid ascends).
+    lo = np.searchsorted(position.points, -trusted_range_mm - candidates, side='left')
+    hi = np.searchsorted(position.points, trusted_range_mm - candidates, side='right')
+    inside = cumulative[hi] - cumulative[lo]
     keep = inside >= 0.5 if np.any(inside >= 0.5) else inside >= inside.max() - 1e-9
     return candidates[keep]
 
@@ -182,6 +234,76 @@ def fused_random_move(
     )
 
 
+def _coarse(posterior, step: float) -> tuple:
+    """A posterior's mass on a grid of ``step`` (points, mass), for the active scoring."""
+    grid = posterior.grid
+    index = np.round((posterior.points - grid.lo) / step).astype(int)
+    n = int(round(posterior.span / step)) + (grid.period is None)
+    if grid.period is not None:
+        index %= n
+    mass = np.bincount(index, weights=posterior.probabilities(), minlength=n)
+    return grid.lo + step * np.arange(n), mass
+
+
+def _systematic(mass: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """Indices drawn from ``mass`` at the quantiles ``u`` (deterministic, low variance)."""
+    cumulative = np.cumsum(mass)
+    return np.minimum(np.searchsorted(cumulative, u * cumulative[-1]), len(mass) - 1)
+
+
+def expected_entropies(fusion: EpisodeFusion, ambiguity: AmbiguityMap, quantities, moves):
+    """Expected posterior entropy (nats, summed over ``quantities``) after one more tap at
+    each move across the ridge in ``moves`` (mm; yaw kept).
+
+    ``HYPOTHESES`` truths (position, orientation, curvature level) are drawn from the
+    current posteriors at fixed quantiles; for each, the tap at position + dx would deliver
+    one of the map's kept mixtures of that level and true position, relative to the truth;
+    the current posterior times that likelihood has an entropy, on grids of ``SCORING_STEP``.
+    """
+    u = (np.arange(HYPOTHESES) + 0.5) / HYPOTHESES
+    curvature = fusion.posteriors.get('curvature')
+    if curvature is not None and curvature.n_taps:
+        levels = ambiguity.level_mass(curvature.points, curvature.probabilities())
+    else:
+        levels = np.full(len(ambiguity.lroc_levels), 1.0 / len(ambiguity.lroc_levels))
+    # Decorrelated quantiles per quantity (steps coprime to HYPOTHESES).
+    level = _systematic(levels, u[(np.arange(HYPOTHESES) * 7) % HYPOTHESES])
+    kept = np.arange(HYPOTHESES) % ambiguity.mixtures['position'][0].shape[2]
+    points, mass = _coarse(fusion.posteriors['position'], SCORING_STEP['position'])
+    truth = _systematic(mass, u)
+    moves = np.asarray(moves, dtype=float)
+    bins = ambiguity.position_bin(points[truth][None, :] + moves[:, None])  # (C, S)
+    total = np.zeros(len(moves))
+    for name in quantities:
+        if name not in ambiguity.mixtures:
+            continue
+        step = SCORING_STEP[name]
+        if name == 'position':
+            q_points, q_mass, q_truth = points, mass, truth
+        else:
+            q_points, q_mass = _coarse(fusion.posteriors[name], step)
+            q_truth = _systematic(q_mass, u[(np.arange(HYPOTHESES) * 11) % HYPOTHESES])
+        support = np.flatnonzero(q_mass >= q_mass.max() * SUPPORT)
+        offset = support[None, :] - q_truth[:, None]  # (S, G) in steps
+        table = ambiguity.log_likelihood(name)
+        n_offsets = table.shape[-1]
+        if PERIODS[name] is None:
+            offset = np.clip(offset + n_offsets // 2, 0, n_offsets - 1)
+        else:
+            offset = (offset + n_offsets // 2) % n_offsets
+        # One flat look-up: row (level, bin, kept tap) per (move, truth), column the offset.
+        rows = np.ravel_multi_index((level[None, :], bins, kept[None, :]), table.shape[:3])
+        log_post = np.log(q_mass[support]) + table.reshape(-1).take(
+            rows[:, :, None] * n_offsets + offset[None, :, :]
+        )
+        peak = log_post.max(axis=-1, keepdims=True)
+        weights = np.exp(log_post - peak)
+        norm = weights.sum(axis=-1)
+        entropy = np.log(norm) + peak[..., 0] - (weights * log_post).sum(axis=-1) / norm
+        total += entropy.mean(axis=1) + np.log(step)
+    return total
+
+
 def active_move(
     fusion: EpisodeFusion,
     ambiguity: AmbiguityMap,
@@ -190,31 +312,25 @@ def active_move(
     last_dx: float,
     trusted_range_mm: float,
 ) -> tuple:
-    """The trusted move across the ridge whose tap the model expects to be least ambiguous.
-
-    For a candidate move dx the next tap's true position is position_0 + dx;
-    its distribution is the current position posterior shifted by dx, and the
-    curvature bin's is the curvature posterior's (uniform before any). The
-    score is the sum over the chosen quantities of the map's mean entropy
-    under that distribution. Yaw is kept (the map is over position and
-    curvature only).
-    """
-    position = fusion.posteriors['position']
-    p = position.probabilities()
-    curvature = fusion.posteriors.get('curvature')
-    if curvature is not None and curvature.n_taps:
-        lroc_mass = ambiguity.lroc_mass(curvature.points, curvature.probabilities())
-    else:
-        lroc_mass = ambiguity.uniform_lroc_mass()
-    candidates = trusted_moves(fusion, bounds, trusted_range_mm)
-    scored = [name for name in quantities if name in ambiguity.mean_entropy]
-    costs = []
-    for dx in candidates:
-        labels = position.points + dx
-        cost = sum(ambiguity.expected_entropy(q, p, labels, lroc_mass) for q in scored)
-        costs.append(cost + TRAVEL_COST * abs(dx - last_dx))
+    """The trusted move across the ridge after which the posterior's expected entropy is
+    lowest (``expected_entropies``; ties to the shorter travel). Yaw is kept."""
+    candidates = trusted_moves(fusion, bounds, trusted_range_mm, ACTIVE_STEP_MM)
+    costs = expected_entropies(fusion, ambiguity, quantities, candidates)
+    costs = costs + TRAVEL_COST * np.abs(candidates - last_dx)
     dtheta = float(np.clip(0.0, bounds.dtheta_lo, bounds.dtheta_hi))
     return float(candidates[int(np.argmin(costs))]), dtheta
+
+
+def flat_probability(taps: list, fusion: EpisodeFusion | None) -> float | None:
+    """P(the surface is the flat stimulus): the curvature posterior's (without fusion, the
+    latest tap's) mass above ``flat_lroc``; None without a curvature estimate."""
+    if fusion is None:
+        mixture = taps[-1].mixtures.get('curvature')
+        return None if mixture is None else float(1.0 - mixture.cdf([flat_lroc()])[0])
+    posterior = fusion.posteriors.get('curvature')
+    if posterior is None or not posterior.n_taps:
+        return None
+    return float(posterior.probabilities()[posterior.points > flat_lroc()].sum())
 
 
 def decide(
@@ -236,14 +352,28 @@ def decide(
         fusion = None
     else:
         fusion = fuse(taps)
-        estimates, thresholds = fusion.estimates(), settings.fused_thresholds
+        estimates, thresholds = fusion.estimates(full=False), settings.fused_thresholds
     n = len(taps)
+
+    def final(action: str, reason: str, names=None) -> Verdict:
+        full = estimates if fusion is None else fusion.estimates()
+        kept = {q: e for q, e in full.items() if names is None or q in names}
+        return Verdict(action, kept, reason)
+
     if all(estimates[q].entropy <= thresholds[q] for q in quantities):
         text = _entropy_text(estimates, quantities, thresholds, 'all')
-        return Verdict('accept', estimates, f'accepted after {n} tap(s): {text}')
+        return final('accept', f'accepted after {n} tap(s): {text}')
     why = _entropy_text(estimates, quantities, thresholds, 'over')
+    flat = flat_probability(taps, fusion) if settings.flat_outcome else None
+    if flat is not None and flat >= settings.flat_threshold:
+        return final(
+            'flat',
+            f'flat: no ridge to localise after {n} tap(s), P(flat) {flat:.3f} >= '
+            f'{settings.flat_threshold:.3f} ({why})',
+            ('curvature',),
+        )
     if n >= settings.max_taps:
-        return Verdict('give_up', estimates, f'gave up after {n} tap(s) (max_taps): {why}')
+        return final('give_up', f'gave up after {n} tap(s) (max_taps): {why}')
     if settings.policy == 'active':
         if ambiguity is None:
             raise ValueError('the active policy needs an ambiguity map')
@@ -263,12 +393,15 @@ def decide(
 
 
 __all__ = [
+    'ACTIONS',
     'POLICIES',
     'PolicySettings',
     'MoveBounds',
     'TapRecord',
     'Verdict',
     'decide',
+    'expected_entropies',
+    'flat_probability',
     'tap_estimates',
     'fuse',
 ]
