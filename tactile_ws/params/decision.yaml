@@ -16,6 +16,9 @@ decision:
     retap_region_mm: 5.0          # re-taps within +/- this of the start, across the ridge
     retap_region_deg: 45.0        # and +/- this of its yaw
     trusted_range_mm: 12.0        # fused/active: re-tap where the next tap is likely within +/- this of the crest
+    active_region_mm: 15.0        # active: chooses among moves within +/- this of the start, across the ridge
+    flat_outcome: true            # end as 'flat' (nothing to localise, accepted, no position) ...
+    flat_threshold: 0.95          # ... when P(flat surface) >= this
     tap_timeout_s: 30.0
     prediction_timeout_s: 3.0
     retry_delay_s: 1.0
@@ -24,3 +27,4 @@ decision:
     approach_height: 0.001        # m above the crest (paper)
     episode_source: random        # random (simulation) | current (the rig: start where the robot is)
     ambiguity_map: ''             # the active policy's map (written next to the trained models)
+    predictor_status_topic: /predictor/status  # ~/start is refused while it says models_loaded false

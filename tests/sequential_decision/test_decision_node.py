@@ -61,6 +61,8 @@ def test_aliased_taps_are_retapped_inside_the_block_then_given_up(ros, rig):
 
 
 def test_parameters_take_effect_at_once_and_bad_ones_are_refused(ros, rig):
+    from sequential_decision.policies import PolicySettings
+
     fake = rig()
     node = fake.decision
     assert node.set_parameters([Parameter('max_taps', value=1)])[0].successful
@@ -69,6 +71,9 @@ def test_parameters_take_effect_at_once_and_bad_ones_are_refused(ros, rig):
     assert not refused.successful and 'policy' in refused.reason
     refused = node.set_parameters([Parameter('policy', value='active')])[0]
     assert not refused.successful and 'ambiguity_map' in refused.reason
+    refused = node.set_parameters([Parameter('flat_threshold', value=0.2)])[0]
+    assert not refused.successful and 'flat_threshold' in refused.reason
+    assert node.get_parameter('flat_threshold').value == PolicySettings().flat_threshold
     assert node.get_parameter('policy').value == 'paper'  # what is in force
     assert node.set_parameters([Parameter('policy', value='fused')])[0].successful
     fake.mode = 'aliased'
@@ -142,6 +147,9 @@ def test_every_decision_parameter_is_live_or_read_only(ros):
         'retap_region_mm': (2.0, lambda: settings().region_mm),
         'retap_region_deg': (10.0, lambda: settings().region_deg),
         'trusted_range_mm': (10.0, lambda: settings().trusted_range_mm),
+        'active_region_mm': (8.0, lambda: settings().active_region_mm),
+        'flat_outcome': (False, lambda: settings().flat_outcome),
+        'flat_threshold': (0.9, lambda: settings().flat_threshold),
         'tap_timeout_s': (12.0, lambda: node.timeouts.tap_timeout_s),
         'prediction_timeout_s': (2.0, lambda: node.timeouts.prediction_timeout_s),
         'retry_delay_s': (0.5, lambda: node.timeouts.retry_delay_s),

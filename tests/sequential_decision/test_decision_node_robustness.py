@@ -281,9 +281,8 @@ def test_a_flat_call_is_accepted_with_no_position_and_the_full_posterior(ros, mo
     assert fake.decision.counts['flat'] == 1 and fake.decision.counts['accepted'] == 1
 
 
-def test_decision_messages_from_outcomes_with_and_without_an_outcome_field():
-    """Position in mm -> m with all components; an outcome without the field reads from
-    ``accepted``; a non-finite estimate is left out and named."""
+def test_decision_messages_from_episode_outcomes():
+    """Position in mm -> m with all components; a non-finite estimate is left out and named."""
     from types import SimpleNamespace
 
     from mdn_perception.mixture import Mixture
@@ -297,7 +296,7 @@ def test_decision_messages_from_outcomes_with_and_without_an_outcome_field():
     )
     base = dict(episode=4, policy='fused', reason='accepted after 2 tap(s)', tap_ids=[7, 8])
     message, dropped = decision_message(
-        SimpleNamespace(accepted=True, estimates={'position': position}, **base)
+        SimpleNamespace(outcome='localised', estimates={'position': position}, **base)
     )
     assert message.outcome == Decision.OUTCOME_LOCALISED and message.accepted and not dropped
     assert list(message.estimates[0].mixture.means) == pytest.approx([-0.002, 0.003])
@@ -305,9 +304,7 @@ def test_decision_messages_from_outcomes_with_and_without_an_outcome_field():
     assert message.reason == 'episode 4 (fused): accepted after 2 tap(s)'
     broken = Estimate('orientation', math.nan, 0.0, 1.0, 1.0, Mixture([[1.0]], [[0.0]], [[1.0]]))
     message, dropped = decision_message(
-        SimpleNamespace(
-            accepted=False, outcome='gave_up', estimates={'orientation': broken}, **base
-        )
+        SimpleNamespace(outcome='gave_up', estimates={'orientation': broken}, **base)
     )
     assert message.outcome == Decision.OUTCOME_GAVE_UP and not message.accepted
     assert dropped == ['orientation'] and not message.estimates

@@ -37,6 +37,7 @@ from rclpy.action import ActionClient
 from rclpy.node import Node
 from tactile_common.callback_guard import CallbackGuard
 from tactile_common.conversions import yaw_of
+from tactile_common.decision_outcome import OUTCOME_CODES, outcome_name
 from tactile_common.health import HealthCounters
 from tactile_common.node_support import declare, pending_value, spin_node, status_message
 from tactile_common.plate import N_STIMULI, Plate, PlateError
@@ -66,6 +67,9 @@ POLICY_PARAMS = (
     'retap_region_mm',
     'retap_region_deg',
     'trusted_range_mm',
+    'active_region_mm',
+    'flat_outcome',
+    'flat_threshold',
     *(f'threshold.{q}' for q in QUANTITIES),
     *(f'fused_threshold.{q}' for q in QUANTITIES),
 )
@@ -75,12 +79,6 @@ LATENCY_WINDOW = 2000
 EPISODE_CALLBACKS = ('prediction', 'tap event', 'tick', 'tap goal', 'tap result')
 
 
-#: EpisodeOutcome.outcome -> Decision.outcome.
-OUTCOMES = {
-    'localised': Decision.OUTCOME_LOCALISED,
-    'flat': Decision.OUTCOME_FLAT,
-    'gave_up': Decision.OUTCOME_GAVE_UP,
-}
 #: What a flat call ("nothing to localise") never claims.
 UNCLAIMED_WHEN_FLAT = ('position', 'orientation')
 #: Predictions held while the awaited tap's id is not known yet (AT_DEPTH still on its way).
@@ -88,12 +86,6 @@ MAX_HELD = 50
 #: Tap ids remembered from AT_DEPTH events and tap results (a prediction for any other is
 #: for an unknown tap).
 MAX_KNOWN_TAPS = 1000
-
-
-def outcome_of(outcome) -> str:
-    """'localised', 'flat' or 'gave_up' of an EpisodeOutcome (from ``accepted`` when it
-    does not say)."""
-    return getattr(outcome, 'outcome', None) or ('localised' if outcome.accepted else 'gave_up')
 
 
 def estimate_message(estimate) -> QuantityEstimate:
@@ -125,7 +117,7 @@ def finite_estimate(message: QuantityEstimate) -> bool:
 def decision_message(outcome) -> tuple[Decision, list]:
     """The Decision of an EpisodeOutcome (no stamp) and the names of the estimates left out
     because a value was not finite. A flat call carries no position or orientation."""
-    name = outcome_of(outcome)
+    name = outcome.outcome
     estimates, dropped = [], []
     for estimate in outcome.estimates.values():
         if name == 'flat' and estimate.name in UNCLAIMED_WHEN_FLAT:
@@ -139,7 +131,7 @@ def decision_message(outcome) -> tuple[Decision, list]:
         tap_ids=[int(t) for t in outcome.tap_ids],
         estimates=estimates,
         accepted=name != 'gave_up',
-        outcome=OUTCOMES[name],
+        outcome=OUTCOME_CODES[name],
         reason=reason,
     )
     decision.header.frame_id = 'episode'
@@ -366,6 +358,22 @@ class DecisionNode(Node):
                 'fused/active: re-tap only where the next tap is, by the posterior, more likely '
                 'than not within +/- this of the crest (mm; inside the training range)',
             ),
+            'active_region_mm': self._live(
+                'active_region_mm',
+                d.active_region_mm,
+                'active: the moves across the ridge it chooses among, +/- this from the start, mm',
+            ),
+            'flat_outcome': self._live(
+                'flat_outcome',
+                d.flat_outcome,
+                "end an episode as 'flat' (nothing to localise: accepted, no position claimed) "
+                'when the surface is the flat stimulus with probability >= flat_threshold',
+            ),
+            'flat_threshold': self._live(
+                'flat_threshold',
+                d.flat_threshold,
+                'probability of a flat surface (0.5 to 1) that ends an episode as flat',
+            ),
         }
         paper = default_thresholds()
         for q in QUANTITIES:
@@ -392,6 +400,9 @@ class DecisionNode(Node):
             region_mm=float(values['retap_region_mm']),
             region_deg=float(values['retap_region_deg']),
             trusted_range_mm=float(values['trusted_range_mm']),
+            active_region_mm=float(values['active_region_mm']),
+            flat_outcome=bool(values['flat_outcome']),
+            flat_threshold=float(values['flat_threshold']),
         )
 
     def _check_active(self, settings: PolicySettings) -> None:
@@ -733,7 +744,7 @@ class DecisionNode(Node):
 
     def _send_decision(self, message: Decision) -> None:
         self.active_episode = None
-        outcome = {v: k for k, v in OUTCOMES.items()}[message.outcome]
+        outcome = outcome_name(message)
         self.counts['given_up' if outcome == 'gave_up' else 'accepted'] += 1
         if outcome != 'gave_up':
             self.counts[outcome] += 1

@@ -4,13 +4,15 @@
 
 Calls the decision node's ``/decision/start``, then prints as they happen each
 tap's prediction (mode +/- std and entropy per quantity, paper units) and
-each decision (accepted or given up, with the reason and the error against
-the episode's ground truth: its start pose through the plate's pose -> label
-mapping), and at the end a summary: errors, taps per decision, rejection and
-give-up rates, and latencies (TapObservation -> TactilePrediction and AT_DEPTH
--> prediction measured here; prediction -> next Tap goal or Decision from the
-decision node's status). The last line is one JSON object of the figures.
-Exit code 0 when every episode ended in a decision (accepted or a stated
+each decision (localised, flat: nothing to localise, or given up, with the
+reason and the error against the episode's ground truth: its start pose
+through the plate's pose -> label mapping), and at the end a summary: errors,
+taps per decision, rejection and give-up rates, the flat calls (right and
+wrong), wrong accepted decisions, the correct-answer rate, and latencies
+(TapObservation -> TactilePrediction and AT_DEPTH -> prediction measured here;
+prediction -> next Tap goal or Decision from the decision node's status).
+The last line is one JSON object of the figures.
+Exit code 0 when every episode ended in a decision (an answer or a stated
 give-up), 1 otherwise.
 """
 
@@ -26,6 +28,7 @@ import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticStatus
 from rclpy.node import Node
+from tactile_common.decision_outcome import outcome_name
 from tactile_common.node_support import stop_signal_thread
 from tactile_common.plate import Plate
 from tactile_common.qos import EVENT_QOS, STATUS_QOS
@@ -37,6 +40,9 @@ from tactile_msgs.srv import StartEpisodes
 from .episode_metrics import EpisodeResult, label_truth, summarise, summary_lines
 from .fusion import UNITS
 from .prediction_check import TO_PAPER_UNITS, PredictionRefused, prediction_mixtures
+
+#: How the report shows each outcome.
+VERDICTS = {'localised': 'LOCALISED', 'flat': 'FLAT (nothing to localise)', 'gave_up': 'GAVE UP'}
 
 
 def percentiles(samples_s) -> dict:
@@ -126,7 +132,25 @@ def decision_result(message: Decision, truth) -> EpisodeResult:
         truth=label_truth(truth),
         estimate=estimate,
         reason=message.reason,
+        outcome=outcome_name(message),
     )
+
+
+def result_lines(result: EpisodeResult) -> list[str]:
+    """How one episode ended, whether that was right (simulation's truth) and its errors."""
+    lines = [f'  => {VERDICTS[result.ended]} after {result.n_taps} tap(s): {result.reason}']
+    if result.ended == 'flat':
+        lines.append('     right: the flat stimulus' if result.on_flat else '     WRONG: a ridge')
+    elif result.ended == 'localised' and result.on_flat:
+        lines.append('     WRONG: the flat stimulus, nothing to localise')
+    errors = ', '.join(
+        f'{q} error {e:+.2f} {UNITS[q]}'
+        for q in ('position', 'orientation', 'curvature')
+        if (e := result.error(q)) is not None
+    )
+    if errors:
+        lines.append(f'     {errors}')
+    return lines
 
 
 def run_episodes(
@@ -165,15 +189,8 @@ def run_episodes(
             break
         result = decision_result(watcher.decisions[seen + k], truth)
         results.append(result)
-        errors = ', '.join(
-            f'{q} error {e:+.2f} {UNITS[q]}'
-            for q in ('position', 'orientation', 'curvature')
-            if (e := result.error(q)) is not None
-        )
-        verdict = 'ACCEPTED' if result.accepted else 'GAVE UP'
-        echo(f'  => {verdict} after {result.n_taps} tap(s): {result.reason}')
-        if errors:
-            echo(f'     {errors}')
+        for line in result_lines(result):
+            echo(line)
     # One more status message carries the last reaction times.
     deadline = time.monotonic() + 1.5
     while time.monotonic() < deadline:
@@ -195,6 +212,7 @@ def run_episodes(
         {
             'episode': first + k,
             'accepted': r.accepted,
+            'outcome': r.ended,
             'taps': r.n_taps,
             'errors': {q: r.error(q) for q in r.estimate if r.error(q) is not None},
             'reason': r.reason,

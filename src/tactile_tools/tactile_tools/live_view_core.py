@@ -45,6 +45,7 @@ from foxglove.messages import (
 )
 from mdn_perception.mixture import Mixture
 from tactile_common.conversions import yaw_of
+from tactile_common.decision_outcome import OUTCOME_NAMES, outcome_name
 
 WORK_FRAME = 'work'
 
@@ -98,6 +99,18 @@ _ESTIMATE = {
         'entropy': _NUMBER,
     },
 }
+_DECISION_ESTIMATE = {
+    'type': 'object',
+    'properties': {
+        **_ESTIMATE['properties'],
+        'mixture': {
+            'type': 'object',
+            'properties': {
+                k: {'type': 'array', 'items': _NUMBER} for k in ('weights', 'means', 'sigmas')
+            },
+        },
+    },
+}
 JSON_SCHEMAS = {
     'tactile_tools.PredictionSeries': {
         'title': 'One quantity of one tap prediction, in the paper units',
@@ -130,8 +143,9 @@ JSON_SCHEMAS = {
             'tap_ids': {'type': 'array', 'items': {'type': 'integer'}},
             'taps': {'type': 'integer'},
             'accepted': {'type': 'boolean'},
+            'outcome': {'type': 'string', 'enum': list(OUTCOME_NAMES)},
             'reason': {'type': 'string'},
-            'estimates': {'type': 'array', 'items': _ESTIMATE},
+            'estimates': {'type': 'array', 'items': _DECISION_ESTIMATE},
         },
     },
     'tactile_tools.Health': {
@@ -362,12 +376,9 @@ def estimate_in_display_units(estimate) -> dict:
     }
 
 
-def mixture_density(estimate, points: int) -> dict:
-    """The estimate's Gaussian mixture sampled on ``points`` values, in the paper's units.
-
-    The grid spans every component's mean +- 4 sigma; the density is per display unit.
-    """
-    unit, scale = DISPLAY_UNITS[estimate.name]
+def display_mixture(estimate) -> Mixture:
+    """The estimate's Gaussian mixture in the paper's units (ViewInputError if malformed)."""
+    _, scale = DISPLAY_UNITS[estimate.name]
     mixture = estimate.mixture
     weights, means, sigmas = (
         np.asarray(values, dtype=float)
@@ -380,18 +391,26 @@ def mixture_density(estimate, points: int) -> dict:
             f'{sigmas.size} sigmas',
         )
     try:
-        shown = Mixture(weights, means * scale, sigmas * scale)
+        return Mixture(weights, means * scale, sigmas * scale)
     except ValueError as error:
         raise ViewInputError('mixture_invalid', f'{estimate.name} mixture: {error}') from error
+
+
+def mixture_density(estimate, points: int) -> dict:
+    """The estimate's Gaussian mixture sampled on ``points`` values, in the paper's units.
+
+    The grid spans every component's mean +- 4 sigma; the density is per display unit.
+    """
+    shown = display_mixture(estimate)
     low = (shown.means - 4 * shown.sigmas).min()
     high = (shown.means + 4 * shown.sigmas).max()
     grid = np.linspace(low, high, points)
     return {
         'quantity': estimate.name,
-        'unit': unit,
+        'unit': DISPLAY_UNITS[estimate.name][0],
         'x': grid.tolist(),
         'density': shown.pdf(grid)[0].tolist(),
-        'components': int(weights.size),
+        'components': shown.n_components,
     }
 
 
@@ -413,14 +432,36 @@ def prediction_channels(msg, density_points: int) -> dict:
     return out
 
 
+def decision_outcome(msg) -> str:
+    """'localised', 'flat' or 'gave_up'; ViewInputError for an unknown code."""
+    try:
+        return outcome_name(msg)
+    except ValueError as error:
+        raise ViewInputError('unknown_outcome', str(error)) from error
+
+
+def decision_estimate(estimate) -> dict:
+    """A decision's estimate in the paper's units, with every component of its posterior."""
+    mixture = display_mixture(estimate)
+    return {
+        **estimate_in_display_units(estimate),
+        'mixture': {
+            'weights': mixture.weights[0].tolist(),
+            'means': mixture.means[0].tolist(),
+            'sigmas': mixture.sigmas[0].tolist(),
+        },
+    }
+
+
 def decision_dict(msg) -> dict:
-    """A Decision in the paper's units."""
+    """A Decision in the paper's units: 'flat' says nothing to localise (no position)."""
     return {
         'tap_ids': [int(t) for t in msg.tap_ids],
         'taps': len(msg.tap_ids),
         'accepted': bool(msg.accepted),
+        'outcome': decision_outcome(msg),
         'reason': msg.reason,
-        'estimates': [estimate_in_display_units(e) for e in msg.estimates],
+        'estimates': [decision_estimate(e) for e in msg.estimates],
     }
 
 
@@ -522,7 +563,9 @@ class SceneModel:
         self._place_crest(int(msg.tap_id), estimates)
 
     def on_decision(self, msg) -> None:
-        if msg.tap_ids:
+        if decision_outcome(msg) == 'flat':
+            self.crest = None  # nothing to localise: no crest under the sensor
+        elif msg.tap_ids:
             self._place_crest(int(msg.tap_ids[-1]), {e.name: e for e in msg.estimates})
         self._episode_done = bool(msg.accepted)
 
