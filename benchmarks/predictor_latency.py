@@ -6,8 +6,14 @@ times until the TactilePrediction with that tap_id arrives on /tactip/prediction
 (same clock, so the figure includes both DDS hops and the three models).
 Baseline, side by side: an echo process that republishes each TapObservation
 unchanged (on its own topic, so neither process sees the other's taps), i.e. the
-transport round trip alone. Goal (issue 10): <= 2 ms median,
-<= 5 ms p99.
+transport round trip alone. Taps go to the predictor and the echo in turn (one
+each, alternately), so both see the same machine load. Printed: the hop as a
+ratio to the echo's median and p99, and the node's own work per tap (median of
+its ``predict_ms``, from the TapObservation callback's start to the publish).
+Goals (issue 19): hop <= 1.3x the echo's median, p99 <= 1.5x the echo's p99,
+the node's own work <= 0.5 ms median. Taps are random displacements clipped to
+the range the models accept (so trained models with a stored input spread
+answer them).
 
 Models: --models DIR (default: models/ of the workspace if it holds *.pt files,
 else three MDNs of the default architecture, untrained, saved to a temporary
@@ -32,6 +38,9 @@ from processes import stop_gently, under_env_sh
 
 ROOT = Path(__file__).resolve().parents[1]
 DOMAIN = 37
+GOAL_OVER_ECHO_MEDIAN = 1.3
+GOAL_OVER_ECHO_P99 = 1.5
+GOAL_NODE_MS = 0.5
 ECHO = """
 import sys
 from rclpy.node import Node
@@ -64,27 +73,46 @@ def models_dir(requested: str | None, scratch: str) -> str:
     return scratch
 
 
-def measure(node, executor, publisher, received: dict, ids: range, label: str, gap_s: float):
-    """Publish observations ``ids`` one at a time; round-trip seconds of each answered one."""
+def accepted_range(models: str):
+    """(low, high) per input that the predictor's models accept."""
+    from mdn_perception.predictor_core import PredictorCore
+
+    core = PredictorCore.from_paths(models)
+    return core.accept_low, core.accept_high
+
+
+def round_trip(node, executor, publisher, received: dict, tap_id: int, values) -> float | None:
+    """Publish one observation; seconds until ``received`` has its answer (None: none in 1 s)."""
+    from tactile_msgs.msg import TapObservation
+
+    msg = TapObservation(tap_id=tap_id, n_markers=127, n_tracked=127, frames_averaged=5)
+    msg.header.stamp = node.get_clock().now().to_msg()
+    msg.displacement = values
+    sent = time.perf_counter()
+    publisher.publish(msg)
+    deadline = sent + 1.0
+    while tap_id not in received and time.perf_counter() < deadline:
+        executor.spin_once(timeout_sec=0.05)
+    return received.pop(tap_id) - sent if tap_id in received else None
+
+
+def measure(node, executor, legs, ids: range, label: str, gap_s: float, bounds):
+    """Each tap id to every leg (publisher, received) in turn; per leg, the round trips."""
+    from array import array
+
     import numpy as np
     from tqdm import tqdm
 
-    from tactile_msgs.msg import TapObservation
-
     rng = np.random.default_rng(0)
-    times = []
+    times = [[] for _ in legs]
     for tap_id in tqdm(ids, desc=label, leave=False):
-        msg = TapObservation(tap_id=tap_id, n_markers=127, n_tracked=127, frames_averaged=5)
-        msg.header.stamp = node.get_clock().now().to_msg()
-        msg.displacement = rng.normal(scale=2.0, size=254).astype(np.float32).tolist()
-        sent = time.perf_counter()
-        publisher.publish(msg)
-        deadline = sent + 1.0
-        while tap_id not in received and time.perf_counter() < deadline:
-            executor.spin_once(timeout_sec=0.05)
-        if tap_id in received:
-            times.append(received.pop(tap_id) - sent)
-        time.sleep(gap_s)
+        tap = np.clip(rng.normal(scale=2.0, size=254), *bounds).astype(np.float32)
+        values = array('f', tap.tobytes())
+        for leg, (publisher, received) in zip(times, legs, strict=True):
+            elapsed = round_trip(node, executor, publisher, received, tap_id, values)
+            if elapsed is not None:
+                leg.append(elapsed)
+            time.sleep(gap_s)
     return times
 
 
@@ -151,12 +179,11 @@ def main() -> int:
                 raise SystemExit('predictor or echo did not come up within 120 s')
             executor.spin_once(timeout_sec=0.1)
         gap = 1.0 / args.rate
-        n = args.taps
-        measure(node, executor, tap_pub, received, range(1, 21), 'warm-up', gap)
-        measure(node, executor, echo_pub, echoed, range(1, 21), 'warm-up', gap)
-        ids = range(100, 100 + n)
-        predictor_times = measure(node, executor, tap_pub, received, ids, 'predictor', gap)
-        echo_times = measure(node, executor, echo_pub, echoed, ids, 'echo', gap)
+        legs = [(tap_pub, received), (echo_pub, echoed)]
+        bounds = accepted_range(models)
+        measure(node, executor, legs, range(1, 21), 'warm-up', gap, bounds)
+        ids = range(100, 100 + args.taps)
+        predictor_times, echo_times = measure(node, executor, legs, ids, 'taps', gap, bounds)
         end = time.monotonic() + 2
         while time.monotonic() < end:
             executor.spin_once(timeout_sec=0.1)
@@ -177,23 +204,35 @@ def main() -> int:
         'node_predict_ms_median': float(values.get('predict_ms_median', 'nan')),
         'taps': args.taps,
         'models': values.get('models', ''),
-        'goal_median_ms': 2.0,
-        'goal_p99_ms': 5.0,
+        'goal_over_echo_median': GOAL_OVER_ECHO_MEDIAN,
+        'goal_over_echo_p99': GOAL_OVER_ECHO_P99,
+        'goal_node_ms_median': GOAL_NODE_MS,
     }
-    if figures['echo_median_ms']:
+    if figures['echo_median_ms'] and figures['predictor_median_ms']:
         figures['predictor_over_echo_median'] = round(
             figures['predictor_median_ms'] / figures['echo_median_ms'], 2
+        )
+        figures['predictor_over_echo_p99'] = round(
+            figures['predictor_p99_ms'] / figures['echo_p99_ms'], 2
         )
     print(f'models: {figures["models"]}; {args.taps} taps at most {args.rate:g}/s, one at a time')
     print(
         f'predictor: median {figures["predictor_median_ms"]} ms, p99 {figures["predictor_p99_ms"]}'
-        f' ms ({len(predictor_times)}/{args.taps} answered); goal <= 2 ms median, <= 5 ms p99'
+        f' ms ({len(predictor_times)}/{args.taps} answered)'
     )
-    inside = values.get('predict_ms_median')
-    print(f'  of which inside the node (check, models, message): {inside} ms median')
     print(
         f'baseline echo (transport only): median {figures["echo_median_ms"]} ms, '
         f'p99 {figures["echo_p99_ms"]} ms ({len(echo_times)}/{args.taps} answered)'
+    )
+    if 'predictor_over_echo_median' in figures:
+        print(
+            f'hop / echo: median {figures["predictor_over_echo_median"]}x '
+            f'(goal <= {GOAL_OVER_ECHO_MEDIAN}x), p99 {figures["predictor_over_echo_p99"]}x '
+            f'(goal <= {GOAL_OVER_ECHO_P99}x)'
+        )
+    print(
+        f'node\'s own work per tap (check, models, summaries, message, publish): '
+        f'{figures["node_predict_ms_median"]} ms median (goal <= {GOAL_NODE_MS} ms)'
     )
     print(json.dumps(figures))
     return 0

@@ -102,7 +102,11 @@ def test_the_stacked_path_equals_the_per_model_path(three):
                 np.testing.assert_allclose(
                     getattr(estimate, field), getattr(expected, field), rtol=1e-5, atol=1e-12
                 )
-    # Many taps go through torch; the same numbers again.
+    # One tap at a time (the node's case) and many taps (through torch): the same numbers.
+    (single,) = core.estimates(x[4])
+    for one, batch in zip(single, fast[4], strict=True):
+        assert one.entropy == pytest.approx(batch.entropy, rel=1e-6, abs=1e-9)
+        np.testing.assert_allclose(one.sigmas, batch.sigmas, rtol=1e-6)
     many = core.estimates(three['x'][:40])
     assert many[3][1].mean == pytest.approx(fast[3][1].mean, rel=1e-5, abs=1e-9)
 

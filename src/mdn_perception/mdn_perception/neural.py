@@ -34,6 +34,22 @@ def _elu(h: np.ndarray) -> np.ndarray:
     return np.where(h > 0.0, h, np.expm1(np.minimum(h, 0.0)))
 
 
+def mdn_outputs(z: np.ndarray, k: int, sigma_floor: float) -> tuple[np.ndarray, ...]:
+    """(log_weights, means, sigmas) in standardised units from an MDN's head pre-activations
+    ``z`` (rows, 3K: means, logits, sigmas): log-softmax and softplus + floor, as in torch."""
+    means, logits, sigmas = z[:, :k], z[:, k : 2 * k], z[:, 2 * k :]
+    peak = logits.max(axis=1, keepdims=True)
+    log_weights = logits - peak - np.log(np.exp(logits - peak).sum(axis=1, keepdims=True))
+    return log_weights, means, np.logaddexp(0.0, sigmas) + sigma_floor
+
+
+def mdn_components(outputs, scale, centre, sigma_scale) -> tuple[np.ndarray, ...]:
+    """(weights, means, sigmas) in paper units from ``mdn_outputs``; the target's ``scale``,
+    ``centre`` and the calibrated ``sigma_scale`` are numbers or (rows, 1) columns."""
+    log_weights, means, sigmas = outputs
+    return np.exp(log_weights), means * scale + centre, sigmas * (scale * sigma_scale)
+
+
 @dataclass
 class Normalisation:
     """x_std = (x - x_mean) / x_scale; y_std = (y - y_center) / y_scale."""
@@ -222,19 +238,10 @@ class MDNModel(NeuralModel):
         return [self.network.means, self.network.logits, self.network.sigmas]
 
     def split_heads(self, z: np.ndarray) -> tuple[np.ndarray, ...]:
-        means, logits, sigmas = np.split(z, 3, axis=1)
-        peak = logits.max(axis=1, keepdims=True)
-        log_weights = logits - peak - np.log(np.exp(logits - peak).sum(axis=1, keepdims=True))
-        return log_weights, means, np.logaddexp(0.0, sigmas) + self.network.sigma_floor
+        return mdn_outputs(z, z.shape[1] // 3, self.network.sigma_floor)
 
     def components(self, outputs):
-        log_weights, means, sigmas = outputs
-        scale = self.norm.y_scale
-        return (
-            np.exp(log_weights),
-            means * scale + self.norm.y_center,
-            sigmas * (scale * self.sigma_scale),
-        )
+        return mdn_components(outputs, self.norm.y_scale, self.norm.y_center, self.sigma_scale)
 
     def state(self) -> dict:
         return {**super().state(), 'sigma_scale': self.sigma_scale}
@@ -289,8 +296,10 @@ class StackedForward:
     """The folded networks of several neural models on the same taps, run as one pass.
 
     Their first layers are one matrix (inputs x all their first-layer units): one product
-    and one ELU for all; then each model's own further layers and heads. Equal to each
-    model's own folded pass up to float32 rounding.
+    and one ELU for all; then each model's own further layers and head product; then the
+    heads of all MDNs with the same K and sigma floor in one go (``mdn_outputs`` and
+    ``mdn_components`` on their rows stacked). Equal to each model's own folded pass up to
+    float32 rounding.
     """
 
     def __init__(self, models: list[NeuralModel]):
@@ -300,22 +309,53 @@ class StackedForward:
         self.bias = np.concatenate([b for _, b in firsts])
         edges = np.cumsum([0] + [w.shape[1] for w, _ in firsts])
         self.parts = [
-            (model, slice(int(start), int(stop)), body[1:], head_weight, head_bias)
-            for model, (body, head_weight, head_bias), start, stop in zip(
-                models, folded, edges[:-1], edges[1:], strict=True
+            (slice(int(start), int(stop)), body[1:], head_weight, head_bias)
+            for (body, head_weight, head_bias), start, stop in zip(
+                folded, edges[:-1], edges[1:], strict=True
             )
         ]
+        self.models = models
+        groups: dict[tuple, list[int]] = {}
+        for index, model in enumerate(models):
+            if isinstance(model, MDNModel):
+                key = (int(model.config['components']), model.network.sigma_floor)
+                groups.setdefault(key, []).append(index)
+        self.mdn_groups = []
+        for (k, floor), indices in groups.items():
+            members = [models[i] for i in indices]
+            columns = [
+                np.array(values, dtype=np.float64)[:, None]
+                for values in (
+                    [m.norm.y_scale for m in members],
+                    [m.norm.y_center for m in members],
+                    [m.sigma_scale for m in members],
+                )
+            ]
+            self.mdn_groups.append((indices, k, floor, columns))
+        self.others = [i for i, m in enumerate(models) if not isinstance(m, MDNModel)]
 
     def __call__(self, x: np.ndarray) -> list[tuple[np.ndarray, ...]]:
         """Per model, (weights, means, sigmas) in paper units for float32 taps ``x`` (N, L)."""
         first = _elu(x @ self.weight + self.bias)
-        out = []
-        for model, columns, body, head_weight, head_bias in self.parts:
+        heads = []
+        for columns, body, head_weight, head_bias in self.parts:
             h = first[:, columns]
             for weight, bias in body:
                 h = _elu(h @ weight + bias)
-            z = (h @ head_weight + head_bias).astype(np.float64)
-            out.append(model.components(model.split_heads(z)))
+            heads.append(h @ head_weight + head_bias)
+        out = [None] * len(self.models)
+        n = len(x)
+        for indices, k, floor, columns in self.mdn_groups:
+            z = np.concatenate([heads[i] for i in indices]).astype(np.float64)
+            if n > 1:
+                columns = [np.repeat(column, n, axis=0) for column in columns]
+            stacked = mdn_components(mdn_outputs(z, k, floor), *columns)
+            for row, index in enumerate(indices):
+                rows = slice(row * n, (row + 1) * n)
+                out[index] = tuple(values[rows] for values in stacked)
+        for index in self.others:
+            model = self.models[index]
+            out[index] = model.components(model.split_heads(heads[index].astype(np.float64)))
         return out
 
 
