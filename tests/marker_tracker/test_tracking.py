@@ -102,9 +102,16 @@ def test_a_frame_with_no_marker_matched_fills_nothing(lattice):
     np.testing.assert_allclose(result.positions, before.positions)
 
 
-def test_the_lattice_shares_the_tactile_common_neighbour_table(lattice):
+def test_the_lattice_shares_the_tactile_common_rule_and_neighbour_table(lattice):
+    from marker_tracker import images_to_dataset, tracking
+    from tactile_common import lost_markers
+
     tracker = tracker_with_reference(lattice)
     np.testing.assert_array_equal(tracker.lattice.neighbours, neighbour_table(tracker.reference))
+    # one function, imported, not a copy: the tracker, and images_to_dataset through its lattice
+    assert tracking.fill_lost is lost_markers.fill_lost
+    assert tracking.neighbour_mean is lost_markers.neighbour_mean
+    assert images_to_dataset.FillError is lost_markers.FillError
 
 
 def test_a_spurious_detection_far_from_any_marker_is_not_matched(lattice):

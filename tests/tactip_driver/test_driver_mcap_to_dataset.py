@@ -195,6 +195,10 @@ def test_filled_counts_are_written_and_nan_is_filled_by_the_one_rule(tmp_path, c
     np.testing.assert_allclose(data.displacement[1].reshape(-1, 2), expected, atol=1e-3)
     np.testing.assert_allclose(data.displacement[1].reshape(-1, 2), shift, atol=1e-3)  # linear
     assert 'lost markers filled from their neighbours: 10 values in 2 taps' in printed
+    from tactile_common import lost_markers
+    from tactip_driver import mcap_to_dataset
+
+    assert mcap_to_dataset.fill_lost is lost_markers.fill_lost  # the one rule, not a copy
     assert '"filled_values": 10' in printed
 
 
