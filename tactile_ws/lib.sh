@@ -9,8 +9,56 @@ graph_nodes() {
   grep -v '^\s*#' "$GRAPH_CONF" | grep -v '^\s*$'
 }
 
+# Is process $1 running? A zombie (exited, its parent has not collected it yet, as
+# up.sh's nodes while up.sh runs) is not.
+proc_running() {
+  kill -0 "$1" 2>/dev/null && [ "$(sed 's/.*) //' "/proc/$1/stat" 2>/dev/null | cut -d' ' -f1)" != Z ]
+}
+
 # Is the pid in this pid file alive?
 pid_alive() {
   local pid_file="$1"
-  [ -f "$pid_file" ] && kill -0 "$(cat "$pid_file")" 2>/dev/null
+  [ -f "$pid_file" ] && proc_running "$(cat "$pid_file")"
+}
+
+# Wait up to $2 seconds for process $1 to exit; 0 once it has.
+wait_gone() {
+  local pid="$1" deadline=$((SECONDS + $2))
+  while proc_running "$pid"; do
+    [ $SECONDS -ge "$deadline" ] && return 1
+    sleep 0.1
+  done
+  return 0
+}
+
+# Stop the processes of these pid files (NAME.pid) and remove the files: SIGINT to all
+# first (a clean rclpy shutdown frees Fast DDS shared memory), SIGTERM to those still
+# running after GRACE seconds, SIGKILL only as a last resort, with a warning.
+# usage: stop_pid_files GRACE PID_FILE...; returns 1 if any needed SIGKILL.
+stop_pid_files() {
+  local grace="$1" status=0 pid_file name pid
+  shift
+  for pid_file in "$@"; do
+    pid_alive "$pid_file" && kill -INT "$(cat "$pid_file")" 2>/dev/null
+  done
+  for pid_file in "$@"; do
+    name="$(basename "$pid_file" .pid)"
+    pid="$(cat "$pid_file")"
+    if ! proc_running "$pid"; then
+      echo "  $name: stopped"
+    elif wait_gone "$pid" "$grace"; then
+      echo "  $name: stopped (SIGINT)"
+    else
+      kill -TERM "$pid" 2>/dev/null
+      if wait_gone "$pid" "$grace"; then
+        echo "  $name: stopped (SIGTERM after ${grace}s)"
+      else
+        echo "  $name: WARNING did not stop on SIGINT or SIGTERM; SIGKILL (may leak /dev/shm segments)" >&2
+        kill -KILL "$pid" 2>/dev/null
+        status=1
+      fi
+    fi
+    rm -f "$pid_file"
+  done
+  return $status
 }

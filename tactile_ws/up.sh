@@ -2,13 +2,18 @@
 # Bring up the graph without launch files: each node of tactile_ws/graph.conf
 # through `ros2 run`, in the background, with its log and pid file under
 # runs/<time>/ (runs/current points at the latest). Waits until each node and
-# its topics exist, then reports.
+# its topics exist, then reports. A bring-up that fails (a node exits, or is not
+# up within --timeout) names the node, its exit code and the end of its log, and
+# stops every node it started (SIGINT, then SIGTERM), unless --keep-partial.
 #
 # usage: tactile_ws/up.sh [--sim|--real] [--params FILE] [--record] [--view] [--timeout SECONDS]
-#   --record  also record the graph's main topics to runs/<time>/graph.mcap
-#             (tactip_driver record; down.sh closes the file cleanly)
-#   --view    also serve the Foxglove live view on ws://127.0.0.1:8765 (tactile_tools
-#             live_view, node name live_view; its parameters from the --params file)
+#                         [--keep-partial]
+#   --record        also record the graph's main topics to runs/<time>/graph.mcap
+#                   (tactip_driver record; down.sh closes the file cleanly)
+#   --view          also serve the Foxglove live view on ws://127.0.0.1:8765 (tactile_tools
+#                   live_view, node name live_view; its parameters from the --params file)
+#   --keep-partial  after a failed bring-up, leave the nodes that did start running (to
+#                   look at them; tactile_ws/down.sh stops them)
 set -euo pipefail
 source "$(dirname "${BASH_SOURCE[0]}")/lib.sh"
 
@@ -17,6 +22,7 @@ PARAMS="$TACTILE_ROOT/tactile_ws/params/graph.yaml"
 TIMEOUT=60
 RECORD=0
 VIEW=0
+KEEP_PARTIAL=0
 while [ $# -gt 0 ]; do
   case "$1" in
     --sim) MODE=sim ;;
@@ -25,7 +31,8 @@ while [ $# -gt 0 ]; do
     --timeout) TIMEOUT="$2"; shift ;;
     --record) RECORD=1 ;;
     --view) VIEW=1 ;;
-    -h|--help) sed -n '2,12p' "$0"; exit 0 ;;
+    --keep-partial) KEEP_PARTIAL=1 ;;
+    -h|--help) sed -n '2,18p' "$0"; exit 0 ;;
     *) echo "up.sh: unknown argument '$1' (see --help)" >&2; exit 2 ;;
   esac
   shift
@@ -50,11 +57,32 @@ mkdir -p "$RUN"
 ln -sfn "$RUN" "$CURRENT_RUN"
 echo "up.sh: mode $MODE, parameters $PARAMS, run directory $RUN"
 
-# Job control gives each background node its own process group, so SIGINT
-# from down.sh reaches it instead of being ignored as in a plain script.
-set -m
 started_names=()
 wait_topics=()
+watch=()
+
+# A failed or interrupted bring-up stops what it started (unless --keep-partial).
+give_up() {
+  local why="$1" pid_files=()
+  echo "up.sh: bring-up FAILED: $why" >&2
+  if [ $KEEP_PARTIAL -eq 1 ]; then
+    echo "up.sh: --keep-partial: the nodes still alive keep running; tactile_ws/down.sh stops them" >&2
+    exit 1
+  fi
+  for name in "${started_names[@]}"; do pid_files+=("$RUN/$name.pid"); done
+  if [ ${#pid_files[@]} -gt 0 ]; then
+    echo "up.sh: stopping the ${#pid_files[@]} processes it started (--keep-partial keeps them):" >&2
+    stop_pid_files 8 "${pid_files[@]}" >&2 || true
+  fi
+  echo "up.sh: logs kept in $RUN" >&2
+  exit 1
+}
+trap 'give_up "interrupted"' INT TERM
+
+# Job control gives each background node its own process group, so SIGINT
+# from down.sh reaches it instead of being ignored as in a plain script (and a
+# Ctrl-C at this terminal reaches only up.sh, which then stops them itself).
+set -m
 while read -r name mode package executable topics node_params; do
   [ "$mode" = both ] || [ "$mode" = "$MODE" ] || continue
   if ! prefix="$(python3 -c "from ament_index_python.packages import get_package_prefix as p; print(p('$package'))" 2>/dev/null)" \
@@ -70,6 +98,7 @@ while read -r name mode package executable topics node_params; do
   echo $! >"$RUN/$name.pid"
   echo "  $name: started ($package $executable, pid $!, log $RUN/$name.log)"
   started_names+=("$name")
+  watch+=("$name=$!")
   wait_topics+=("$topics")
 done < <(graph_nodes)
 if [ $RECORD -eq 1 ]; then
@@ -77,6 +106,7 @@ if [ $RECORD -eq 1 ]; then
   echo $! >"$RUN/recorder.pid"
   echo "  recorder: started (tactip_driver record -o $RUN/graph.mcap, pid $!)"
   started_names+=(recorder)
+  watch+=("recorder=$!")
 fi
 if [ $VIEW -eq 1 ]; then
   ros2 run tactile_tools live_view --ros-args -r __node:=live_view --params-file "$PARAMS" \
@@ -84,6 +114,7 @@ if [ $VIEW -eq 1 ]; then
   echo $! >"$RUN/live_view.pid"
   echo "  live_view: started (tactile_tools live_view, pid $!, log $RUN/live_view.log)"
   started_names+=(live_view)
+  watch+=("live_view=$!")
 fi
 set +m
 
@@ -94,13 +125,24 @@ fi
 
 nodes_csv="$(IFS=,; echo "${started_names[*]}")"
 topics_csv="$(IFS=,; echo "${wait_topics[*]}")"
-if graph_probe_out="$(ros2 run tactile_common graph_probe wait --nodes "$nodes_csv" --topics "$topics_csv" --timeout "$TIMEOUT" 2>&1)"; then
+watch_csv="$(IFS=,; echo "${watch[*]}")"
+if graph_probe_out="$(ros2 run tactile_common graph_probe wait --nodes "$nodes_csv" \
+    --topics "$topics_csv" --watch "$watch_csv" --timeout "$TIMEOUT" 2>&1)"; then
   echo "up.sh: all ${#started_names[@]} nodes are up with their topics"
-else
-  echo "up.sh: $graph_probe_out" >&2
-  for name in "${started_names[@]}"; do
-    pid_alive "$RUN/$name.pid" || { echo "  $name exited; last log lines:" >&2; tail -n 5 "$RUN/$name.log" >&2; }
-  done
-  echo "up.sh: bring-up incomplete; tactile_ws/down.sh stops what did start" >&2
-  exit 1
+  exit 0
 fi
+echo "up.sh: $graph_probe_out" >&2
+failed=()
+for name in "${started_names[@]}"; do
+  pid_alive "$RUN/$name.pid" && continue
+  pid="$(cat "$RUN/$name.pid")"
+  code=0
+  wait "$pid" 2>/dev/null || code=$?
+  failed+=("$name")
+  echo "  $name FAILED: exited with code $code; last lines of $RUN/$name.log:" >&2
+  tail -n 12 "$RUN/$name.log" | sed 's/^/    | /' >&2
+done
+if [ ${#failed[@]} -gt 0 ]; then
+  give_up "$(IFS=,; echo "${failed[*]}" | sed 's/,/, /g') exited"
+fi
+give_up "$(tail -n 1 <<<"$graph_probe_out") (every process still runs)"

@@ -11,6 +11,7 @@ shared-memory segment behind.
 import os
 import re
 import signal
+import socket
 import subprocess
 import time
 from pathlib import Path
@@ -89,18 +90,104 @@ def untrained_models(folder: Path) -> Path:
     return folder
 
 
-def graph_params_on_a_free_port(tmp_path: Path) -> Path:
-    """The graph's parameter file with controller and bridge on a free port, not the lab's 5000."""
+def graph_params_on_a_free_port(tmp_path: Path, port=None, models=None) -> Path:
+    """The graph's parameter file with controller and bridge on a free port, not the lab's 5000,
+    and the predictor's models at ``models`` (default: untrained ones made here)."""
     params = yaml.safe_load((ROOT / 'tactile_ws/params/graph.yaml').read_text())
-    port = free_port()
+    port = port or free_port()
     for node in ('sim_controller', 'bridge'):
         params[node] = {'ros__parameters': {'port': port}}
     if 'predictor' in sim_graph_nodes():
-        models = untrained_models(tmp_path / 'models')
+        models = models or untrained_models(tmp_path / 'models')
         params['predictor'] = {'ros__parameters': {'models': str(models)}}
     path = tmp_path / 'graph.yaml'
     path.write_text(yaml.safe_dump(params))
     return path
+
+
+def started_pids(up_stdout: str) -> dict:
+    """name -> pid of every process up.sh said it started."""
+    return {
+        name: int(pid)
+        for name, pid in re.findall(r'^  (\w+): started \(.*?pid (\d+)', up_stdout, re.M)
+    }
+
+
+def assert_all_gone(pids: dict, settle_s: float = 5.0):
+    deadline = time.monotonic() + settle_s
+    alive = pids
+    while alive and time.monotonic() < deadline:
+        time.sleep(0.2)
+        alive = {name: pid for name, pid in alive.items() if running(pid)}
+    assert not alive, f'still running: {alive}'
+
+
+def running(pid: int) -> bool:
+    """Is ``pid`` a live process (not a zombie waiting for its parent)?"""
+    try:
+        stat = Path(f'/proc/{pid}/stat').read_text()
+    except OSError:
+        return False
+    return stat.rsplit(')', 1)[1].split()[0] not in ('Z', 'X')
+
+
+def test_up_with_no_model_brings_up_every_node_and_the_predictor_says_so(env, tmp_path):
+    """A fresh clone has no models/: the graph still comes up whole (issue 19)."""
+    params = graph_params_on_a_free_port(tmp_path, models=tmp_path / 'no-models-yet')
+    up_sh = ['bash', str(ROOT / 'tactile_ws/up.sh'), '--sim', '--timeout', '120']
+    up = run([*up_sh, '--params', str(params)], env, timeout=240)
+    pids = started_pids(up.stdout)
+    try:
+        assert set(pids) == set(sim_graph_nodes()), up.stdout
+        assert f'all {len(pids)} nodes are up with their topics' in up.stdout, up.stdout
+        status = run(['bash', str(ROOT / 'tactile_ws/status.sh')], env, timeout=60).stdout
+        for name in pids:
+            assert f'{name}: alive' in status, status
+        predictor = re.search(r'^  predictor +(.*)$', status, re.M)
+        assert predictor and predictor.group(1).startswith('WARN no model'), status
+        assert 'no-models-yet is missing' in predictor.group(1)
+        assert 'tactile_ws/demo.sh trains models/' in predictor.group(1)
+    finally:
+        down = run(['bash', str(ROOT / 'tactile_ws/down.sh')], env, timeout=120, check=False)
+    assert down.returncode == 0 and 'SIGKILL' not in down.stdout + down.stderr, down.stdout
+    assert_all_gone(pids)
+
+
+def test_a_failed_bring_up_names_the_node_and_stops_the_rest_unless_keep_partial(env, tmp_path):
+    """The controller's port is taken (as by a graph left running): sim_controller exits, up.sh
+    says so with its exit code and log, and stops the others; --keep-partial keeps them."""
+    with socket.socket() as squatter:
+        squatter.bind(('127.0.0.1', 0))
+        squatter.listen(1)
+        port = squatter.getsockname()[1]
+        params = graph_params_on_a_free_port(tmp_path, port, models=tmp_path / 'none')
+        up_sh = ['bash', str(ROOT / 'tactile_ws/up.sh'), '--sim', '--params', str(params)]
+
+        failed = run([*up_sh, '--timeout', '120'], env, timeout=240, check=False)
+        pids = started_pids(failed.stdout)
+        assert set(pids) == set(sim_graph_nodes()), failed.stdout
+        assert failed.returncode == 1, failed.stdout + failed.stderr
+        assert re.search(r'sim_controller FAILED: exited with code [1-9]', failed.stderr)
+        assert f'cannot listen on 127.0.0.1:{port}' in failed.stderr, failed.stderr
+        assert f'stopping the {len(pids)} processes it started' in failed.stderr
+        assert_all_gone(pids, settle_s=0.5)  # up.sh returned after they had exited
+        assert 'nothing to stop' in run(['bash', str(ROOT / 'tactile_ws/down.sh')], env).stdout
+
+        kept = run([*up_sh, '--timeout', '120', '--keep-partial'], env, timeout=240, check=False)
+        pids = started_pids(kept.stdout)
+        try:
+            assert kept.returncode == 1 and 'sim_controller FAILED' in kept.stderr, kept.stderr
+            assert '--keep-partial: the nodes still alive keep running' in kept.stderr
+            others = {name: pid for name, pid in pids.items() if name != 'sim_controller'}
+            assert others and all(running(pid) for pid in others.values()), kept.stderr
+            status = run(['bash', str(ROOT / 'tactile_ws/status.sh')], env, check=False)
+            assert status.returncode == 1 and 'sim_controller: DEAD' in status.stdout
+            again = run(up_sh, env, check=False)
+            assert again.returncode == 1 and 'a graph is already running' in again.stderr
+        finally:
+            down = run(['bash', str(ROOT / 'tactile_ws/down.sh')], env, timeout=120, check=False)
+        assert down.returncode == 0 and 'SIGKILL' not in down.stdout + down.stderr, down.stdout
+        assert_all_gone(pids)
 
 
 def test_up_tap_status_down(env, tmp_path):
