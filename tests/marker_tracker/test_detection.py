@@ -1,5 +1,6 @@
 """Detection: sub-pixel accuracy, no assumed marker count, shape filters, ROI and mask."""
 
+import cv2
 import numpy as np
 import pytest
 from marker_tracker.detection import DetectionError, DetectorConfig, MarkerDetector
@@ -148,3 +149,21 @@ def test_crop_outside_frame_is_a_detection_error():
 def test_invalid_config_is_refused(change):
     with pytest.raises(ValueError):
         DetectorConfig().updated(**change)
+
+
+def test_the_mask_keeps_or_drops_whole_blobs(lattice, draw):
+    """Bright housing edges that the mask circle crosses are judged whole (not markers)
+    instead of being cut into marker-sized pieces at the circle."""
+    image = draw(lattice)
+    for angle in np.deg2rad([30, 100, 200, 290]):  # radial bars from 5 px inside the circle
+        u = np.array([np.cos(angle), np.sin(angle)])
+        start, end = (np.array([320, 240]) + r * u for r in (216, 240))
+        cv2.line(image, tuple(int(v) for v in start), tuple(int(v) for v in end), 200, 4)
+    config = DetectorConfig(mask_radius=0.92, downscale=1)  # radius 221 px
+    found = MarkerDetector(config).detect(image)
+    errors, _ = match_errors(found, lattice)
+    assert len(found) == len(lattice) and np.isfinite(errors).all()
+    circle = np.zeros_like(image)
+    cv2.circle(circle, (320, 240), 221, 255, -1)
+    cut = MarkerDetector(DetectorConfig(downscale=1)).detect(cv2.bitwise_and(image, circle))
+    assert len(cut) > len(lattice)  # masking pixels first leaves the bars' ends as blobs

@@ -3,7 +3,14 @@ input order."""
 
 import numpy as np
 import pytest
-from marker_tracker.ordering import OrderingError, canonical_order, ring_indices
+from marker_tracker.ordering import (
+    NEIGHBOUR_FACTOR,
+    OrderingError,
+    canonical_order,
+    lattice_defect,
+    nearest_neighbour_distances,
+    ring_indices,
+)
 from marker_tracker.synthetic import dome_positions, hex_lattice
 
 
@@ -51,3 +58,50 @@ def test_extra_detections_outside_the_lattice_are_left_out():
 def test_too_few_detections_raise():
     with pytest.raises(OrderingError, match='found 100 markers'):
         canonical_order(hex_lattice(100, 10.0), 127)
+
+
+def squeezed_dome(n_markers, rotation, angle=1.15):
+    """A dome whose outer ring sits ``angle`` rad round the tip: the rim's radial spacing is
+    cos(angle) (0.41 at 1.15 rad) of the centre's, as on a real TacTip's image."""
+    spacing = 30.0 if n_markers < 200 else 18.0
+    rings = 6 if n_markers < 200 else 10
+    return dome_positions(n_markers, (320.0, 240.0), spacing, rings * spacing / angle, rotation)
+
+
+@pytest.mark.parametrize('n_markers,rotation', [(127, 0.0), (127, -20.0), (331, 14.0)])
+def test_order_on_a_squeezed_dome_follows_the_lattice_not_hop_counts(n_markers, rotation):
+    truth = squeezed_dome(n_markers, rotation)
+    rim = nearest_neighbour_distances(truth)[-6 * (6 if n_markers < 200 else 10) :]
+    assert np.median(rim) < 0.65 * nearest_neighbour_distances(truth)[0]  # really squeezed
+    rng = np.random.default_rng(7)
+    perm = rng.permutation(n_markers)
+    observed = truth[perm] + rng.normal(0, 0.3, truth.shape)
+    np.testing.assert_array_equal(perm[canonical_order(observed, n_markers)], np.arange(n_markers))
+    assert lattice_defect(truth) is None
+    rings = ring_indices(truth, 0)
+    assert [int((rings == k).sum()) for k in range(3)] == [1, 6, 12]
+
+
+def test_a_real_domes_rim_breaks_nearest_neighbour_links_but_not_the_lattice():
+    """On this dome a rim pin's tangential neighbours lie beyond 1.4 x its nearest-neighbour
+    distance: the links round the outer ring that hop-count rings (the old rule) relied on
+    break, and the lattice is still accepted."""
+    truth = squeezed_dome(127, 5.0)
+    nn = nearest_neighbour_distances(truth)
+    tangential = np.hypot(*(truth[91] - truth[92]))  # two neighbours of the outer ring
+    assert tangential > NEIGHBOUR_FACTOR * np.sqrt(nn[91] * nn[92])
+    assert lattice_defect(truth) is None
+
+
+def test_defects_that_noise_makes_are_named():
+    truth = squeezed_dome(127, 0.0, angle=0.8)
+    spacing = nearest_neighbour_distances(truth)
+    gap = np.delete(truth, [8, 9, 10], axis=0)
+    assert 'ring 2 has 9 markers' in lattice_defect(gap)
+    bent = truth.copy()
+    bent[20] += 0.38 * spacing[20]  # a pin well off its lattice lines
+    assert lattice_defect(bent) is not None
+    widening = 320.0 + (truth - 320.0) * (
+        1.0 + 0.9 * np.hypot(*(truth - truth[0]).T)[:, None] / 180
+    )
+    assert 'spaced' in lattice_defect(widening) or 'factor' in lattice_defect(widening)

@@ -32,6 +32,8 @@ centre pin; detections the lattice does not reach come last.
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 from scipy.spatial import cKDTree
 
@@ -82,16 +84,22 @@ def hex_distance(coords: np.ndarray) -> np.ndarray:
     return (np.abs(a) + np.abs(b) + np.abs(a + b)) // 2
 
 
+@functools.cache
 def ring_walk(ring: int) -> np.ndarray:
-    """(6 ring, 2) lattice coordinates of ring ``ring`` in canonical order (one (0, 0) for 0)."""
-    if ring == 0:
-        return np.zeros((1, 2), np.int64)
-    walk = [
-        ring * HEX_STEPS[side] + j * (HEX_STEPS[(side + 2) % 6])
-        for side in range(6)
-        for j in range(ring)
-    ]
-    return np.array(walk, np.int64)
+    """(6 ring, 2) lattice coordinates of ring ``ring`` in canonical order (one (0, 0) for 0);
+    read-only (cached)."""
+    side, j = np.divmod(np.arange(max(6 * ring, 1)), max(ring, 1))
+    walk = ring * HEX_STEPS[side % 6] + j[:, None] * HEX_STEPS[(side + 2) % 6]
+    walk.flags.writeable = False
+    return walk
+
+
+def _grid(coords: np.ndarray, reach: int) -> np.ndarray:
+    """A (2 reach + 1)^2 table of which row of ``coords`` sits at each lattice position
+    (-1: none); position (a, b) is at [a + reach, b + reach]."""
+    grid = np.full((2 * reach + 1, 2 * reach + 1), -1, np.int64)
+    grid[coords[:, 0] + reach, coords[:, 1] + reach] = np.arange(len(coords))
+    return grid
 
 
 def _axis_vectors(theta: float) -> np.ndarray:
@@ -152,7 +160,7 @@ def lattice_coordinates(
     size = 2 * rings + 5  # the grid of lattice positions, (0, 0) at its middle
     grid = np.full((size, size), -1, np.int64)
     grid[rings + 2, rings + 2] = centre
-    used = np.zeros(len(points), bool)
+    used = [False] * len(points)
     used[centre] = True
     for ring in range(1, rings + 1):
         pending = ring_walk(ring)
@@ -182,7 +190,7 @@ def _place(targets, points, tree, grid, origin, used, seed) -> np.ndarray:
     scatter = np.einsum('mki,mkj->mij', dq, dq)  # (m, 2, 2)
     cross = np.einsum('mki,mkj->mij', dp, dq)  # (m, 2, 2): image x lattice
     fit = (count >= 3) & (np.linalg.eigvalsh(scatter)[:, 0] >= 0.2)  # not all on one line
-    linear = np.broadcast_to(seed, (len(targets), 2, 2)).copy()
+    linear = np.tile(seed, (len(targets), 1, 1))
     linear[fit] = cross[fit] @ np.linalg.inv(scatter[fit])
     # The target sits at offset 0: predicted = mean_p + linear (0 - mean_q).
     predicted = mean_p - np.einsum('mij,mj->mi', linear, mean_q)
@@ -194,25 +202,21 @@ def _place(targets, points, tree, grid, origin, used, seed) -> np.ndarray:
     edges = np.einsum('mij,jk->mik', linear, HEX_STEPS[:3].T.astype(np.float64))
     local = np.hypot(edges[:, 0], edges[:, 1]).min(axis=1)
     distances, candidates = tree.query(predicted, k=min(3, len(points)))
-    distances, candidates = (
-        distances.reshape(len(targets), -1),
-        candidates.reshape(len(targets), -1),
+    m = len(targets)
+    reach = np.where(count > 0, CAPTURE * local, -1.0).tolist()
+    near_d, near_i = (
+        np.reshape(distances, (m, -1)).tolist(),
+        np.reshape(candidates, (m, -1)).tolist(),
     )
     missed = []
-    for t in range(len(targets)):
-        if count[t] == 0:
+    for t in range(m):  # candidates sorted by distance: take the nearest free one
+        pairs = zip(near_d[t], near_i[t], strict=True)
+        taken = next((i for d, i in pairs if d <= reach[t] and not used[i]), None)
+        if taken is None:
             missed.append(t)
-            continue
-        for distance, candidate in zip(distances[t], candidates[t], strict=True):
-            if distance > CAPTURE * local[t]:
-                missed.append(t)
-                break
-            if not used[candidate]:
-                used[candidate] = True
-                grid[targets[t, 0] + origin, targets[t, 1] + origin] = candidate
-                break
         else:
-            missed.append(t)
+            used[taken] = True
+            grid[targets[t, 0] + origin, targets[t, 1] + origin] = taken
     return targets[missed]
 
 
@@ -228,15 +232,13 @@ def ring_indices(points: np.ndarray, centre: int, rings: int | None = None) -> n
 
 def _walk_position(coords: np.ndarray) -> np.ndarray:
     """Position of each lattice coordinate along its ring's canonical walk."""
-    position = np.zeros(len(coords), np.int64)
     ring = hex_distance(coords)
-    for k in np.unique(ring):
-        if k == 0:
-            continue
-        index = {tuple(q): i for i, q in enumerate(ring_walk(int(k)))}
-        members = np.flatnonzero(ring == k)
-        position[members] = [index[tuple(q)] for q in coords[members]]
-    return position
+    reach = int(ring.max())
+    position = np.full((2 * reach + 1, 2 * reach + 1), -1, np.int64)
+    for k in range(reach + 1):
+        walk = ring_walk(k)
+        position[walk[:, 0] + reach, walk[:, 1] + reach] = np.arange(len(walk))
+    return position[coords[:, 0] + reach, coords[:, 1] + reach]
 
 
 def canonical_order(
@@ -313,8 +315,9 @@ def lattice_geometry(points: np.ndarray, coords: np.ndarray) -> dict[str, float]
     - ``growth``: the largest ratio of a ring's mean edge length to the smallest of the
       rings inside it.
     """
-    at = {tuple(q): i for i, q in enumerate(coords)}
-    steps = [np.array([at.get(tuple(q), -1) for q in coords + d]) for d in HEX_STEPS]
+    reach = int(hex_distance(coords).max()) + 1
+    grid = _grid(coords, reach)
+    steps = [grid[coords[:, 0] + d[0] + reach, coords[:, 1] + d[1] + reach] for d in HEX_STEPS]
     folds = 0
     for j in (0, 1):  # the two triangles (q, q + d_j, q + d_(j+1)) of each lattice cell
         u, v = steps[j], steps[j + 1]

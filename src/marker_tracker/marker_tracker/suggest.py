@@ -5,14 +5,17 @@ camera, or small frames (256x256) already cropped and thresholded to black and
 white, with glare and the housing rim at the border. From the frame and the
 expected marker count this finds:
 
-1. polarity (``invert``) and scale: the lattice of n pins (rings 0..K) spans
-   about 2K spacings of the shorter side; the local-mean window, blur and
-   downscale follow from that spacing (binary frames get no blur, small markers
-   no downscale);
-2. the threshold: every candidate is tried, and kept when the n pins it gives
-   form the hexagonal lattice (``ordering.lattice_defect``); of the thresholds
-   that give exactly n pins inside the mask, the middle one;
-3. area limits from the pins' median area;
+1. scale: the lattice of n pins (rings 0..K) spans about 2K spacings of the
+   shorter side; the local-mean window, blur and downscale follow from that
+   spacing (binary frames get no blur, small markers no downscale);
+2. polarity (``invert``) and threshold, from the frame: every threshold is tried
+   on both sides (bright pins on dark gel, dark pins on a bright membrane) and
+   kept when the n pins it gives form the hexagonal lattice
+   (``ordering.lattice_defect``); the side with more such thresholds wins
+   (neither is assumed), and of its thresholds that give exactly n pins inside
+   the mask, the middle one;
+3. area limits from the pins' median area, never narrower than the pins found (a small or
+   clipped rim pin stays in);
 4. the circular mask: centred on the pins, just beyond the outermost ring and
    short of the nearest extra blob (glare, the housing rim), and the ROI as the
    mask's bounding box.
@@ -118,7 +121,8 @@ def suggest_config(image: np.ndarray, n_markers: int, start_angle_deg: float = 0
         raise SuggestError(
             f'no threshold gives a {n_markers}-marker lattice in this frame ('
             + '; '.join(_side_summary(sides, side, thresholds) for side in sides)
-            + '); is it a no-contact reference frame with all markers in view?'
+            + '); is it a no-contact reference frame with every marker in view as a blob of its '
+            'own (not merged with glare or the housing rim)?'
         )
     exact = [c for c in candidates if c.found == n_markers]
     pool = exact or sorted(candidates, key=lambda c: abs(c.found - n_markers))[:1]
@@ -136,10 +140,9 @@ def _side_summary(sides, invert, thresholds) -> str:
     """One polarity's sweep in words, for the refusal."""
     _, counts, reasons = sides[invert]
     name = 'dark pins (invert)' if invert else 'bright pins'
-    text = f'{name}: {min(counts)}-{max(counts)} blobs over thresholds {thresholds[0]:g}-' + (
-        f'{thresholds[-1]:g}'
-    )
-    return text + (f', {reasons[len(reasons) // 2]}' if reasons else '')
+    text = f'{name}: {min(counts)}-{max(counts)} blobs at thresholds {thresholds[0]:g}-'
+    text += f'{thresholds[-1]:g}'
+    return f'{text}, {reasons[len(reasons) // 2]}' if reasons else text
 
 
 def _masked(image, config, points, areas, chosen, n_markers, start_angle_deg):
@@ -168,8 +171,10 @@ def _masked(image, config, points, areas, chosen, n_markers, start_angle_deg):
     if fraction > 2.0:
         return None
     config = config.updated(
-        min_area=max(1, int(0.15 * area)),
-        max_area=max(2, int(np.ceil(4.0 * area))),
+        # Wide of the median area, and never narrower than the pins the lattice was found with
+        # (a small or clipped rim pin must not fall out).
+        min_area=max(1, min(int(0.15 * area), int(0.8 * areas[index].min()))),
+        max_area=max(2, int(np.ceil(4.0 * area)), int(np.ceil(1.25 * areas[index].max()))),
         crop=None if crop == (0, 0, width, height) else crop,
         mask_center=(round(float(centre[0] - x0), 2), round(float(centre[1] - y0), 2)),
         mask_radius=round(float(fraction), 4),

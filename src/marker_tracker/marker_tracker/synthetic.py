@@ -213,6 +213,7 @@ def sensor_frame(
     rng: np.random.Generator | None = None,
     dark_pins: bool = False,
     rim_pin: str | None = None,
+    noise_rng: np.random.Generator | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """A frame of a real TacTip as a lab records it, with seeded variation; (image, true pins).
 
@@ -226,11 +227,15 @@ def sensor_frame(
     the border). ``dark_pins`` inverts the frame (dark pins on a bright membrane).
     ``rim_pin``: 'clipped' hides the outer 30-50 % of one rim pin behind the housing
     (still detected, its centre pulled inwards); 'merged' joins one rim pin to a
-    housing arc (that pin is then no compact blob: one fewer pin is found).
+    housing arc (that pin is then no compact blob: one fewer pin is found). ``rng`` draws
+    the sensor and the scene, ``noise_rng`` (default: seeded from ``rng``) the pixel noise,
+    so frames of one sensor at rest differ by their noise only.
     """
     if kind not in SENSOR_KINDS:
         raise ValueError(f'kind must be one of {SENSOR_KINDS}, got {kind!r}')
     rng = rng if rng is not None else np.random.default_rng(0)
+    seed = int(rng.integers(2**32))
+    noise_rng = noise_rng if noise_rng is not None else np.random.default_rng(seed)
     binary = kind == 'binary'
     height, width = (256, 256) if binary else (480, 640)
     outer_px = rng.uniform(0.36, 0.41) * min(height, width)  # outer ring radius in the image
@@ -274,7 +279,7 @@ def sensor_frame(
         background,
         blur_sigma=rng.uniform(0.4, 0.7) if binary else rng.uniform(0.6, 1.3),
         noise_sigma=2.0 if binary else rng.uniform(1.0, 4.0),
-        rng=rng,
+        rng=noise_rng,
     )
     rim = _outer_ring(n_markers)
     if rim_pin == 'clipped':

@@ -1,0 +1,124 @@
+"""Frames like real TacTips' (squeezed dome, 3-4 px pins, 0/255, housing arcs, either
+polarity): --suggest finds exactly N, the reference is accepted; no lattice is refused."""
+
+import cv2
+import numpy as np
+import pytest
+from marker_tracker.detect_cli import main
+from marker_tracker.detection import DetectorConfig, MarkerDetector
+from marker_tracker.suggest import SuggestError, suggest_config
+from marker_tracker.synthetic import NEGATIVE_KINDS, negative_frame, sensor_frame
+from marker_tracker.tracking import MarkerTracker
+from scipy.spatial import cKDTree
+
+
+def grey(image):
+    return cv2.cvtColor(image, cv2.COLOR_BGR2GRAY) if image.ndim == 3 else image
+
+
+def tracker_accepts(n, frames, config):
+    detector, tracker = MarkerDetector(config), MarkerTracker(n, reference_frames=len(frames))
+    results = [tracker.update(detector.detect(grey(frame))) for frame in frames]
+    return results[-1]
+
+
+def assert_on_the_true_pins(markers, truth):
+    tree = cKDTree(truth)
+    spacing = tree.query(truth, k=2)[0][:, 1]
+    distance, index = tree.query(markers)
+    assert len(set(index.tolist())) == len(truth)
+    assert (distance < 0.3 * spacing[index]).all()
+
+
+CASES = [
+    (n, kind, dark, rim)
+    for n in (127, 331)
+    for kind, dark, rim in [
+        ('colour', False, None),
+        ('colour', True, 'clipped'),
+        ('grey', True, None),
+        ('grey', False, 'clipped'),
+        ('binary', False, None),
+        ('binary', True, None),
+        ('binary', False, 'clipped'),
+    ]
+]
+
+
+@pytest.mark.parametrize('n,kind,dark,rim', CASES)
+def test_realistic_frames_give_exactly_n_and_an_accepted_reference(n, kind, dark, rim):
+    seed = 11 + n
+    image, truth = sensor_frame(n, kind, np.random.default_rng(seed), dark, rim)
+    assert image.ndim == (3 if kind == 'colour' else 2)
+    found = suggest_config(image, n)
+    assert found.found == n and found.config.invert == dark
+    assert ('dark pins' if dark else 'bright pins') in found.polarity
+    assert_on_the_true_pins(found.markers, truth)
+    again, _ = sensor_frame(
+        n, kind, np.random.default_rng(seed), dark, rim, np.random.default_rng(1)
+    )
+    assert not np.array_equal(grey(again), grey(image))  # new pixel noise, the same sensor
+    result = tracker_accepts(n, [image, again], found.config)
+    assert result.state == 'tracking', result.message
+    assert_on_the_true_pins(result.positions, truth)
+
+
+def test_the_rim_is_squeezed_as_a_real_dome_squeezes_it():
+    """The frames mean something: the outer rings' spacing is well under the centre's, so a
+    nearest-neighbour link rule (1.4 x the local spacing) no longer links round the rim."""
+    _, truth = sensor_frame(127, 'binary', np.random.default_rng(3))
+    spacing = cKDTree(truth).query(truth, k=2)[0][:, 1]
+    centre, rim = np.median(spacing[:7]), np.median(spacing[91:])
+    assert rim < 0.8 * centre
+    image, _ = sensor_frame(127, 'binary', np.random.default_rng(3))
+    assert set(np.unique(image)) == {0, 255}
+    _, areas = MarkerDetector(
+        DetectorConfig(blur_sigma=0, downscale=1, min_area=1)
+    ).detect_with_areas(image)
+    assert 6 <= np.median(areas) <= 16  # pins of 3-4 px
+
+
+def test_the_cli_suggests_from_colour_and_thresholded_files(tmp_path, capsys):
+    for n, kind in [(331, 'colour'), (127, 'binary')]:
+        image, truth = sensor_frame(n, kind, np.random.default_rng(5))
+        path, config = tmp_path / f'{kind}.png', tmp_path / f'{kind}.yaml'
+        cv2.imwrite(str(path), image)
+        assert (
+            main([str(path), '--markers', str(n), '--suggest', '--write-config', str(config)]) == 0
+        )
+        assert f'{n} of {n} markers found' in capsys.readouterr().out
+        assert main([str(path), '--markers', str(n), '--detector', str(config)]) == 0
+
+
+def test_a_rim_pin_merged_with_the_housing_is_refused_with_the_rule():
+    """One pin joined to a housing arc is no compact blob: N - 1 pins, and a reference needs
+    every pin, so the frame is refused (take another frame, or mask the arc) rather than
+    guessed."""
+    image, _ = sensor_frame(127, 'binary', np.random.default_rng(2), rim_pin='merged')
+    with pytest.raises(SuggestError, match='every marker in view as a blob of its own'):
+        suggest_config(image, 127)
+    detections = MarkerDetector(DetectorConfig(blur_sigma=0, downscale=1)).detect(image)
+    result = MarkerTracker(127).update(detections)
+    assert result.state == 'waiting'
+
+
+@pytest.mark.parametrize('kind', NEGATIVE_KINDS)
+@pytest.mark.parametrize('binary', [False, True])
+def test_frames_without_a_lattice_are_refused(kind, binary):
+    for seed in range(2):
+        image = negative_frame(kind, 127, np.random.default_rng(seed), binary)
+        with pytest.raises(SuggestError, match='no threshold gives a 127-marker lattice'):
+            suggest_config(image, 127)
+        for threshold in (8.0, 32.0, 96.0):
+            config = DetectorConfig(threshold=threshold, downscale=1, min_area=2)
+            assert tracker_accepts(127, [image], config).state == 'waiting'
+
+
+def test_a_blob_field_of_exactly_n_pin_like_blobs_is_refused():
+    """As many blobs as pins, of the pins' size, packed as densely: the count alone would
+    accept it."""
+    image = negative_frame('packed blob field', 127, np.random.default_rng(0), binary=True)
+    blobs = MarkerDetector(DetectorConfig(blur_sigma=0, downscale=1, min_area=1)).detect(image)
+    assert len(blobs) == 127
+    result = MarkerTracker(127).update(blobs)
+    assert result.state == 'waiting' and 'lattice' in result.message
