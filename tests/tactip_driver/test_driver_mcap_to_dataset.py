@@ -212,3 +212,25 @@ def test_nan_without_a_reference_is_skipped_with_the_reason(tmp_path):
         'NaN displacement and no MarkerFrame of this reference in the recording to fill it from '
         '(record /tactip/displacement)'
     ]
+
+
+def test_a_recording_from_before_n_filled_counts_it_as_not_known(tmp_path, monkeypatch):
+    from tactip_driver import mcap_io
+
+    definition = mcap_io.message_definition
+
+    def old(full_name):  # the TapObservation schema before the lost-marker fields
+        text = definition(full_name)
+        if full_name != 'tactile_msgs/msg/TapObservation':
+            return text
+        return '\n'.join(line for line in text.splitlines() if 'filled' not in line.split('#')[0])
+
+    monkeypatch.setattr(mcap_io, 'message_definition', old)
+    run = tmp_path / 'old.mcap'
+    write_recording(run, [(7, None, 2.0)])
+    monkeypatch.setattr(mcap_io, 'message_definition', definition)
+    labels = tmp_path / 'labels.csv'
+    labels.write_text('tap_id,position_mm,orientation_deg,lroc,stimulus\n7,0,0,1,5\n')
+    report = convert(str(run), str(tmp_path / 'old.h5'), labels=str(labels), progress=False)
+    assert report.written == 1 and report.filled_unknown == 1 and report.filled_taps == 0
+    assert load_dataset(str(tmp_path / 'old.h5')).extra['n_filled'].tolist() == [-1]

@@ -8,8 +8,8 @@ the plane is exact for any linear displacement field, at the rim (where only the
 neighbours remain) as inside, and equals the neighbours' mean for an interior pin whose
 hexagon was measured. Lost markers with no measured marker among their ``CANDIDATES``
 nearest are filled in further passes from the values filled before them, from the edge of
-a lost patch inwards. On simulated taps (benchmarks/lost_markers.py) this halves the error
-of the plain neighbour mean at the rim.
+a lost patch inwards. On simulated taps its error at the rim is about half the plain
+neighbour mean's (docs/marker_tracker.md; whole data sets: benchmarks/lost_markers.py).
 
 The same function fills the live tracker's frames (marker_tracker.tracking),
 ``images_to_dataset`` and ``mcap_to_dataset``; the data sets they write count the filled
