@@ -32,7 +32,7 @@ MIN_SPREAD = 0.05
 
 
 class FillError(ValueError):
-    """Lost markers cannot be filled: none of the markers was measured."""
+    """Lost markers cannot be filled: no marker (or none near a lost patch) was measured."""
 
 
 def neighbour_table(reference: np.ndarray, k: int = NEIGHBOURS) -> np.ndarray:
