@@ -161,18 +161,16 @@ class PredictorCore:
         self._stacked = StackedForward(neural) if neural else None
         self._layout = self._summary_layout()
 
-    def _summary_layout(self):
-        """Per period in SI units: the quantities summarised together, with their SI scale,
-        unit and (centre, scale) of their training targets in SI units (or None)."""
-        groups: dict[float | None, list] = {}
+    def _summary_layout(self) -> list[_Group]:
+        """The quantities summarised together: one group per period in SI units."""
+        groups: dict[float | None, list[str]] = {}
         for name, model in self.models.items():
-            spec = QUANTITIES[name]
-            factor = spec.si_scale
+            factor = QUANTITIES[name].si_scale
             period = None if model.period is None else model.period * factor
-            target = model.target_spread()
-            target = None if target is None else (target[0] * factor, target[1] * factor)
-            groups.setdefault(period, []).append((name, factor, spec.si_unit, target))
-        return list(groups.items())
+            groups.setdefault(period, []).append(name)
+        return [
+            _Group(period, [self.models[n] for n in names]) for period, names in groups.items()
+        ]
 
     @classmethod
     def from_paths(cls, spec, input_length: int | None = None) -> PredictorCore:
@@ -181,6 +179,13 @@ class PredictorCore:
 
     def check(self, x) -> np.ndarray:
         """``x`` as a float32 (N, input_length) array, or InputRejected with the reason."""
+        x = np.asarray(x, dtype=np.float32)
+        if x.ndim == 1:
+            x = x[None, :]
+        # One comparison accepts a good tap (NaN fails it too); the full checks say why not.
+        if x.ndim == 2 and x.shape[1] == self.input_length:
+            if ((x >= self.accept_low) & (x <= self.accept_high)).all():
+                return x
         x = check_displacements(x, self.input_length)
         check_range(x, self.accept_low, self.accept_high)
         return x
@@ -219,58 +224,83 @@ class PredictorCore:
         n = len(x)
         components = self.components(x)
         found = {}
-        for period, members in self._layout:
-            found.update(self._summarise(components, members, period, n))
+        for group in self._layout:
+            found.update(group.estimates(components, n))
         return [[found[name][row] for name in self.models] for row in range(n)]
 
-    @staticmethod
-    def _summarise(components, members, period, n) -> dict[str, list[Estimate]]:
-        """Estimates of the quantities ``members`` (one period) from one Mixture of all their
-        rows; components of a quantity with fewer are padded with weight-0 copies."""
-        k = max(components[name][0].shape[1] for name, *_ in members)
-        shape = (len(members) * n, k)
-        weights, means, sigmas = np.zeros(shape), np.empty(shape), np.empty(shape)
-        for index, (name, factor, _, _) in enumerate(members):
-            w, m, s = components[name]
-            rows, width = slice(index * n, (index + 1) * n), w.shape[1]
-            weights[rows, :width] = w
-            means[rows, :width] = m * factor
-            sigmas[rows, :width] = s * factor
-            means[rows, width:] = means[rows, :1]
-            sigmas[rows, width:] = sigmas[rows, :1]
-        names = '/'.join(name for name, *_ in members)
+
+class _Group:
+    """Quantities of one period (SI units), summarised as the rows of one Mixture."""
+
+    def __init__(self, period: float | None, models: list[TrainedModel]):
+        self.period = period
+        self.names = [model.quantity for model in models]
+        self.units = [QUANTITIES[name].si_unit for name in self.names]
+        self.factors = np.array([QUANTITIES[name].si_scale for name in self.names])[:, None]
+        targets = [model.target_spread() for model in models]
+        # Point estimates beyond these many SI units from these centres are absurd.
+        self.centres = np.array([0.0 if t is None else t[0] for t in targets]) * self.factors[:, 0]
+        self.limits = (
+            np.array([np.inf if t is None else ABSURD_OUTPUT_SCALES * t[1] for t in targets])
+            * self.factors[:, 0]
+        )
+        self.label = '/'.join(self.names)
+
+    def estimates(self, components, n: int) -> dict[str, list[Estimate]]:
+        """Per quantity, the SI Estimates of its ``n`` rows; quantities with fewer components
+        than the group's most are padded with weight-0 copies of their last."""
+        parts = [components[name] for name in self.names]
+        widths = [w.shape[1] for w, _, _ in parts]
+        k = max(widths)
+        if min(widths) < k:
+            parts = [_padded(part, k) for part in parts]
+        factors = np.repeat(self.factors, n, axis=0) if n > 1 else self.factors
+        weights, means, sigmas = (np.concatenate(arrays) for arrays in zip(*parts, strict=True))
         try:
-            mixture = Mixture(weights, means, sigmas, period=period)
+            mixture = Mixture(weights, means * factors, sigmas * factors, period=self.period)
         except ValueError as error:
-            raise InputRejected('non_finite_output', f'{names}: {error}') from None
+            raise InputRejected('non_finite_output', f'{self.label}: {error}') from None
         summary = np.stack([mixture.mode(), mixture.mean(), mixture.std(), mixture.entropy()])
-        if not np.all(np.isfinite(summary)):
-            raise InputRejected('non_finite_output', f'{names}: a summary is not finite')
+        if not np.isfinite(summary).all():
+            raise InputRejected('non_finite_output', f'{self.label}: a summary is not finite')
+        far = np.abs(summary[:2].reshape(2, len(self.names), n) - self.centres[:, None])
+        if (far.max(axis=(0, 2)) > self.limits).any():
+            index = int(np.argmax(far.max(axis=(0, 2)) / self.limits))
+            raise InputRejected(
+                'absurd_output',
+                f'{self.names[index]}: estimate more than {ABSURD_OUTPUT_SCALES:g} training '
+                'stds from the training mean',
+            )
+        rows = summary.T.tolist()
         found = {}
-        for index, (name, _, unit, target) in enumerate(members):
-            rows = slice(index * n, (index + 1) * n)
-            width = components[name][0].shape[1]
-            if target is not None:
-                centre, scale = target
-                far = np.abs(summary[:2, rows] - centre).max()
-                if far > ABSURD_OUTPUT_SCALES * scale:
-                    raise InputRejected(
-                        'absurd_output',
-                        f'{name}: estimate {far / scale:.3g} training stds from the '
-                        f'training mean (at most {ABSURD_OUTPUT_SCALES:g})',
-                    )
+        for index, (name, unit, width) in enumerate(
+            zip(self.names, self.units, widths, strict=True)
+        ):
             found[name] = [
                 Estimate(
                     name,
                     unit,
-                    *summary[:, row].tolist(),
+                    *rows[row],
                     mixture.weights[row, :width],
                     mixture.means[row, :width],
                     mixture.sigmas[row, :width],
                 )
-                for row in range(rows.start, rows.stop)
+                for row in range(index * n, (index + 1) * n)
             ]
         return found
+
+
+def _padded(part, k: int) -> tuple[np.ndarray, ...]:
+    """(weights, means, sigmas) widened to ``k`` components by weight-0 copies of the last."""
+    weights, means, sigmas = part
+    extra = k - weights.shape[1]
+    if not extra:
+        return part
+    return (
+        np.pad(weights, ((0, 0), (0, extra))),
+        np.pad(means, ((0, 0), (0, extra)), mode='edge'),
+        np.pad(sigmas, ((0, 0), (0, extra)), mode='edge'),
+    )
 
 
 class ModelSource:

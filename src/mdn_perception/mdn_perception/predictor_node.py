@@ -14,7 +14,8 @@ Parameters:
                    is refused with the reason (the old models stay).
   model_poll_s     seconds between looks at the models' files: models that appear are
                    loaded, changed ones reloaded (read-only)
-  threads          torch CPU threads (read-only; default 1: lowest latency for one tap)
+  threads          torch and BLAS (numpy) CPU threads (read-only; default 1: lowest latency
+                   for one tap, no waiting for a second BLAS thread on busy cores)
   status_period_s  seconds between ~/status messages (read-only)
 
 With no model file yet the node starts, answers nothing (each tap counted as
@@ -36,6 +37,7 @@ from diagnostic_msgs.msg import DiagnosticStatus
 from rclpy.node import Node
 from tactile_common.node_support import declare, spin_node, status_message
 from tactile_common.qos import EVENT_QOS, STATUS_QOS
+from threadpoolctl import threadpool_limits
 
 from tactile_common import topics
 from tactile_msgs.msg import GaussianMixture, QuantityEstimate, TactilePrediction, TapObservation
@@ -96,7 +98,11 @@ class PredictorNode(Node):
             value_range=(0.1, 3600.0),
         )
         threads = declare(
-            self, 'threads', 1, 'torch CPU threads for inference', value_range=(1, 256)
+            self,
+            'threads',
+            1,
+            'torch and BLAS (numpy) CPU threads for inference',
+            value_range=(1, 256),
         )
         self._status_period = declare(
             self,
@@ -106,6 +112,7 @@ class PredictorNode(Node):
             value_range=(0.01, 3600.0),
         )
         torch.set_num_threads(threads)
+        threadpool_limits(threads, user_api='blas')
         self._latency = deque(maxlen=200)
         self._pub = self.create_publisher(TactilePrediction, topics.PREDICTION, EVENT_QOS)
         self._pub_status = self.create_publisher(DiagnosticStatus, topics.STATUS, STATUS_QOS)
