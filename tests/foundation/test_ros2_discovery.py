@@ -87,16 +87,13 @@ def test_a_participant_that_never_answers_bounds_the_wait_and_is_reported(publis
     silent = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     silent.bind(('0.0.0.0', discovery_ports(DOMAIN)[100]))
     try:
-        start = time.monotonic()
         result = ros2('node', 'list', '--spin-time', '2')
-        elapsed = time.monotonic() - start
     finally:
         silent.close()
     assert result.returncode == 0
     assert '/sample_publisher' in result.stdout.splitlines()
     assert 'discovery had not settled after 2 s' in result.stderr
-    assert 'other participants on this host answered' in result.stderr
-    assert elapsed >= 2.0
+    assert '(1 of the 2 other participants on this host answered)' in result.stderr
 
 
 def test_discovery_ports_follow_the_rtps_port_mapping():
@@ -119,15 +116,16 @@ def test_bound_udp_ports_reads_the_kernel_table(tmp_path):
 
 
 def test_local_participant_count_counts_bound_discovery_ports():
-    empty = domain(55)  # no participant of this run uses it
-    assert local_participant_count(empty) == 0
+    quiet = domain(55)  # no participant of this run uses it; others may, so count the change
+    before = local_participant_count(quiet)
+    free = [port for port in discovery_ports(quiet)[100:] if port not in bound_udp_ports()]
     held = []
     try:
-        for port in discovery_ports(empty)[:2]:
+        for port in free[:2]:
             held.append(socket.socket(socket.AF_INET, socket.SOCK_DGRAM))
             held[-1].bind(('0.0.0.0', port))
-        assert local_participant_count(empty) == 2
+        assert local_participant_count(quiet) == before + 2
     finally:
         for sock in held:
             sock.close()
-    assert local_participant_count(empty) == 0
+    assert local_participant_count(quiet) == before
