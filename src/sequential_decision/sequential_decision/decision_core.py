@@ -301,6 +301,15 @@ class EpisodeRunner:
         self.prediction = (int(tap_id), mixtures, self.clock())
         return self._decide()
 
+    def on_prediction_refused(self, tap_id: int, why: str) -> list:
+        """The prediction for the tap in flight could not be used (the node's checks): a
+        failed attempt, retried or given up with ``why`` like a prediction that never came."""
+        if self.state not in ('tapping', 'awaiting_prediction') or self.prediction is not None:
+            return []
+        if self.tap_id is None or self.tap_id != int(tap_id):
+            return []
+        return self._failed(why)
+
     def _claim(self, tap_id: int) -> list:
         self.tap_id = tap_id
         unclaimed, self._unclaimed = self._unclaimed, {}

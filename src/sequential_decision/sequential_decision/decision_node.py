@@ -7,8 +7,8 @@ another. Each episode sends ``Tap`` goals to the bridge (``/robot/tap``),
 takes the predictor's ``/tactip/prediction`` for each tap (matched by the
 tap id of the bridge's AT_DEPTH event on ``/robot/tap_event``), asks the
 policy, and ends in one ``tactile_msgs/Decision`` on ``/tactip/decision``
-(accepted, or given up with the reason). Per-tap progress and counters go
-to ``~/status``. The logic is in the ROS-free ``decision_core``,
+(localised; flat, nothing to localise; or given up with the reason).
+Per-tap progress and counters go to ``~/status``. The logic is in the ROS-free ``decision_core``,
 ``policies`` and ``prediction_check``; this node maps messages and parameters
 to them. Policy parameters take effect at the next decision when set with
 ``ros2 param set``.
@@ -637,16 +637,6 @@ class DecisionNode(Node):
         runner = self.runner
         return runner is not None and runner.state == 'tapping' and runner.tap_id is None
 
-    def _awaits(self, tap_id: int) -> bool:
-        """Whether the running episode waits for this tap's prediction."""
-        runner = self.runner
-        return (
-            runner is not None
-            and runner.state in ('tapping', 'awaiting_prediction')
-            and runner.prediction is None
-            and runner.tap_id == tap_id
-        )
-
     def _learn_tap(self, tap_id: int) -> None:
         self.known_taps[tap_id] = None
         while len(self.known_taps) > MAX_KNOWN_TAPS:
@@ -667,8 +657,7 @@ class DecisionNode(Node):
         held, self.held = self.held, {}
         for tap_id, item in held.items():
             if isinstance(item, str):  # a refusal, counted when it came
-                if self._awaits(tap_id):
-                    self._fail_tap(item)
+                self._fail_tap(tap_id, item)
             elif tap_id in self.known_taps:
                 self._use(tap_id, item)
             else:
@@ -688,16 +677,16 @@ class DecisionNode(Node):
             self.get_logger().warning(why)
         if reason == 'unknown_tap':
             return
-        if self._awaits(tap_id):
-            self._fail_tap(why)
-        elif self._awaiting_id() and tap_id not in self.known_taps:
+        if self._awaiting_id() and tap_id not in self.known_taps:
             self._hold(tap_id, why)
+        else:
+            self._fail_tap(tap_id, why)
 
-    def _fail_tap(self, why: str) -> None:
-        # The core's path for a failed attempt (retried after the delay, or given up with
-        # the reason), as for a prediction that never came.
-        self._dispatch(self.runner._failed(why))
-        self._publish_status()
+    def _fail_tap(self, tap_id: int, why: str) -> None:
+        """For the awaited tap, a refused prediction is a failed attempt (the core decides)."""
+        if self.runner is not None:
+            self._dispatch(self.runner.on_prediction_refused(tap_id, why))
+            self._publish_status()
 
     def _use(self, tap_id: int, mixtures: dict) -> None:
         """A whole prediction for a tap the node has heard of."""
