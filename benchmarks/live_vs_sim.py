@@ -41,7 +41,7 @@ def main(argv=None) -> int:
     import rclpy
     from mdn_perception.mixture import difference
     from sequential_decision.ambiguity_cli import load_models
-    from sim_tactip.sim import NoiseModel, TacTipSim
+    from sim_tactip.fast_path import FastPathReference, rms_px, within_profile
     from tactile_common.conversions import yaw_of
     from tactile_common.plate import Plate
     from tactile_common.qos import EVENT_QOS
@@ -51,8 +51,7 @@ def main(argv=None) -> int:
     models_dir = Path(args.models).resolve()
     models = load_models(models_dir)
     plate = Plate.load()
-    clean = TacTipSim(seed=0, noise=NoiseModel.none())
-    noisy = TacTipSim(seed=1)
+    reference = FastPathReference()
     observations = []
     with simulated_graph(models_dir):
         rclpy.init()
@@ -77,18 +76,16 @@ def main(argv=None) -> int:
         yaw = yaw_of(msg.sensor_pose.orientation)
         label = plate.label(pose.x, yaw)
         depth_mm = (plate.surface_z - pose.z) * 1e3
-        if abs(label.position_mm) > 20.0 or not 0.0 <= depth_mm <= 6.0:
-            continue  # beyond the fast path's profile
-        taps = [
-            sim.tap_batch(label.stimulus, [label.position_mm], [label.orientation_deg], depth_mm)
-            for sim in (clean, noisy)
-        ]
-        truth, noisy_tap = taps[0][0][0], taps[1][0][0]
+        if not within_profile(label.position_mm, depth_mm):
+            continue
+        truth, noisy_tap = (
+            taps[0]
+            for taps in reference.taps(
+                label.stimulus, label.position_mm, label.orientation_deg, depth_mm
+            )
+        )
         live = np.asarray(msg.displacement, dtype=np.float32)
-        row = {
-            'live_px': float(np.sqrt(np.nanmean((live - truth) ** 2))),
-            'baseline_px': float(np.sqrt(np.mean((noisy_tap - truth) ** 2))),
-        }
+        row = {'live_px': rms_px(live, truth), 'baseline_px': rms_px(noisy_tap, truth)}
         for quantity, model in models.items():
             live_mode, clean_mode, noisy_mode = (
                 model.predict(x[None, :]).mode()[0] for x in (live, truth, noisy_tap)
@@ -97,8 +94,7 @@ def main(argv=None) -> int:
             row[quantity] = float(difference(live_mode, clean_mode, period))
             row[f'{quantity}_baseline'] = float(difference(noisy_mode, clean_mode, period))
         rows.append(row)
-    clean.close()
-    noisy.close()
+    reference.close()
     if not rows:
         print(f'live_vs_sim: no usable observation of {len(observations)}', file=sys.stderr)
         return 1

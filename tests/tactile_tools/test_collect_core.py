@@ -263,3 +263,23 @@ def test_the_cli_refuses_bad_arguments_before_touching_the_rig(tmp_path, capsys)
     (tmp_path / 'x.h5').write_text('')
     assert collect.main(['--out', out]) == 2
     assert 'already exists' in capsys.readouterr().err
+
+
+def test_the_fast_path_reference_measures_against_the_simulators_own_noise(tmp_path):
+    from sim_tactip.fast_path import FastPathReference
+
+    from sim_tactip import generate_dataset
+
+    out = tmp_path / 'sim.h5'
+    args = ['--stimuli', '3,6', '--taps-per-stimulus', '20', '--seed', '9', '--quiet']
+    assert generate_dataset.main(args + ['--out', str(out)]) == 0
+    data = load_dataset(out)
+    labels = (data.stimulus, data.position_mm, data.orientation_deg, 4.0)
+    with FastPathReference() as reference:
+        truth, noisy = reference.taps(*labels)
+        generated = reference.agreement(data.displacement, *labels)
+        exact = reference.agreement(truth, *labels)
+    assert truth.shape == noisy.shape == data.displacement.shape
+    # generate_dataset's taps are the noisy fast path: as far from the truth as its noise.
+    assert 0.8 <= generated['ratio'] <= 1.25, generated
+    assert exact['observed_rms_px'] == 0.0 and generated['taps'] == 40
