@@ -37,6 +37,14 @@ for _pkg in ('marker_tracker', 'tactile_common'):
 import cv2  # noqa: E402
 import numpy as np  # noqa: E402
 from marker_tracker.detection import DetectorConfig, MarkerDetector  # noqa: E402
+from marker_tracker.ordering import (  # noqa: E402
+    UNREACHED,
+    canonical_order,
+    lattice_coordinates,
+    lattice_direction,
+    lattice_geometry,
+    rings_for,
+)
 from marker_tracker.suggest import SuggestError, suggest_config  # noqa: E402
 from marker_tracker.synthetic import (  # noqa: E402
     NEGATIVE_KINDS,
@@ -60,6 +68,22 @@ def reference_accepted(n: int, frames: list[np.ndarray], config: DetectorConfig)
     return states[-1] == 'tracking'
 
 
+def coordinates(points: np.ndarray, n: int) -> np.ndarray:
+    """Lattice coordinates of ``points`` (centre first), as ``lattice_defect`` grows them."""
+    return lattice_coordinates(points, 0, rings_for(n), lattice_direction(points, 0, 0.0))
+
+
+def placed_share(image: np.ndarray, n: int) -> float:
+    """The largest share of N that the lattice growth places among a frame's detections."""
+    best = 0.0
+    for threshold in (8.0, 32.0, 96.0):
+        points = MarkerDetector(DetectorConfig(threshold=threshold, downscale=1)).detect(image)
+        if len(points) >= n:
+            ordered = points[canonical_order(points, n)]
+            best = max(best, float((coordinates(ordered, n)[:, 0] != UNREACHED).mean()))
+    return best
+
+
 def positive(n, kind, dark, rim_pin, seed) -> dict:
     """One realistic frame: what --suggest found and whether the reference is accepted."""
     image, truth = sensor_frame(n, kind, np.random.default_rng(seed), dark, rim_pin)
@@ -78,7 +102,14 @@ def positive(n, kind, dark, rim_pin, seed) -> dict:
     placed = len(set(index.tolist())) == n and bool((distance < 0.3 * spacing[index]).all())
     exact = found.found == n and placed and found.config.invert == dark
     accepted = exact and reference_accepted(n, [image, again], found.config)
-    return {'exact': exact, 'accepted': accepted, 'seconds': seconds, 'reason': found.polarity}
+    geometry = lattice_geometry(found.markers, coordinates(found.markers, n))
+    return {
+        'exact': exact,
+        'accepted': accepted,
+        'seconds': seconds,
+        'reason': found.polarity,
+        'geometry': geometry,
+    }
 
 
 def negative_accepted(image: np.ndarray, n: int) -> str | None:
@@ -144,15 +175,26 @@ def main() -> None:
         for seed in range(args.negatives)
         if not (kind in ('noise', 'binary noise') and binary)  # noise is one kind each
     ]
+    placed = 0.0
     for kind, n, binary, seed in tqdm(jobs, desc='negatives', unit='frame'):
         image = negative_frame(kind, n, np.random.default_rng(seed), binary)
         negatives.setdefault(kind, []).append(negative_accepted(image, n))
+        placed = max(placed, placed_share(image, n))
     print('Negatives: accepted by --suggest or as the tracker reference (goal 0)')
     for kind, rows in negatives.items():
         print(f'  {kind:>18}: {sum(r is not None for r in rows)} of {len(rows)}')
     total_negatives = sum(len(rows) for rows in negatives.values())
     accepted_negatives = sum(r is not None for rows in negatives.values() for r in rows)
     print(f'  {"all":>18}: {accepted_negatives} of {total_negatives}')
+    worst = {
+        key: max(r['geometry'][key] for r in positives if 'geometry' in r)
+        for key in ('folds', 'edge_ratio', 'bend', 'growth')
+    }
+    print(
+        'Margins: worst realistic frame: folds {folds}, edge ratio {edge_ratio:.2f} (limit '
+        '1.8), bend {bend:.2f} (0.35), ring growth {growth:.2f} (1.2)'.format(**worst)
+    )
+    print(f'  most of N placed by the lattice growth in any negative: {placed:.0%}')
     summary = {
         'realistic_frames': len(positives),
         'exact_n_share': sum(r['exact'] for r in positives) / len(positives),
@@ -164,6 +206,10 @@ def main() -> None:
         'merged_rim_pin_frames': len(merged),
         'negatives': total_negatives,
         'negatives_accepted': accepted_negatives,
+        'worst_edge_ratio': worst['edge_ratio'],
+        'worst_bend': worst['bend'],
+        'worst_growth': worst['growth'],
+        'negative_most_placed': placed,
     }
     print(json.dumps(summary))
 

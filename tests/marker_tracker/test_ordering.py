@@ -105,3 +105,13 @@ def test_defects_that_noise_makes_are_named():
         1.0 + 0.9 * np.hypot(*(truth - truth[0]).T)[:, None] / 180
     )
     assert 'spaced' in lattice_defect(widening) or 'factor' in lattice_defect(widening)
+
+
+def test_extra_blobs_on_one_side_that_pull_the_median_off_the_centre_pin():
+    truth = dome_positions(127, (320.0, 240.0), spacing=28.0, dome_radius=200.0)
+    rng = np.random.default_rng(0)
+    glare = np.column_stack([rng.uniform(540, 630, 30), rng.uniform(20, 460, 30)])
+    observed = np.vstack([truth, glare])
+    median = np.median(observed, axis=0)
+    assert np.argmin(np.hypot(*(observed - median).T)) != 0  # the median is nearer pin 1
+    np.testing.assert_array_equal(canonical_order(observed, 127), np.arange(127))

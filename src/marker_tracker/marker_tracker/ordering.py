@@ -4,7 +4,8 @@ Index i must name the same physical pin in every session, data set and
 restart, so the order is defined by the lattice itself, not by detection order:
 
 1. Centre pin = the detection nearest ``centre_hint`` (default: the median of all
-   detections). Ring 0.
+   detections), or of the next six nearest the one from which the lattice reaches the
+   most pins (extra blobs on one side can pull the median a pin off). Ring 0.
 2. Lattice coordinates (``lattice_coordinates``): every pin gets the hexagonal
    lattice position (a, b) it occupies, grown ring by ring from the centre pin. A
    position's image point is predicted by an affine map fitted to the pins
@@ -241,6 +242,12 @@ def _walk_position(coords: np.ndarray) -> np.ndarray:
     return position[coords[:, 0] + reach, coords[:, 1] + reach]
 
 
+def _grown(points, centre: int, n_markers: int, start_angle_deg: float):
+    """(centre, lattice coordinates) of the lattice grown from ``centre``."""
+    theta = lattice_direction(points, centre, np.deg2rad(start_angle_deg))
+    return centre, lattice_coordinates(points, centre, rings_for(n_markers), theta)
+
+
 def canonical_order(
     points: np.ndarray,
     n_markers: int,
@@ -258,10 +265,14 @@ def canonical_order(
         if centre_hint is None
         else np.asarray(centre_hint, dtype=np.float64)
     )
-    centre = int(np.argmin(np.hypot(*(points - hint).T)))
-    theta = lattice_direction(points, centre, np.deg2rad(start_angle_deg))
-    coords = lattice_coordinates(points, centre, rings_for(n_markers), theta)
+    nearest = np.argsort(np.hypot(*(points - hint).T))
+    centre, coords = _grown(points, int(nearest[0]), n_markers, start_angle_deg)
     reached = coords[:, 0] != UNREACHED
+    if reached.sum() < n_markers:  # glare on one side can pull the median a pin off the centre
+        for other in nearest[1:7]:
+            other, grown = _grown(points, int(other), n_markers, start_angle_deg)
+            if (grown[:, 0] != UNREACHED).sum() > reached.sum():
+                centre, coords, reached = other, grown, grown[:, 0] != UNREACHED
     safe = np.where(reached[:, None], coords, 0)
     radius = np.hypot(*(points - points[centre]).T)
     ring = np.where(reached, hex_distance(safe), np.iinfo(np.int64).max)
