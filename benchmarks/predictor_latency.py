@@ -10,6 +10,9 @@ transport round trip alone. Taps go to the predictor and the echo in turn (one
 each, alternately), so both see the same machine load. Printed: the hop as a
 ratio to the echo's median and p99, and the node's own work per tap (median of
 its ``predict_ms``, from the TapObservation callback's start to the publish).
+Then, in this process with the same models and taps as far apart: the node's path
+(``PredictorCore.estimates``: stacked pass, grouped summaries) against the per-model
+path it replaced (each model's ``predict``, then ``to_si``), median per tap.
 Goals (issue 19): hop <= 1.3x the echo's median, p99 <= 1.5x the echo's p99,
 the node's own work <= 0.5 ms median. Taps are random displacements clipped to
 the range the models accept (so trained models with a stored input spread
@@ -41,6 +44,8 @@ DOMAIN = 37
 GOAL_OVER_ECHO_MEDIAN = 1.3
 GOAL_OVER_ECHO_P99 = 1.5
 GOAL_NODE_MS = 0.5
+GAP_NOTE = 'taps as far apart as above, without the message'
+
 ECHO = """
 import sys
 from rclpy.node import Node
@@ -116,6 +121,33 @@ def measure(node, executor, legs, ids: range, label: str, gap_s: float, bounds):
     return times
 
 
+def in_process_work(models: str, bounds, taps: int, gap_s: float) -> dict:
+    """Median ms per tap in this process, taps ``gap_s`` apart (caches as cold as the node's):
+    the node's path (core.estimates: stacked pass, grouped summaries) against the per-model
+    path it replaced (each model's predict, then to_si), alternately on the same taps."""
+    import numpy as np
+    from mdn_perception.predictor_core import PredictorCore, to_si
+    from threadpoolctl import threadpool_limits
+    from tqdm import tqdm
+
+    threadpool_limits(1, user_api='blas')
+    core = PredictorCore.from_paths(models)
+    rng = np.random.default_rng(1)
+    paths = {
+        'stacked': core.estimates,
+        'per_model': lambda x: [to_si(m, name) for name, m in core.predict(x).items()],
+    }
+    times = {name: [] for name in paths}
+    for _ in tqdm(range(taps), desc='in-process', leave=False):
+        tap = np.clip(rng.normal(scale=2.0, size=254), *bounds).astype(np.float32)
+        for name, path in paths.items():
+            started = time.perf_counter()
+            path(tap)
+            times[name].append(time.perf_counter() - started)
+            time.sleep(gap_s)
+    return {name: percentile_ms(values, 50) for name, values in times.items()}
+
+
 def percentile_ms(times, q):
     import numpy as np
 
@@ -188,6 +220,7 @@ def main() -> int:
         while time.monotonic() < end:
             executor.spin_once(timeout_sec=0.1)
         values = {kv.key: kv.value for kv in status[-1].values}
+        work = in_process_work(models, bounds, min(args.taps, 300), gap)
     finally:
         executor.shutdown()
         node.destroy_node()
@@ -204,6 +237,8 @@ def main() -> int:
         'node_predict_ms_median': float(values.get('predict_ms_median', 'nan')),
         'taps': args.taps,
         'models': values.get('models', ''),
+        'in_process_stacked_ms_median': work['stacked'],
+        'in_process_per_model_ms_median': work['per_model'],
         'goal_over_echo_median': GOAL_OVER_ECHO_MEDIAN,
         'goal_over_echo_p99': GOAL_OVER_ECHO_P99,
         'goal_node_ms_median': GOAL_NODE_MS,
@@ -233,6 +268,10 @@ def main() -> int:
     print(
         f'node\'s own work per tap (check, models, summaries, message, publish): '
         f'{figures["node_predict_ms_median"]} ms median (goal <= {GOAL_NODE_MS} ms)'
+    )
+    print(
+        f'in this process, {GAP_NOTE}: stacked path {work["stacked"]} ms median, per-model '
+        f'path {work["per_model"]} ms ({work["per_model"] / work["stacked"]:.2f}x)'
     )
     print(json.dumps(figures))
     return 0
