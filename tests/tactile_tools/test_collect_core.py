@@ -61,7 +61,9 @@ class FakeTapper:
         if failure is not None:
             raise failure
         self.targets.append(target)
-        observation = Observation(1000 + self.calls, 0, displacement_at(target), None)
+        # The tracker filled a lost marker in every third tap.
+        filled = int(self.calls % 3 == 0)
+        observation = Observation(1000 + self.calls, 0, displacement_at(target), None, filled)
         return CollectedTap(observation, self.markers, self.markers - 1, 5)
 
 
@@ -126,8 +128,11 @@ def test_every_row_carries_the_commanded_labels(tmp_path):
     assert list(data.extra['plan_index']) == list(range(8))
     assert list(data.extra['tap_id']) == list(range(1001, 1009))
     assert set(data.extra['n_tracked']) == {126} and set(data.extra['attempts']) == {1}
+    assert list(data.n_filled) == [0, 0, 1, 0, 0, 1, 0, 0]
     saved = json.loads(open(report_path(tmp_path / 'set.h5')).read())
     assert saved['complete'] and saved['written'] == 8 and saved['skipped'] == 0
+    assert saved['filled_taps'] == 2 and saved['filled_markers'] == 2
+    assert '2 lost markers filled by the tracker in 2 taps' in report.summary()
 
 
 def test_poses_outside_the_limits_are_refused_before_any_tap(tmp_path):
@@ -239,18 +244,21 @@ def test_an_interrupted_run_resumes_to_the_file_an_uninterrupted_one_writes(tmp_
     assert restarted.next_index == 0 and restarted.run().written == 8
 
 
-def test_an_observation_with_other_markers_is_skipped_not_mixed_in(tmp_path):
-    class Switching(FakeTapper):
+def test_observations_unfit_for_the_set_are_skipped_not_mixed_in(tmp_path):
+    class Odd(FakeTapper):
         def tap(self, target):
             got = super().tap(target)
             if self.calls == 3:
                 got.n_markers = 331
+            if self.calls in (5, 6, 7):  # NaN: retried twice, then skipped
+                got.observation.displacement[10] = np.nan
             return got
 
-    made, _ = collector(tmp_path, Switching())
+    made, _ = collector(tmp_path, Odd())
     report = made.run()
-    assert [s['kind'] for s in report.skips] == ['markers'] and report.written == 7
+    assert [s['kind'] for s in report.skips] == ['markers', 'not finite'] and report.written == 6
     assert 'new reference' in report.skips[0]['reason']
+    assert np.isfinite(load_dataset(tmp_path / 'set.h5').displacement).all()
 
 
 def test_the_cli_refuses_bad_arguments_before_touching_the_rig(tmp_path, capsys):

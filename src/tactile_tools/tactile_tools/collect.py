@@ -152,6 +152,7 @@ class RosTapper:
             stamp_to_ns(msg.header.stamp),
             np.asarray(msg.displacement, dtype=np.float32),
             (target.x, target.y, target.theta),
+            int(msg.n_filled),
         )
         return CollectedTap(
             observation, int(msg.n_markers), int(msg.n_tracked), int(msg.frames_averaged)

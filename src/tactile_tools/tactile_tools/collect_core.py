@@ -27,13 +27,15 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 from sequential_decision.decision_core import Pose2D, TargetLimits, retryable
 from tactile_common.atomic_file import write_atomically
-from tactile_common.dataset import DatasetWriter, load_dataset, partial_path
+from tactile_common.dataset import FILLED_COLUMN, DatasetWriter, load_dataset, partial_path
 from tactile_common.plate import N_STIMULI, Plate, PlateError
 from tactile_common.tap_sampling import sample_batches
 from tactip_driver.mcap_to_dataset import Observation, label_row
 
-#: Per-row columns a collected set carries beside the labels.
+#: Per-row columns a collected set carries beside the labels (``n_filled``: the tracker's count
+#: of lost markers it filled by the one rule, tactile_common.lost_markers).
 EXTRA_COLUMNS = {
+    FILLED_COLUMN: 'int',
     'tap_id': 'int',
     'plan_index': 'int',
     'attempts': 'int',
@@ -129,8 +131,9 @@ class TapFailed(Exception):
 
     Kinds: 'unavailable' (no Tap action server or no answer), 'rejected' (goal not accepted),
     'no result' (none within the timeout), 'failed' (the bridge's failure message),
-    'lost' (no TapObservation within the timeout), 'markers' (the observation's marker count
-    is not the data set's).
+    'lost' (no TapObservation within the timeout), 'not finite' (NaN or inf in the
+    displacement: the tracker fills lost markers, another producer may not), 'markers' (the
+    observation's marker count is not the data set's).
     """
 
     def __init__(self, kind: str, reason: str, may_retry: bool = True):
@@ -199,6 +202,8 @@ class Report:
     elapsed_s: float = 0.0
     complete: bool = False
     stopped: str = ''  # why the run stopped before the end of the plan
+    filled_taps: int = 0  # rows of the file with lost markers filled by the tracker
+    filled_markers: int = 0  # their filled markers, all rows (values: twice this)
 
     def as_dict(self) -> dict:
         per_tap = self.elapsed_s / self.attempted if self.attempted else None
@@ -211,6 +216,8 @@ class Report:
             'skipped': len(self.skips),
             'skipped_by_kind': dict(Counter(skip['kind'] for skip in self.skips)),
             'skips': self.skips,
+            'filled_taps': self.filled_taps,
+            'filled_markers': self.filled_markers,
             'this_run': {
                 'started_at_tap': self.done_before,
                 'taps': self.attempted,
@@ -228,7 +235,8 @@ class Report:
         state = 'complete' if self.complete else f'NOT complete ({self.stopped})'
         lines = [
             f'collect: {self.out}: {state}; {self.written} of {self.planned} taps written, '
-            f'{len(self.skips)} skipped',
+            f'{len(self.skips)} skipped; {self.filled_markers} lost markers filled by the '
+            f'tracker in {self.filled_taps} taps',
             f'  this run: {run["taps"]} taps from tap {self.done_before} in '
             f'{run["elapsed_s"]:.0f} s ({run["s_per_tap"] or 0:.2f} s per tap), '
             f'{self.retries} retries',
@@ -251,13 +259,6 @@ class Report:
 def report_path(out) -> str:
     """The report's file beside the data set."""
     return os.fspath(out) + '.report.json'
-
-
-def partial_markers(out) -> int | None:
-    """The marker count of an unfinished run's ``.partial`` (None when there is none)."""
-    if not os.path.exists(partial_path(out)):
-        return None
-    return load_dataset(partial_path(out), allow_incomplete=True).n_markers
 
 
 class Collector:
@@ -285,9 +286,11 @@ class Collector:
             os.unlink(partial_path(self.out))
         self.writer = None
         self.next_index, self.skips = 0, []
-        markers = partial_markers(self.out)
-        if markers is not None:
-            self._open(markers)
+        self.filled = []  # n_filled of every row in the file
+        if os.path.exists(partial_path(self.out)):
+            existing = load_dataset(partial_path(self.out), allow_incomplete=True)
+            self.filled = [int(n) for n in existing.extra.get(FILLED_COLUMN, [])]
+            self._open(existing.n_markers)
             state = self.writer.attrs
             self.next_index = int(state.get(NEXT_ATTR, 0))
             self.skips = json.loads(state.get(SKIPPED_ATTR, '[]'))
@@ -322,6 +325,7 @@ class Collector:
             row['stimulus'],
             row['contact'],
             extra={
+                FILLED_COLUMN: got.observation.n_filled,
                 'tap_id': got.observation.tap_id,
                 'plan_index': tap.index,
                 'attempts': attempts,
@@ -330,6 +334,7 @@ class Collector:
             },
             attrs=self._progress_attrs(tap.index),
         )
+        self.filled.append(got.observation.n_filled)
 
     def _skip(self, tap: PlannedTap, attempts: Attempts) -> None:
         last = attempts.failures[-1]
@@ -348,6 +353,8 @@ class Collector:
     def _tap(self, target: Pose2D) -> CollectedTap:
         """One tap through the tapper; its observation must have the data set's markers."""
         got = self.tapper.tap(target)
+        if not np.isfinite(got.observation.displacement).all():
+            raise TapFailed('not finite', 'the observation\'s displacement holds NaN or inf')
         if self.writer is not None and got.n_markers != self.writer.n_markers:
             raise TapFailed(
                 'markers',
@@ -400,7 +407,10 @@ class Collector:
             raise
         finally:
             report.elapsed_s = self.clock() - started
-            report.written = self.writer.n_written if self.writer is not None else 0
+            if self.writer is not None:
+                report.written = self.writer.n_written
+                report.filled_taps = sum(n > 0 for n in self.filled)
+                report.filled_markers = sum(n for n in self.filled if n > 0)
             if report.complete:
                 self.writer.finish()
             elif self.writer is not None:
