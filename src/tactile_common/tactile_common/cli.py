@@ -106,7 +106,8 @@ def _nested_type(line: str, package: str) -> str | None:
 
 # The longest a verb waits for discovery (--spin-time). A remote participant that answered
 # this process's first announcement too early is only heard at its next periodic
-# announcement, every 3 s by Fast DDS's default, so the bound must exceed 3 s.
+# announcement (PERIODIC_ANNOUNCEMENT_S, Fast DDS's default), so the bound must exceed that.
+PERIODIC_ANNOUNCEMENT_S = 3.0
 DISCOVERY_BOUND_S = 6.0
 # The graph counts as settled once nothing has changed for this long, with every
 # participant on this host heard from (a participant's node names follow it in ~0.1 s).
@@ -217,7 +218,20 @@ class GraphClient:
         self.executor.add_node(self.node)
         # With the quick profile, participants that lost the first announcement's answer
         # know this one again shortly after its second announcement.
-        self.stable_from = time.monotonic() + (SECOND_ANNOUNCEMENT_S + 0.2 if quick else 0.0)
+        now = time.monotonic()
+        self.stable_from = now + (SECOND_ANNOUNCEMENT_S + 0.2 if quick else 0.0)
+        # Participants on other hosts hold no port in this host's table, so they are not
+        # counted; where there may be some, wait until each has answered an announcement it
+        # took as news (with the quick profile the second, else its own next periodic one).
+        other_hosts = os.environ.get('ROS_AUTOMATIC_DISCOVERY_RANGE') != 'LOCALHOST' or bool(
+            os.environ.get('ROS_STATIC_PEERS')
+        )
+        if not other_hosts:
+            self.other_hosts_heard_at = now
+        elif quick:
+            self.other_hosts_heard_at = self.stable_from
+        else:
+            self.other_hosts_heard_at = now + PERIODIC_ANNOUNCEMENT_S + 0.2
 
     def spin_for(self, seconds: float) -> None:
         deadline = time.monotonic() + seconds
@@ -253,7 +267,11 @@ class GraphClient:
             state = (heard, snapshot())
             if state != last:
                 last, changed_at = state, now
-            complete = (expected is None or heard >= expected) and (ready is None or ready())
+            complete = (
+                (expected is None or heard >= expected)
+                and now >= self.other_hosts_heard_at
+                and (ready is None or ready())
+            )
             if complete and now - changed_at >= settle:
                 return True
             if now >= deadline:
