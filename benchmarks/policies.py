@@ -16,7 +16,8 @@ the 0.5 nat Huber gap), which traces its curve of accepted RMS error
 flat calls and the share of episodes ending in a correct answer (within 1 mm
 and 5 deg, or a flat stimulus called flat). Policies: ``paper`` (the paper's
 rule, no flat outcome: the baseline), ``paper+flat``, ``fused``,
-``fused+flat``, ``active+flat`` (needs the models' ambiguity map).
+``fused+flat``, ``active+flat`` and ``active+flat 15mm`` (free to re-centre;
+both need the models' ambiguity map).
 
 Compared, per seed: at the paper policy's accepted accuracy, the fewest taps
 per episode each policy needs; at the paper policy's taps per episode, the
@@ -83,13 +84,15 @@ QUANTITIES = ('position', 'orientation')
 THRESHOLDS = np.round(np.arange(-3.0, 5.01, 0.25), 2)
 #: Offsets (nats) added to the recommended thresholds: each policy's curve.
 OFFSETS = (-1.5, -1.0, -0.75, -0.5, -0.25, 0.0, 0.25, 0.5)
-#: name -> (policy, flat outcome).
+#: name -> the PolicySettings fields that make it (besides the thresholds).
 POLICY_RUNS = {
-    'paper': ('paper', False),
-    'paper+flat': ('paper', True),
-    'fused': ('fused', False),
-    'fused+flat': ('fused', True),
-    'active+flat': ('active', True),
+    'paper': {'policy': 'paper', 'flat_outcome': False},
+    'paper+flat': {'policy': 'paper', 'flat_outcome': True},
+    'fused': {'policy': 'fused', 'flat_outcome': False},
+    'fused+flat': {'policy': 'fused', 'flat_outcome': True},
+    'active+flat': {'policy': 'active', 'flat_outcome': True},
+    # Free to re-centre: moves up to 15 mm, e.g. back onto the crest estimate.
+    'active+flat 15mm': {'policy': 'active', 'flat_outcome': True, 'active_region_mm': 15.0},
 }
 WORKSPACE = (-0.33, 0.33, -0.10, 0.10)
 YAW = (-np.pi / 2, np.pi / 2)
@@ -169,7 +172,8 @@ class SimulatedRig:
 
 def run_episode(rig: SimulatedRig, runner: EpisodeRunner, decide_s: list) -> EpisodeRunner:
     """Drive one runner to its end: each SendTap becomes a tap, an id and a prediction;
-    the time of each decision (the runner's ``decide`` on the prediction) goes to
+    the time of each decision (the runner's ``decide`` on the prediction: wall and this
+    process's CPU seconds, the latter less disturbed by a loaded machine) goes to
     ``decide_s``."""
     actions = runner.begin()
     while not runner.done:
@@ -177,9 +181,9 @@ def run_episode(rig: SimulatedRig, runner: EpisodeRunner, decide_s: list) -> Epi
         rig.tap_id += 1
         mixtures = rig.tap(send, runner.start)
         runner.on_tap_id(rig.tap_id)
-        started = time.perf_counter()
+        started, cpu = time.perf_counter(), time.process_time()
         runner.on_prediction(rig.tap_id, mixtures)
-        decide_s.append(time.perf_counter() - started)
+        decide_s.append((time.perf_counter() - started, time.process_time() - cpu))
         actions = runner.on_tap_result(True, rig.tap_id, '')
     return runner
 
@@ -221,13 +225,15 @@ def run_policy(rig, starts, settings, ambiguity, seed, label) -> dict:
                 outcome=outcome.outcome,
             )
         )
-    ms = np.asarray(decide_s) * 1e3
+    wall, cpu = (np.asarray(decide_s) * 1e3).T
     return {
         **summarise(results),
         'decision_ms': {
-            'p50': round(float(np.percentile(ms, 50)), 2),
-            'p99': round(float(np.percentile(ms, 99)), 2),
-            'max': round(float(ms.max()), 2),
+            'p50': round(float(np.percentile(wall, 50)), 2),
+            'p99': round(float(np.percentile(wall, 99)), 2),
+            'max': round(float(wall.max()), 2),
+            'cpu_p50': round(float(np.percentile(cpu, 50)), 2),
+            'cpu_p99': round(float(np.percentile(cpu, 99)), 2),
         },
     }
 
@@ -292,12 +298,10 @@ def saving(candidate: dict | None, reference: dict | None) -> float | None:
 
 
 def settings_for(name: str, thresholds: dict, offset: float) -> PolicySettings:
-    policy, flat = POLICY_RUNS[name]
     return PolicySettings(
-        policy,
         thresholds={q: v + offset for q, v in thresholds.items()},
         fused_thresholds={q: v + HUBER_GAP + offset for q, v in thresholds.items()},
-        flat_outcome=flat,
+        **POLICY_RUNS[name],
     )
 
 
@@ -305,14 +309,14 @@ def reported(row: dict | None) -> dict | None:
     return None if row is None else {key: row[key] for key in REPORTED}
 
 
-def run_seed(models, plate, ambiguity, thresholds, episodes: int, seed: int) -> dict:
-    """Every policy's sweep on one seed's episodes: name -> list of rows."""
+def run_seed(models, plate, ambiguity, thresholds, episodes: int, seed: int, names) -> dict:
+    """The named policies' sweeps on one seed's episodes: name -> list of rows."""
     rig = SimulatedRig(models, plate, seed=seed + 100)
     starts = episode_starts(plate, episodes, seed)
     rig.prepare_first_taps(starts)
     sweeps = {}
-    for name in POLICY_RUNS:
-        if POLICY_RUNS[name][0] == 'active' and ambiguity is None:
+    for name in names:
+        if POLICY_RUNS[name]['policy'] == 'active' and ambiguity is None:
             continue
         sweeps[name] = [
             {
@@ -347,7 +351,7 @@ def compare(sweeps: dict) -> dict:
         },
         'at_paper_taps': {name: reported(row) for name, row in at_taps.items()},
     }
-    if 'active+flat' in sweeps:
+    if 'active+flat' in sweeps and 'fused+flat' in sweeps:
         # At equal error: for each fused+flat setting, the active setting no worse than it.
         pairs = []
         for fused in sweeps['fused+flat']:
@@ -485,6 +489,13 @@ def main(argv=None) -> int:
     parser.add_argument('--seeds', type=int, default=2, help='seeds, from --seed on')
     parser.add_argument('--curve-taps', type=int, default=300, help='test taps per stimulus')
     parser.add_argument('--plot', default=str(ROOT / 'docs/figures/policies.png'))
+    parser.add_argument(
+        '--policies',
+        nargs='+',
+        choices=tuple(POLICY_RUNS),
+        default=tuple(POLICY_RUNS),
+        help='which to run (paper, the baseline, always runs)',
+    )
     parser.add_argument('--live', type=int, default=0, help='episodes through the live graph')
     args = parser.parse_args(argv)
     models_dir = Path(args.models).resolve()
@@ -511,9 +522,11 @@ def main(argv=None) -> int:
         print(f'  ({error}; the active policy is not run)')
         ambiguity = None
     thresholds = {**chosen, 'curvature': 0.0}
+    names = ['paper', *(n for n in args.policies if n != 'paper')]
     seeds = list(range(args.seed, args.seed + args.seeds))
     per_seed = {
-        seed: run_seed(models, plate, ambiguity, thresholds, args.episodes, seed) for seed in seeds
+        seed: run_seed(models, plate, ambiguity, thresholds, args.episodes, seed, names)
+        for seed in seeds
     }
     elapsed = time.monotonic() - started
     comparisons = {seed: compare(sweeps) for seed, sweeps in per_seed.items()}
@@ -522,7 +535,7 @@ def main(argv=None) -> int:
     for seed, sweeps in per_seed.items():
         print(
             f'-- seed {seed}: offset: taps/episode, give-ups, RMS mm / deg, ridges called flat,'
-            ' flat called flat, wrong accepted, correct answers, decision ms p50/p99'
+            ' flat called flat, wrong accepted, correct answers, decision ms p50/p99 wall (CPU)'
         )
         for name, rows in sweeps.items():
             print(f'  {name}')
@@ -533,7 +546,8 @@ def main(argv=None) -> int:
                     f"{r['orientation_rms_deg']}, {r['ridges_called_flat']:.1%}, "
                     f"{r['flat_called_correctly']:.1%}, {r['wrong_accepted']:.1%}, "
                     f"{r['correct_rate']:.1%}, {r['decision_ms']['p50']:.2f}/"
-                    f"{r['decision_ms']['p99']:.2f}"
+                    f"{r['decision_ms']['p99']:.2f} (CPU {r['decision_ms']['cpu_p50']:.2f}/"
+                    f"{r['decision_ms']['cpu_p99']:.2f})"
                 )
     first = per_seed[seeds[0]]
     paper = next(r for r in first['paper'] if r['threshold_offset'] == 0.0)

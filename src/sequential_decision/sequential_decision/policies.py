@@ -44,6 +44,9 @@ HUBER_GAP = 0.5
 CANDIDATE_STEP_MM = 0.5
 #: Spacing of the active policy's candidate moves (mm): it scores each.
 ACTIVE_STEP_MM = 1.0
+#: Active policy: how sure the next tap must be to land inside the trusted range (it may
+#: move far, and a tap beyond the models' range is confidently wrong).
+ACTIVE_TRUST = 0.9
 #: Active policy: cost per mm of travel, only to break ties towards short moves.
 TRAVEL_COST = 1e-3
 #: Active policy: truths drawn from the posterior per candidate move, the grids (mm, deg)
@@ -88,7 +91,7 @@ class PolicySettings:
     #: unbiased), by the current posterior.
     trusted_range_mm: float = 12.0
     #: active: the moves across the ridge it chooses among (mm from the start, +/-).
-    active_region_mm: float = 15.0
+    active_region_mm: float = 5.0
     #: End with 'flat' (nothing to localise) when P(flat surface) >= flat_threshold.
     flat_outcome: bool = True
     flat_threshold: float = 0.95
@@ -206,8 +209,10 @@ def trusted_moves(
     bounds: MoveBounds,
     trusted_range_mm: float,
     step: float = CANDIDATE_STEP_MM,
+    confidence: float = 0.5,
 ):
-    """Candidate moves whose next tap is more likely than not inside the trusted range.
+    """Candidate moves whose next tap is inside the trusted range with at least
+    ``confidence`` (by default: more likely than not).
 
     Where none is, the candidates with the highest such probability.
     """
@@ -218,7 +223,8 @@ def trusted_moves(
     lo = np.searchsorted(position.points, -trusted_range_mm - candidates, side='left')
     hi = np.searchsorted(position.points, trusted_range_mm - candidates, side='right')
     inside = cumulative[hi] - cumulative[lo]
-    keep = inside >= 0.5 if np.any(inside >= 0.5) else inside >= inside.max() - 1e-9
+    sure = inside >= confidence
+    keep = sure if np.any(sure) else inside >= inside.max() - 1e-9
     return candidates[keep]
 
 
@@ -257,8 +263,9 @@ def expected_entropies(fusion: EpisodeFusion, ambiguity: AmbiguityMap, quantitie
 
     ``HYPOTHESES`` truths (position, orientation, curvature level) are drawn from the
     current posteriors at fixed quantiles; for each, the tap at position + dx would deliver
-    one of the map's kept mixtures of that level and true position, relative to the truth;
-    the current posterior times that likelihood has an entropy, on grids of ``SCORING_STEP``.
+    one of the map's kept mixtures of that level and true position, relative to the truth
+    (beyond the map's positions, none: such a tap is taken to tell nothing); the current
+    posterior times that likelihood has an entropy, on grids of ``SCORING_STEP``.
     """
     u = (np.arange(HYPOTHESES) + 0.5) / HYPOTHESES
     curvature = fusion.posteriors.get('curvature')
@@ -268,11 +275,15 @@ def expected_entropies(fusion: EpisodeFusion, ambiguity: AmbiguityMap, quantitie
         levels = np.full(len(ambiguity.lroc_levels), 1.0 / len(ambiguity.lroc_levels))
     # Decorrelated quantiles per quantity (steps coprime to HYPOTHESES).
     level = _systematic(levels, u[(np.arange(HYPOTHESES) * 7) % HYPOTHESES])
-    kept = np.arange(HYPOTHESES) % ambiguity.mixtures['position'][0].shape[2]
+    kept = np.arange(HYPOTHESES) % next(iter(ambiguity.mixtures.values()))[0].shape[2]
     points, mass = _coarse(fusion.posteriors['position'], SCORING_STEP['position'])
     truth = _systematic(mass, u)
     moves = np.asarray(moves, dtype=float)
-    bins = ambiguity.position_bin(points[truth][None, :] + moves[:, None])  # (C, S)
+    landing = points[truth][None, :] + moves[:, None]  # (C, S): the next tap's true position
+    bins = ambiguity.position_bin(landing)
+    # Beyond the map (the models' training range) a tap is taken to tell nothing.
+    edges = ambiguity.position_edges
+    known = ((landing >= edges[0]) & (landing <= edges[-1]))[:, :, None]
     total = np.zeros(len(moves))
     for name in quantities:
         if name not in ambiguity.mixtures:
@@ -293,9 +304,8 @@ def expected_entropies(fusion: EpisodeFusion, ambiguity: AmbiguityMap, quantitie
             offset = (offset + n_offsets // 2) % n_offsets
         # One flat look-up: row (level, bin, kept tap) per (move, truth), column the offset.
         rows = np.ravel_multi_index((level[None, :], bins, kept[None, :]), table.shape[:3])
-        log_post = np.log(q_mass[support]) + table.reshape(-1).take(
-            rows[:, :, None] * n_offsets + offset[None, :, :]
-        )
+        log_likelihood = table.reshape(-1).take(rows[:, :, None] * n_offsets + offset[None, :, :])
+        log_post = np.log(q_mass[support]) + np.where(known, log_likelihood, 0.0)
         peak = log_post.max(axis=-1, keepdims=True)
         weights = np.exp(log_post - peak)
         norm = weights.sum(axis=-1)
@@ -314,7 +324,7 @@ def active_move(
 ) -> tuple:
     """The trusted move across the ridge after which the posterior's expected entropy is
     lowest (``expected_entropies``; ties to the shorter travel). Yaw is kept."""
-    candidates = trusted_moves(fusion, bounds, trusted_range_mm, ACTIVE_STEP_MM)
+    candidates = trusted_moves(fusion, bounds, trusted_range_mm, ACTIVE_STEP_MM, ACTIVE_TRUST)
     costs = expected_entropies(fusion, ambiguity, quantities, candidates)
     costs = costs + TRAVEL_COST * np.abs(candidates - last_dx)
     dtheta = float(np.clip(0.0, bounds.dtheta_lo, bounds.dtheta_hi))
