@@ -32,7 +32,7 @@ while [ $# -gt 0 ]; do
     --record) RECORD=1 ;;
     --view) VIEW=1 ;;
     --keep-partial) KEEP_PARTIAL=1 ;;
-    -h|--help) sed -n '2,18p' "$0"; exit 0 ;;
+    -h|--help) sed -n '2,16p' "$0"; exit 0 ;;
     *) echo "up.sh: unknown argument '$1' (see --help)" >&2; exit 2 ;;
   esac
   shift

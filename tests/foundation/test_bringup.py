@@ -422,3 +422,24 @@ def test_up_refuses_a_second_graph_and_down_is_safe_when_nothing_runs(env):
         check=False,
     )
     assert missing.returncode == 2
+
+
+def test_graph_probe_counts_a_zombie_as_exited():
+    """up.sh's nodes are its children: one that died stays a zombie until up.sh collects it,
+    and the wait must still see it as gone (kill -0 alone would not)."""
+    from tactile_common.bringup import process_exited
+
+    sleeper = subprocess.Popen(['sleep', '30'])
+    quitter = subprocess.Popen(['true'])
+    try:
+        deadline = time.monotonic() + 10
+        while running(quitter.pid) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert Path(f'/proc/{quitter.pid}').exists()  # not collected yet: a zombie
+        assert process_exited(quitter.pid)
+        assert not process_exited(sleeper.pid)
+    finally:
+        sleeper.terminate()
+        sleeper.wait()
+        quitter.wait()
+    assert process_exited(quitter.pid)
