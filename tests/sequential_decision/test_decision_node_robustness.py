@@ -309,3 +309,25 @@ def test_decision_messages_from_episode_outcomes():
     assert message.outcome == Decision.OUTCOME_GAVE_UP and not message.accepted
     assert dropped == ['orientation'] and not message.estimates
     assert 'left out: orientation, not finite' in message.reason
+
+
+def test_start_names_the_real_predictors_reason_while_it_has_no_model(ros, tmp_path):
+    """The status contract with mdn_perception's predictor, end to end: started on an empty
+    models folder it says models_loaded false, and ~/start passes its message on."""
+    from mdn_perception.predictor_node import PredictorNode
+    from rclpy.parameter import Parameter
+
+    ros.add(
+        PredictorNode(
+            context=ros.context,
+            parameter_overrides=[
+                Parameter('models', value=str(tmp_path)),
+                Parameter('status_period_s', value=0.1),
+            ],
+        )
+    )
+    fake = make_rig(ros)
+    ros.wait_for(lambda: fake.decision.predictor_state, timeout=10)
+    refused = start(ros, fake)
+    assert not refused.accepted and 'the predictor cannot answer taps' in refused.message
+    assert '(/predictor/status): no model (model directory' in refused.message

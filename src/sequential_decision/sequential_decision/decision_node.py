@@ -447,8 +447,8 @@ class DecisionNode(Node):
         if self.predictor_state is not None and self.predictor_state[0] == 'false':
             response.accepted = False
             response.message = (
-                f'the predictor has no model ({self.predictor_status_topic}): '
-                f'{self.predictor_state[1]}'
+                f'refused while the predictor cannot answer taps '
+                f'({self.predictor_status_topic}): {self.predictor_state[1]}'
             )
             return response
         if self.runner is not None or self.queue:
