@@ -38,7 +38,8 @@ import functools
 import numpy as np
 from scipy.spatial import cKDTree
 
-#: Neighbour factor of the local neighbour graph that ``correspondence`` uses.
+#: Pins closer than this x their nearest-neighbour distance are neighbours (for the lattice
+#: axis near the centre, and ``correspondence``'s local neighbour graph).
 NEIGHBOUR_FACTOR = 1.4
 
 #: A detection takes a lattice position when it lies within this many local pin spacings of
@@ -52,8 +53,8 @@ HEX_STEPS = np.array([(1, 0), (0, 1), (-1, 1), (-1, 0), (0, -1), (1, -1)])
 #: (the dome's compression changes smoothly; noise and glare blobs do not).
 EDGE_RATIO = 1.8
 
-#: A pin may sit at most this many local spacings off the midpoint of its two neighbours
-#: along a lattice line (lattice lines bend gently on the dome).
+#: A pin may sit at most this many edge lengths off the midpoint of its two neighbours along a
+#: lattice line (lattice lines bend gently on the dome).
 BEND = 0.35
 
 #: The mean edge length of ring k may exceed the smallest of the rings inside it by this factor
@@ -135,9 +136,18 @@ def lattice_direction(points: np.ndarray, centre: int, start: float) -> float:
     return float(axis + turns * np.pi / 3.0)
 
 
-#: Lattice offsets within two steps of a position (its neighbourhood for the local fit).
+#: Lattice offsets within two steps of a position (its neighbourhood for the local fit), the
+#: six one step away first.
 _NEAR = np.array(
-    [(a, b) for a in range(-2, 3) for b in range(-2, 3) if 0 < hex_distance(np.array([a, b])) <= 2]
+    sorted(
+        (
+            (a, b)
+            for a in range(-2, 3)
+            for b in range(-2, 3)
+            if 0 < hex_distance(np.array([a, b])) <= 2
+        ),
+        key=lambda q: hex_distance(np.array(q)),
+    )
 )
 
 #: Marks a point the lattice does not reach in ``lattice_coordinates``.
@@ -196,7 +206,7 @@ def _place(targets, points, tree, grid, origin, used, seed) -> np.ndarray:
     # The target sits at offset 0: predicted = mean_p + linear (0 - mean_q).
     predicted = mean_p - np.einsum('mij,mj->mi', linear, mean_q)
     alone = ~fit & (count > 0)
-    if alone.any():  # too few placed neighbours for a fit: the centre's spacing and axis
+    if alone.any():  # too few placed neighbours for a fit: the nearest, the centre's spacing
         first = np.argmax(have[alone], axis=1)
         base = image[alone, first]
         predicted[alone] = base - np.einsum('ij,mj->mi', seed, _NEAR[first].astype(np.float64))
