@@ -153,7 +153,7 @@ def test_episodes_through_the_whole_graph_with_a_controller_drop(tmp_path, model
     assert summary['episodes'] == EPISODES  # every episode ended in a decision
     for result in summary['results']:
         assert result['accepted'] or result['reason'].split(': ', 1)[1], result
-        if result['accepted']:
+        if result['outcome'] == 'localised':  # a flat call claims no position
             assert abs(result['errors']['position']) <= MAX_POSITION_ERROR_MM, result
             assert abs(result['errors']['orientation']) <= MAX_ORIENTATION_ERROR_DEG, result
     assert summary['accepted'] >= 1, run.stdout[-4000:]
