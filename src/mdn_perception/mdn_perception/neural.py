@@ -123,8 +123,11 @@ class NeuralModel(TrainedModel):
         """(weights, means, sigmas), each (N, K), in paper units from the network's outputs."""
         raise NotImplementedError
 
+    def mixture_arrays(self, x):
+        return self.components(self._forward(x))
+
     def predict(self, x) -> Mixture:
-        return Mixture(*self.components(self._forward(x)), period=self.period)
+        return Mixture(*self.mixture_arrays(x), period=self.period)
 
     def target_spread(self) -> tuple[float, float] | None:
         if self.period is not None:

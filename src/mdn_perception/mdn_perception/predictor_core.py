@@ -203,14 +203,11 @@ class PredictorCore:
         for name, model in self.models.items():
             if stacked and isinstance(model, NeuralModel):
                 found[name] = next(outputs)
-            elif isinstance(model, NeuralModel):
-                found[name] = model.components(model._forward(x))
-            else:
-                try:
-                    mixture = model.predict(x)
-                except ValueError as error:  # Mixture refuses non-finite outputs
-                    raise InputRejected('non_finite_output', f'{name}: {error}') from None
-                found[name] = (mixture.weights, mixture.means, mixture.sigmas)
+                continue
+            try:
+                found[name] = model.mixture_arrays(x)
+            except ValueError as error:  # a kind's Mixture refuses non-finite outputs
+                raise InputRejected('non_finite_output', f'{name}: {error}') from None
         return found
 
     def estimates(self, x) -> list[list[Estimate]]:

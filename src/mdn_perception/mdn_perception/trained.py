@@ -144,6 +144,11 @@ class TrainedModel:
         """The predicted mixture for each row of ``x`` (N, input_length) pixels, paper units."""
         raise NotImplementedError
 
+    def mixture_arrays(self, x) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(weights, means, sigmas) (N, K) of ``predict(x)``; kinds may skip the Mixture."""
+        mixture = self.predict(x)
+        return mixture.weights, mixture.means, mixture.sigmas
+
     def accepted_inputs(self) -> tuple[np.ndarray, np.ndarray]:
         """(low, high) bounds of each input: ``input_spread``'s with its margin, or, where it
         is unknown, +/- MAX_DISPLACEMENT_PX."""
