@@ -23,6 +23,7 @@ from isolation import domain, free_port
 ROOT = Path(__file__).resolve().parents[2]
 DOMAIN = str(domain(56))
 SIM_NODES = ['sim_controller', 'sim_camera', 'tracker', 'bridge', 'predictor']
+TAP_WINDOW_S = 1.0  # time at depth, and the tracker's window for a tap's frames
 
 
 def shm_segments() -> set:
@@ -97,6 +98,10 @@ def graph_params_on_a_free_port(tmp_path: Path, port=None, models=None) -> Path:
     port = port or free_port()
     for node in ('sim_controller', 'bridge'):
         params[node] = {'ros__parameters': {'port': port}}
+    # 1 s at depth for the tracker's 5 frames: the camera rate the test accepts (> 5 Hz). On a
+    # machine loaded 10 times over, 30 Hz fell to ~6 Hz and the default 0.25 s held 2 frames.
+    params['bridge']['ros__parameters']['dwell'] = TAP_WINDOW_S
+    params['tracker'] = {'ros__parameters': {'tap_window_s': TAP_WINDOW_S}}
     if 'predictor' in sim_graph_nodes():
         models = models or untrained_models(tmp_path / 'models')
         params['predictor'] = {'ros__parameters': {'models': str(models)}}
@@ -365,7 +370,10 @@ def assert_replay_reproduces_the_tap(path: Path, tap_id: int, live, env):
     )
     nodes = [
         subprocess.Popen(
-            ['ros2', 'run', 'marker_tracker', 'tracker_node'],
+            [
+                *('ros2', 'run', 'marker_tracker', 'tracker_node', '--ros-args', '-p'),
+                f'tap_window_s:={TAP_WINDOW_S}',
+            ],
             env=replay_env,
             stdout=subprocess.DEVNULL,
             stderr=subprocess.DEVNULL,
