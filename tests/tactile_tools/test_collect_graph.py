@@ -47,7 +47,7 @@ def graph(tmp_path):
         Process(
             'marker_tracker',
             'tracker_node',
-            {'tap_window_s': 1.0},
+            {'tap_window_s': 1.5},
             DOMAIN_ID,
             tmp_path,
             node_name='tracker',
@@ -57,13 +57,13 @@ def graph(tmp_path):
             'bridge_node',
             # The demo's fast moves and the fastest wrist turns the limits allow. A loaded
             # machine's camera renders late: with the default 0.1 s settle, frames rendered on
-            # the way down were averaged (ratio 1.6-3.1 against 1.2 with 0.5 s); and 1 s at
-            # depth so it still makes the tracker's 5 frames.
+            # the way down were averaged (ratio 1.6-3.1 against 1.2 with 0.5 s); and 1.5 s at
+            # depth so it still makes the tracker's 5 frames (at load 20 it made 2 in 1 s).
             {
                 'port': port,
                 'travel_speed': 0.05,
                 'tap_speed': 0.02,
-                'dwell': 1.0,
+                'dwell': 1.5,
                 'angular_speed': 1.5,
                 'settle': 0.5,
                 'pose_rate': 0.5,
@@ -99,6 +99,8 @@ def test_collect_agrees_with_the_simulator_at_the_commanded_poses(graph, tmp_pat
             '60',
             '--backoff-s',
             '1',
+            '--retries',
+            '5',
             '--observation-timeout',
             '2',
         ],
