@@ -115,21 +115,22 @@ def test_episodes_through_the_whole_graph_with_a_controller_drop(tmp_path, model
         'TACTILE_RUNS_DIR': str(tmp_path / 'runs'),
         'OMP_NUM_THREADS': '1',
     }
-    up = subprocess.run(
-        [
-            'bash',
-            str(ROOT / 'tactile_ws/up.sh'),
-            '--sim',
-            '--params',
-            str(graph_params(tmp_path, models)),
-        ],
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=180,
-    )
     current = tmp_path / 'runs' / 'current'
-    try:
+    pids = {}
+    try:  # down.sh runs however the bring-up ends, a timed-out up.sh included
+        up = subprocess.run(
+            [
+                'bash',
+                str(ROOT / 'tactile_ws/up.sh'),
+                '--sim',
+                '--params',
+                str(graph_params(tmp_path, models)),
+            ],
+            env=env,
+            capture_output=True,
+            text=True,
+            timeout=180,
+        )
         assert up.returncode == 0, up.stdout + up.stderr
         pids = {p.stem: int(p.read_text()) for p in current.glob('*.pid')}
         assert {'predictor', 'decision'} <= set(pids), pids
