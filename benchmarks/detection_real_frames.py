@@ -41,6 +41,7 @@ from marker_tracker.ordering import (  # noqa: E402
     UNREACHED,
     canonical_order,
     lattice_coordinates,
+    lattice_defect,
     lattice_direction,
     lattice_geometry,
     rings_for,
@@ -49,6 +50,7 @@ from marker_tracker.suggest import SuggestError, suggest_config  # noqa: E402
 from marker_tracker.synthetic import (  # noqa: E402
     NEGATIVE_KINDS,
     SENSOR_KINDS,
+    dome_positions,
     negative_frame,
     sensor_frame,
 )
@@ -124,6 +126,27 @@ def negative_accepted(image: np.ndarray, n: int) -> str | None:
         if reference_accepted(n, [image], config):
             return 'tracker'
     return None
+
+
+def compression_sweep(seeds: int = 20) -> dict[str, float]:
+    """Share of pin lattices (no image: centres with 3 % dome jitter and 0.2 px noise) taken as
+    a reference, by how far round the dome the outer ring sits: where the check's limit is."""
+    shares = {}
+    for n in (127, 331):
+        for angle in (1.0, 1.1, 1.2, 1.3, 1.4):
+            accepted = 0
+            for seed in range(seeds):
+                rng = np.random.default_rng(seed)
+                dome = 100.0 / np.sin(angle)
+                spacing = dome * angle / rings_for(n)
+                jitter = rng.normal(0.0, 0.03 * spacing, (n, 2))
+                truth = dome_positions(
+                    n, (128.0, 128.0), spacing, dome, rng.uniform(0, 60), jitter
+                )
+                points = truth + rng.normal(0.0, 0.2, truth.shape)
+                accepted += lattice_defect(points[canonical_order(points, n)]) is None
+            shares[f'{n}@{angle:.1f}rad'] = accepted / seeds
+    return shares
 
 
 def main() -> None:
@@ -211,6 +234,10 @@ def main() -> None:
         'worst_growth': worst['growth'],
         'negative_most_placed': placed,
     }
+    sweep = compression_sweep()
+    print('Compression limit: share of bare lattices accepted, by the outer ring\'s angle')
+    print('  ' + ', '.join(f'{key} {share:.0%}' for key, share in sweep.items()))
+    summary['compression_sweep_accepted'] = sweep
     print(json.dumps(summary))
 
 

@@ -105,13 +105,13 @@ def test_a_rim_pin_merged_with_the_housing_is_refused_with_the_rule():
 @pytest.mark.parametrize('kind', NEGATIVE_KINDS)
 @pytest.mark.parametrize('binary', [False, True])
 def test_frames_without_a_lattice_are_refused(kind, binary):
-    for seed in range(2):
-        image = negative_frame(kind, 127, np.random.default_rng(seed), binary)
-        with pytest.raises(SuggestError, match='no threshold gives a 127-marker lattice'):
-            suggest_config(image, 127)
-        for threshold in (8.0, 32.0, 96.0):
-            config = DetectorConfig(threshold=threshold, downscale=1, min_area=2)
-            assert tracker_accepts(127, [image], config).state == 'waiting'
+    """One seed each here; benchmarks/detection_real_frames.py refuses 224 of 224."""
+    image = negative_frame(kind, 127, np.random.default_rng(int(binary)), binary)
+    with pytest.raises(SuggestError, match='no threshold gives a 127-marker lattice'):
+        suggest_config(image, 127)
+    for threshold in (8.0, 32.0, 96.0):
+        config = DetectorConfig(threshold=threshold, downscale=1, min_area=2)
+        assert tracker_accepts(127, [image], config).state == 'waiting'
 
 
 def test_a_blob_field_of_exactly_n_pin_like_blobs_is_refused():
