@@ -117,7 +117,7 @@ def main(argv=None) -> int:
             # The progress bar (stderr) shows as it goes.
             run = sh(
                 f'ros2 run tactile_tools collect {sampling} --out {collected_path} '
-                '--observation-timeout 2',
+                '--observation-timeout 2 --server-timeout 120',
                 None,
             )
             wall_s = time.monotonic() - started

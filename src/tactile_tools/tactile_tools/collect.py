@@ -34,7 +34,7 @@ from tactile_common.conversions import stamp_to_ns
 from tactile_common.dataset import DatasetError, partial_path
 from tactile_common.node_support import stop_signal_thread
 from tactile_common.plate import N_STIMULI, Plate, PlateError
-from tactile_common.qos import EVENT_QOS
+from tactile_common.qos import EVENT_QOS, SENSOR_QOS
 from tactile_common.tap_sampling import (
     add_sampling_arguments,
     check_sampling_args,
@@ -45,7 +45,7 @@ from tqdm import tqdm
 
 from tactile_common import topics
 from tactile_msgs.action import Tap
-from tactile_msgs.msg import TapObservation
+from tactile_msgs.msg import MarkerFrame, TapObservation
 
 from .collect_core import (
     CollectedTap,
@@ -95,7 +95,9 @@ class RosTapper:
             self.observations.popitem(last=False)
 
     def wait_for_graph(self) -> str | None:
-        """Why the graph is not ready (no Tap action server, no tracker), or None."""
+        """Why the graph is not ready (no Tap action server, no tracker, no reference yet),
+        or None. The tracker publishes marker frames only once its reference is fixed; a tap
+        before that is lost, and taps keep the sensor from giving it still, free frames."""
         if not self.client.wait_for_server(timeout_sec=self.server_timeout_s):
             return (
                 f'no Tap action server on {self.action} within {self.server_timeout_s:g} s '
@@ -109,6 +111,21 @@ class RosTapper:
                     f'{self.server_timeout_s:g} s (is the tracker up?)'
                 )
             rclpy.spin_once(self.node, timeout_sec=0.1)
+        frames = []
+        subscription = self.node.create_subscription(
+            MarkerFrame, topics.DISPLACEMENT, frames.append, SENSOR_QOS
+        )
+        try:
+            while not frames:
+                if time.monotonic() > deadline:
+                    return (
+                        f'the tracker has no reference yet: no marker frame on '
+                        f'{topics.DISPLACEMENT} within {self.server_timeout_s:g} s (is the '
+                        'camera running, the sensor out of contact and still?)'
+                    )
+                rclpy.spin_once(self.node, timeout_sec=0.1)
+        finally:
+            self.node.destroy_subscription(subscription)
         return None
 
     def _spin_until(self, future, timeout_s: float):
