@@ -294,9 +294,9 @@ def _padded(part, k: int) -> tuple[np.ndarray, ...]:
     if not extra:
         return part
     return (
-        np.pad(weights, ((0, 0), (0, extra))),
-        np.pad(means, ((0, 0), (0, extra)), mode='edge'),
-        np.pad(sigmas, ((0, 0), (0, extra)), mode='edge'),
+        np.concatenate([weights, np.zeros((len(weights), extra))], axis=1),
+        np.concatenate([means, np.repeat(means[:, -1:], extra, axis=1)], axis=1),
+        np.concatenate([sigmas, np.repeat(sigmas[:, -1:], extra, axis=1)], axis=1),
     )
 
 
