@@ -257,7 +257,7 @@ class _Group:
             mixture = Mixture(weights, means * factors, sigmas * factors, period=self.period)
         except ValueError as error:
             raise InputRejected('non_finite_output', f'{self.label}: {error}') from None
-        summary = np.stack([mixture.mode(), mixture.mean(), mixture.std(), mixture.entropy()])
+        summary = np.array([mixture.mode(), mixture.mean(), mixture.std(), mixture.entropy()])
         if not np.isfinite(summary).all():
             raise InputRejected('non_finite_output', f'{self.label}: a summary is not finite')
         far = np.abs(summary[:2].reshape(2, len(self.names), n) - self.centres[:, None])
