@@ -19,6 +19,7 @@ from pathlib import Path
 import pytest
 import yaml
 from isolation import domain, free_port
+from process_state import running
 
 ROOT = Path(__file__).resolve().parents[2]
 DOMAIN = str(domain(56))
@@ -125,15 +126,6 @@ def assert_all_gone(pids: dict, settle_s: float = 5.0):
         time.sleep(0.2)
         alive = {name: pid for name, pid in alive.items() if running(pid)}
     assert not alive, f'still running: {alive}'
-
-
-def running(pid: int) -> bool:
-    """Is ``pid`` a live process (not a zombie waiting for its parent)?"""
-    try:
-        stat = Path(f'/proc/{pid}/stat').read_text()
-    except OSError:
-        return False
-    return stat.rsplit(')', 1)[1].split()[0] not in ('Z', 'X')
 
 
 def test_up_with_no_model_brings_up_every_node_and_the_predictor_says_so(env, tmp_path):
@@ -267,8 +259,8 @@ def test_up_tap_status_down(env, tmp_path):
     finally:
         down = run(['bash', str(ROOT / 'tactile_ws/down.sh')], env, timeout=60, check=False)
     assert down.returncode == 0, down.stdout + down.stderr
-    for name, pid in pids.items():
-        assert not Path(f'/proc/{pid}').exists(), f'{name} (pid {pid}) still running'
+    still = {name: pid for name, pid in pids.items() if running(pid)}
+    assert not still, f'still running after down.sh: {still}'
     assert_recorded(current / 'graph.mcap', tap_id)
     assert_replay_reproduces_the_tap(current / 'graph.mcap', tap_id, live_displacement, env)
     assert 'SIGKILL' not in down.stdout + down.stderr

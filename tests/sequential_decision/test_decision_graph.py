@@ -19,6 +19,7 @@ import pytest
 import torch
 import yaml
 from isolation import domain, free_port
+from process_state import running
 
 ROOT = Path(__file__).resolve().parents[2]
 EPISODES = 3
@@ -146,8 +147,8 @@ def test_episodes_through_the_whole_graph_with_a_controller_drop(tmp_path, model
             timeout=90,
         )
     assert down.returncode == 0, down.stdout + down.stderr
-    for name, pid in pids.items():
-        assert not Path(f'/proc/{pid}').exists(), f'{name} (pid {pid}) still running'
+    still = {name: pid for name, pid in pids.items() if running(pid)}
+    assert not still, f'still running after down.sh: {still}'
     assert 'SIGKILL' not in down.stdout + down.stderr
     assert run.returncode == 0, run.stdout[-4000:] + run.stderr[-2000:]
     summary = json.loads(run.stdout.strip().splitlines()[-1])
