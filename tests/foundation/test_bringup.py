@@ -71,7 +71,9 @@ def sim_graph_nodes() -> list:
 
 def untrained_models(folder: Path) -> Path:
     """One small MDN per quantity, barely trained on random displacements: enough for the
-    predictor to start (this test is about the bring-up, not about predictions)."""
+    predictor to start and answer (this test is about the bring-up, not about predictions).
+    The displacements span +/-30 px, so a real tap is inside the range the predictor accepts
+    (the training inputs' spread, stored in the model file)."""
     import numpy as np
     import torch
     from mdn_perception.model_file import save_model
@@ -80,7 +82,7 @@ def untrained_models(folder: Path) -> Path:
     torch.set_num_threads(1)
     folder.mkdir()
     rng = np.random.default_rng(0)
-    x = rng.normal(size=(300, 254)).astype(np.float32)
+    x = rng.uniform(-30, 30, size=(300, 254)).astype(np.float32)
     config = TrainConfig(hidden_layers=1, units=8, epochs=1, patience=1, seed=0)
     for quantity, y in (
         ('position', rng.uniform(-15, 15, 300)),
