@@ -101,10 +101,9 @@ def test_defects_that_noise_makes_are_named():
     bent = truth.copy()
     bent[20] += 0.38 * spacing[20]  # a pin well off its lattice lines
     assert lattice_defect(bent) is not None
-    widening = 320.0 + (truth - 320.0) * (
-        1.0 + 0.9 * np.hypot(*(truth - truth[0]).T)[:, None] / 180
-    )
-    assert 'spaced' in lattice_defect(widening) or 'factor' in lattice_defect(widening)
+    outward = truth - truth[0]  # spacing growing towards the rim: no dome does that
+    widening = truth[0] + outward * (1.0 + 0.9 * np.hypot(*outward.T)[:, None] / 180)
+    assert 'a ring is spaced 1.37 times' in lattice_defect(widening)
 
 
 def test_extra_blobs_on_one_side_that_pull_the_median_off_the_centre_pin():

@@ -165,6 +165,7 @@ def lattice_coordinates(
     coords[centre] = 0
     if len(points) < 2 or rings < 1:
         return coords
+    points = rectified(points, centre, rings)
     tree = cKDTree(points)
     spacing = float(np.median(tree.query(points[centre], k=min(7, len(points)))[0][1:]))
     seed = spacing * _axis_vectors(theta)
@@ -182,6 +183,55 @@ def lattice_coordinates(
     placed = np.argwhere(grid >= 0)
     coords[grid[placed[:, 0], placed[:, 1]]] = placed - (rings + 2)
     return coords
+
+
+@functools.cache
+def _lattice_radii(rings: int, count: int) -> np.ndarray:
+    """Distances from the centre of a unit hexagonal lattice's pins: rings 0 to ``rings``
+    ascending, then the rings beyond ascending ring by ring, ``count`` in all (at least);
+    read-only (cached)."""
+    steps = HEX_STEPS[:2].astype(np.float64) @ np.array([[1.0, 0.0], [0.5, np.sqrt(0.75)]])
+    coords = np.vstack([ring_walk(k) for k in range(rings + 1)])
+    radii = [np.sort(np.hypot(*(coords @ steps).T))]
+    while sum(map(len, radii)) < count:
+        rings += 1
+        radii.append(np.sort(np.hypot(*(ring_walk(rings) @ steps).T)))
+    radii = np.concatenate(radii)
+    radii.flags.writeable = False
+    return radii
+
+
+#: Ranks averaged together in ``rectified``'s radial profile (about one ring's pins near the
+#: centre), so pin jitter does not swap which ring a radius maps to.
+PROFILE_WINDOW = 7
+
+
+def rectified(points: np.ndarray, centre: int, rings: int) -> np.ndarray:
+    """``points`` with any smooth monotone radial compression about ``centre`` undone (a
+    lattice of ``rings`` rings, any further points beyond it).
+
+    A dome squeezes its rim radially (the outer ring's radial spacing a fifth of the
+    centre's at 1.4 rad) but keeps the pins' order by distance from the centre. So the
+    k-th nearest pin is moved, along its ray from the centre, to the distance of the k-th
+    nearest pin of a flat hexagonal lattice with the centre's spacing (a profile averaged
+    over ``PROFILE_WINDOW`` ranks, interpolated): the rim comes out about as evenly spaced
+    as the centre, where the local lattice growth never has to extrapolate a squeeze.
+    """
+    offsets = points - points[centre]
+    rho = np.hypot(*offsets.T)
+    measured = np.sort(rho)
+    flat = _lattice_radii(rings, len(points))[: len(points)]
+    window = min(PROFILE_WINDOW, len(points))
+    kernel = np.ones(window) / window
+    measured = np.convolve(measured, kernel, mode='valid')
+    flat = np.convolve(flat, kernel, mode='valid')
+    inner = np.median(np.sort(rho)[1 : min(7, len(points))])  # the centre's spacing
+    measured = np.concatenate([[0.0], measured])
+    flat = np.concatenate([[0.0], flat])
+    slope = (flat[-1] - flat[-2]) / max(measured[-1] - measured[-2], 1e-9)
+    radius = np.interp(rho, measured, flat) + slope * np.maximum(rho - measured[-1], 0.0)
+    scale = np.where(rho > 0, inner * radius / np.maximum(rho, 1e-12), 1.0)
+    return points[centre] + offsets * scale[:, None]
 
 
 def _place(targets, points, tree, grid, origin, used, seed) -> np.ndarray:
@@ -345,10 +395,13 @@ def lattice_geometry(points: np.ndarray, coords: np.ndarray) -> dict[str, float]
         ok = (u >= 0) & (v >= 0)
         eu, ev = points[u[ok]] - points[ok], points[v[ok]] - points[ok]
         folds += int((eu[:, 1] * ev[:, 0] - eu[:, 0] * ev[:, 1] <= 0).sum())  # CCW on screen
-    edge = np.full((6, len(points)), np.nan)
-    for j in range(6):
-        ok = steps[j] >= 0
-        edge[j, ok] = np.hypot(*(points[steps[j][ok]] - points[ok]).T)
+    ring = hex_distance(coords)
+    edge = _edge_lengths(points, steps)
+    mean = [float(np.nanmean(edge[:, ring == k])) for k in range(1, int(ring.max()) + 1)]
+    growth = max([mean[k] / min(mean[:k]) for k in range(1, len(mean))], default=1.0)
+    centre = int(np.flatnonzero(ring == 0)[0])
+    points = rectified(points, centre, int(ring.max()))  # the dome's squeeze undone
+    edge = _edge_lengths(points, steps)
     edge_ratio, bend = 1.0, 0.0
     for j in range(3):
         back, forward = edge[j + 3], edge[j]
@@ -360,10 +413,16 @@ def lattice_geometry(points: np.ndarray, coords: np.ndarray) -> dict[str, float]
         middle = 0.5 * (points[steps[j][both]] + points[steps[j + 3][both]])
         off = np.hypot(*(points[both] - middle).T) / (0.5 * (back[both] + forward[both]))
         bend = max(bend, float(off.max()))
-    ring = hex_distance(coords)
-    mean = [float(np.nanmean(edge[:, ring == k])) for k in range(1, int(ring.max()) + 1)]
-    growth = max([mean[k] / min(mean[:k]) for k in range(1, len(mean))], default=1.0)
     return {'folds': folds, 'edge_ratio': edge_ratio, 'bend': bend, 'growth': growth}
+
+
+def _edge_lengths(points: np.ndarray, steps: list[np.ndarray]) -> np.ndarray:
+    """(6, n) length of each pin's edge along each lattice direction (NaN: no neighbour)."""
+    edge = np.full((6, len(points)), np.nan)
+    for j, step in enumerate(steps):
+        ok = step >= 0
+        edge[j, ok] = np.hypot(*(points[step[ok]] - points[ok]).T)
+    return edge
 
 
 def _geometry_defect(points: np.ndarray, coords: np.ndarray) -> str | None:
