@@ -4,7 +4,8 @@
 Positives: ``synthetic.sensor_frame`` for 127 and 331 pins, in colour (640x480 BGR), grey
 and thresholded 0/255 (256x256, pins of 3-4 px, housing arcs), bright and dark pins, with
 and without one clipped rim pin, ``--seeds`` seeds each (dome compression, rotation,
-offset, tilt, pin size, noise, blur drawn per seed). Each frame is a success when
+offset, tilt, pin size, noise, blur drawn per seed; the outer ring 0.7-1.4 rad round the
+dome, 331 pins 0.7-1.3 in camera frames and 0.7-1.2 thresholded). Each frame is a success when
 ``suggest_config`` finds exactly N markers, every one within 0.3 spacings of a distinct true
 pin, with the polarity of the frame, and the reference is accepted: a ``MarkerTracker``
 given the detections of that frame and of a second frame of the same sensor (new pixel
@@ -17,6 +18,9 @@ field of exactly N pin-like blobs and a packed (liquid-like) one, grey and thres
 for N = 127 and 331, ``--negatives`` seeds each. A negative is accepted when
 ``suggest_config`` returns a configuration, or when the tracker with the default detector
 (or with the detections at several thresholds) takes it as its reference. Goal: 0.
+
+Compression sweeps, by the outer ring's angle 1.0-1.4 rad: bare lattices (20 seeds, no
+image) and realistic frames of every kind at that angle (``--seeds`` each, either polarity).
 
 Run: .venv/bin/python benchmarks/detection_real_frames.py [--seeds 6] [--negatives 14].
 Last line: JSON.
@@ -86,11 +90,18 @@ def placed_share(image: np.ndarray, n: int) -> float:
     return best
 
 
-def positive(n, kind, dark, rim_pin, seed) -> dict:
-    """One realistic frame: what --suggest found and whether the reference is accepted."""
-    image, truth = sensor_frame(n, kind, np.random.default_rng(seed), dark, rim_pin)
+def positive(n, kind, dark, rim_pin, seed, angle=None) -> dict:
+    """One realistic frame (outer ring at ``angle`` rad, default drawn): what --suggest found
+    and whether the reference is accepted."""
+    image, truth = sensor_frame(n, kind, np.random.default_rng(seed), dark, rim_pin, angle=angle)
     again, _ = sensor_frame(
-        n, kind, np.random.default_rng(seed), dark, rim_pin, np.random.default_rng(seed + 10**6)
+        n,
+        kind,
+        np.random.default_rng(seed),
+        dark,
+        rim_pin,
+        np.random.default_rng(seed + 10**6),
+        angle,
     )
     started = time.perf_counter()
     try:
@@ -128,12 +139,18 @@ def negative_accepted(image: np.ndarray, n: int) -> str | None:
     return None
 
 
+#: Outer-ring angles (rad round the dome) of the sweeps; the real 127-pin TacTip is near 1.4.
+ANGLES = (1.0, 1.1, 1.2, 1.3, 1.4)
+
+
 def compression_sweep(seeds: int = 20) -> dict[str, float]:
-    """Share of pin lattices (no image: centres with 3 % dome jitter and 0.2 px noise) taken as
-    a reference, by how far round the dome the outer ring sits: where the check's limit is."""
+    """Share of pin lattices (no image: centres with 3 % dome jitter, a camera tilt squashing one
+    axis to 0.94-1 and 0.2 px noise) taken as a reference with every pin in its ring, by how far
+    round the dome the outer ring sits: where the check's limit is."""
     shares = {}
     for n in (127, 331):
-        for angle in (1.0, 1.1, 1.2, 1.3, 1.4):
+        ring = np.concatenate([[0]] + [[k] * 6 * k for k in range(1, rings_for(n) + 1)])
+        for angle in ANGLES:
             accepted = 0
             for seed in range(seeds):
                 rng = np.random.default_rng(seed)
@@ -143,9 +160,35 @@ def compression_sweep(seeds: int = 20) -> dict[str, float]:
                 truth = dome_positions(
                     n, (128.0, 128.0), spacing, dome, rng.uniform(0, 60), jitter
                 )
+                tilt = rng.uniform(0.0, np.pi)
+                axis = np.array([np.cos(tilt), np.sin(tilt)])
+                squash = 1.0 - rng.uniform(0.94, 1.0)
+                truth -= squash * ((truth - 128.0) @ axis)[:, None] * axis
                 points = truth + rng.normal(0.0, 0.2, truth.shape)
-                accepted += lattice_defect(points[canonical_order(points, n)]) is None
+                order = canonical_order(points, n)
+                rings_right = bool((ring[order] == ring).all())
+                accepted += rings_right and lattice_defect(points[order]) is None
             shares[f'{n}@{angle:.1f}rad'] = accepted / seeds
+    return shares
+
+
+def squeezed_frames(seeds: int) -> dict[str, float]:
+    """Share of realistic frames (all kinds and polarities) accepted as ``positive`` counts it,
+    at each outer-ring angle ``sensor_frame`` draws for that pin count and kind."""
+    shares = {}
+    jobs = [
+        (n, kind, angle)
+        for n in (127, 331)
+        for kind in SENSOR_KINDS
+        for angle in ANGLES
+        if n < 200 or angle <= (1.2 if kind == 'binary' else 1.3)
+    ]
+    for n, kind, angle in tqdm(jobs, desc='squeezed frames', unit='variant'):
+        accepted = [
+            positive(n, kind, seed % 2 == 1, None, seed, angle)['accepted']
+            for seed in range(seeds)
+        ]
+        shares[f'{n} {kind}@{angle:.1f}rad'] = sum(accepted) / seeds
     return shares
 
 
@@ -235,9 +278,13 @@ def main() -> None:
         'negative_most_placed': placed,
     }
     sweep = compression_sweep()
-    print('Compression limit: share of bare lattices accepted, by the outer ring\'s angle')
+    print('Compression: share of bare lattices accepted (rings right), by the outer ring angle')
     print('  ' + ', '.join(f'{key} {share:.0%}' for key, share in sweep.items()))
     summary['compression_sweep_accepted'] = sweep
+    frames = squeezed_frames(args.seeds)
+    print('Compression: share of realistic frames accepted, by the outer ring angle')
+    print('  ' + ', '.join(f'{key} {share:.0%}' for key, share in frames.items()))
+    summary['squeezed_frames_accepted'] = frames
     print(json.dumps(summary))
 
 

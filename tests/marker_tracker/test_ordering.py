@@ -114,3 +114,28 @@ def test_extra_blobs_on_one_side_that_pull_the_median_off_the_centre_pin():
     median = np.median(observed, axis=0)
     assert np.argmin(np.hypot(*(observed - median).T)) != 0  # the median is nearer pin 1
     np.testing.assert_array_equal(canonical_order(observed, 127), np.arange(127))
+
+
+@pytest.mark.parametrize('n_markers', [127, 331])
+@pytest.mark.parametrize('angle', [1.2, 1.3, 1.4])
+def test_a_rim_squeezed_to_a_fifth_of_the_centres_spacing_is_ordered_and_accepted(
+    n_markers, angle
+):
+    """Up to 1.4 rad round the dome (the rim's radial spacing cos 1.4 = 0.17 of the centre's,
+    the real 127-pin TacTip's), with 3 % pin jitter, a tilted camera and pixel noise: the
+    lattice growth must not extrapolate the squeeze."""
+    rng = np.random.default_rng(int(10 * angle) + n_markers)
+    rings = 6 if n_markers < 200 else 10
+    dome = 100.0 / np.sin(angle)
+    spacing = dome * angle / rings
+    jitter = rng.normal(0.0, 0.03 * spacing, (n_markers, 2))
+    truth = dome_positions(n_markers, (128.0, 128.0), spacing, dome, 17.0, jitter)
+    axis = np.array([np.cos(0.6), np.sin(0.6)])
+    truth -= 0.05 * ((truth - 128.0) @ axis)[:, None] * axis  # one axis 0.95 of the other
+    rim = nearest_neighbour_distances(truth)[-6 * rings :]
+    assert np.median(rim) < (0.55 if angle > 1.3 else 0.8) * nearest_neighbour_distances(truth)[0]
+    perm = rng.permutation(n_markers)
+    observed = truth[perm] + rng.normal(0, 0.2, truth.shape)
+    order = canonical_order(observed, n_markers)
+    np.testing.assert_array_equal(perm[order], np.arange(n_markers))
+    assert lattice_defect(observed[order]) is None

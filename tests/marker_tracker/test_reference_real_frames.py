@@ -63,6 +63,31 @@ def test_realistic_frames_give_exactly_n_and_an_accepted_reference(n, kind, dark
     assert_on_the_true_pins(result.positions, truth)
 
 
+@pytest.mark.parametrize(
+    'n,kind,dark,angle',
+    [
+        (127, 'binary', False, 1.4),
+        (127, 'colour', True, 1.4),
+        (127, 'grey', False, 1.3),
+        (331, 'colour', False, 1.3),
+        (331, 'binary', True, 1.2),
+    ],
+)
+def test_frames_of_a_dome_squeezed_like_the_real_127_pin_tactip_are_accepted(n, kind, dark, angle):
+    """The real 127-pin sensor's rim sits about 1.4 rad round its dome (radial spacing 0.17 of
+    the centre's), where the reference was refused ("ring 5 has 29 markers")."""
+    image, truth = sensor_frame(n, kind, np.random.default_rng(1), dark, angle=angle)
+    found = suggest_config(image, n)
+    assert found.found == n and found.config.invert == dark
+    assert_on_the_true_pins(found.markers, truth)
+    again, _ = sensor_frame(
+        n, kind, np.random.default_rng(1), dark, None, np.random.default_rng(2), angle
+    )
+    result = tracker_accepts(n, [image, again], found.config)
+    assert result.state == 'tracking', result.message
+    assert_on_the_true_pins(result.positions, truth)
+
+
 def test_the_rim_is_squeezed_as_a_real_dome_squeezes_it():
     """The frames mean something: the outer rings' spacing is well under the centre's, so a
     nearest-neighbour link rule (1.4 x the local spacing) no longer links round the rim."""

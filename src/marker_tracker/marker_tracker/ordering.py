@@ -159,13 +159,24 @@ def lattice_coordinates(
 ) -> np.ndarray:
     """(n, 2) int lattice coordinates (a, b) of each point, grown from ``centre`` over ``rings``
     rings with the lattice axis near ``theta``; ``UNREACHED`` where the lattice does not
-    reach."""
+    reach.
+
+    Grown twice: on the points with the dome's radial squeeze undone (``rectified``), and on
+    the points as they are (for a lattice with a gap, which shifts every rank beyond it); the
+    growth that places more pins wins, the unsqueezed one on a tie."""
     points = np.asarray(points, dtype=np.float64)
+    if len(points) < 2 or rings < 1:
+        return _grow(points, centre, rings, theta)
+    grown = [_grow(p, centre, rings, theta) for p in (rectified(points, centre, rings), points)]
+    return max(grown, key=lambda coords: int((coords[:, 0] != UNREACHED).sum()))
+
+
+def _grow(points: np.ndarray, centre: int, rings: int, theta: float) -> np.ndarray:
+    """``lattice_coordinates`` grown on ``points`` as they are."""
     coords = np.full((len(points), 2), UNREACHED, np.int64)
     coords[centre] = 0
     if len(points) < 2 or rings < 1:
         return coords
-    points = rectified(points, centre, rings)
     tree = cKDTree(points)
     spacing = float(np.median(tree.query(points[centre], k=min(7, len(points)))[0][1:]))
     seed = spacing * _axis_vectors(theta)
@@ -218,6 +229,12 @@ def rectified(points: np.ndarray, centre: int, rings: int) -> np.ndarray:
     as the centre, where the local lattice growth never has to extrapolate a squeeze.
     """
     offsets = points - points[centre]
+    # A tilted camera squashes the image along one axis; a hexagon's second moments are
+    # isotropic under any radial squeeze, so whitening them undoes the tilt first.
+    lattice = offsets[np.argsort(np.hypot(*offsets.T))[: 1 + 3 * rings * (rings + 1)]]
+    values, vectors = np.linalg.eigh(lattice.T @ lattice / len(lattice))
+    offsets = offsets @ vectors @ np.diag(np.sqrt(values.max() / np.maximum(values, 1e-12)))
+    offsets = offsets @ vectors.T
     rho = np.hypot(*offsets.T)
     measured = np.sort(rho)
     flat = _lattice_radii(rings, len(points))[: len(points)]

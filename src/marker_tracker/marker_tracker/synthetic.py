@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import cv2
 import numpy as np
+from scipy.spatial import cKDTree
 
 from .ordering import rings_for
 
@@ -207,6 +208,12 @@ def _outer_ring(n_markers: int) -> np.ndarray:
     return np.arange(1 + 3 * (rings - 1) * rings, n_markers)
 
 
+#: The most squeezed outer ring (rad) ``sensor_frame`` draws for 331 pins in a camera frame
+#: (False) and in a 256x256 thresholded one (True): beyond, the rim pins it draws merge or
+#: fade into the gel and housing (a detection limit, not the lattice's); 127 pins go to 1.4.
+_SQUEEZE_LIMIT = {False: 1.3, True: 1.2}
+
+
 def sensor_frame(
     n_markers: int = 127,
     kind: str = 'binary',
@@ -214,13 +221,17 @@ def sensor_frame(
     dark_pins: bool = False,
     rim_pin: str | None = None,
     noise_rng: np.random.Generator | None = None,
+    angle: float | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """A frame of a real TacTip as a lab records it, with seeded variation; (image, true pins).
 
-    The lattice is wrapped on a dome seen from inside (its outer ring at 0.7-1.1 rad, so
-    the rim's radial spacing is 0.45-0.75 of the centre's), rotated, offset, slightly
-    tilted (one axis 0.94-1 of the other), and its pins jittered on the dome by 3 % of a
-    spacing; rim pins are smaller. ``kind``: 'colour' (640x480 BGR, tinted, LED gradient,
+    The lattice is wrapped on a dome seen from inside (its outer ring ``angle`` rad round
+    the tip, default drawn from 0.7-1.4, so the rim's radial spacing is 0.17-0.75 of the
+    centre's; for 331 pins 0.7-1.3 in a camera frame and 0.7-1.2 thresholded, whose rims
+    cannot resolve the pins further), rotated, offset, slightly tilted (one axis 0.94-1 of the
+    other), and its pins jittered on the dome by 3 % of a spacing; rim pins are smaller,
+    and foreshortened where the dome squeezes them (a pin's radius at most 0.3 of the
+    distance to its nearest neighbour). ``kind``: 'colour' (640x480 BGR, tinted, LED gradient,
     a glare crescent, spots on the housing rim, noise and blur), 'grey' (the same in grey) or
     'binary'
     (256x256 thresholded to 0/255: pins of 3-4 px, bright arcs of the housing rim near
@@ -239,7 +250,8 @@ def sensor_frame(
     binary = kind == 'binary'
     height, width = (256, 256) if binary else (480, 640)
     outer_px = rng.uniform(0.36, 0.41) * min(height, width)  # outer ring radius in the image
-    angle = rng.uniform(0.7, 1.1)  # the outer ring's angle on the dome, rad
+    drawn = rng.uniform(0.7, _SQUEEZE_LIMIT[binary] if n_markers > 200 else 1.4)
+    angle = drawn if angle is None else angle  # the outer ring's angle on the dome, rad
     dome = outer_px / np.sin(angle)
     spacing = dome * angle / rings_for(n_markers)
     centre = np.array([width, height]) / 2.0 + rng.uniform(-0.04, 0.04, 2) * min(height, width)
@@ -252,7 +264,11 @@ def sensor_frame(
     rho = np.hypot(*(truth - centre).T) / outer_px  # 0 at the centre, 1 at the outer ring
     size = rng.uniform(1.6, 2.1) if binary else rng.uniform(0.16, 0.22) * spacing
     radius = size * (1.0 - (0.2 if binary else 0.3) * rho**2) * rng.uniform(0.92, 1.08, n_markers)
-    tip = outer_px + 0.9 * spacing * np.cos(angle)  # the tip's edge, beyond the outer ring
+    radius = np.minimum(radius, 0.3 * cKDTree(truth).query(truth, k=2)[0][:, 1])
+    # The housing holds the tip's edge a little beyond the outer ring (the radial spacing
+    # there, but not closer than on a dome squeezed to 1.1 rad, where pins stay clear of it).
+    rim_gap = spacing * max(np.cos(angle), np.cos(1.1))
+    tip = outer_px + 0.9 * rim_gap  # the tip's edge, beyond the outer ring
     yy, xx = np.mgrid[0:height, 0:width].astype(np.float32)
     r = np.hypot(xx - centre[0], yy - centre[1]) / tip
     if binary:
@@ -291,7 +307,7 @@ def sensor_frame(
         grey[hidden & near] = np.uint8(30 if binary else 6)
     if binary:
         image = np.where(grey > 90, 255, 0).astype(np.uint8)
-        arc_radius = outer_px + rng.uniform(1.0, 1.5) * spacing * np.cos(angle)
+        arc_radius = outer_px + rng.uniform(1.0, 1.5) * rim_gap
         arc_radius = min(arc_radius, 0.49 * min(height, width))
         for start in rng.uniform(0.0, 360.0, rng.integers(2, 5)):
             cv2.ellipse(
