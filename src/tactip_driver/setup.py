@@ -20,6 +20,7 @@ setup(
         'console_scripts': [
             'camera_node = tactip_driver.camera_node:main',
             'record = tactip_driver.record:main',
+            'snapshot = tactip_driver.snapshot:main',
             'mcap_to_dataset = tactip_driver.mcap_to_dataset:main',
         ],
     },
