@@ -11,10 +11,11 @@ restart, so the order is defined by the lattice itself, not by detection order:
    position's image point is predicted by an affine map fitted to the pins
    already placed within two lattice steps of it, and the nearest unused
    detection within ``CAPTURE`` x the local pin spacing of that prediction takes
-   it. The fit is local, so it follows a real dome's smooth compression towards
-   the rim (the outer rings' radial spacing half the centre's and less), where
-   a distance-threshold neighbour graph breaks links and counts a pin one hop
-   too far.
+   it. It grows on the detections with the dome's radial squeeze undone
+   (``rectified``: each pin moved to the radius of the same-rank pin of a flat
+   lattice), so it never extrapolates the rim's compression (radial spacing 0.17
+   of the centre's at 1.4 rad round the dome), where a distance-threshold
+   neighbour graph breaks links and counts a pin one hop too far.
 3. Ring k = the hexagonal distance of (a, b) from the centre (1 + 6 + 12 + ...
    pins: 127 = rings 0-6, 331 = rings 0-10).
 4. Within a ring, along the ring counter-clockwise as seen in the image (from
@@ -163,7 +164,7 @@ def lattice_coordinates(
 
     Grown twice: on the points with the dome's radial squeeze undone (``rectified``), and on
     the points as they are (for a lattice with a gap, which shifts every rank beyond it); the
-    growth that places more pins wins, the unsqueezed one on a tie."""
+    growth that places more pins wins, the rectified one on a tie."""
     points = np.asarray(points, dtype=np.float64)
     if len(points) < 2 or rings < 1:
         return _grow(points, centre, rings, theta)
