@@ -22,6 +22,7 @@ import sys
 import numpy as np
 from tactile_common.dataset import DatasetError, DatasetWriter, partial_path
 from tactile_common.tap_sampling import (
+    add_output_arguments,
     add_sampling_arguments,
     check_sampling_args,
     sample_batches,
@@ -44,15 +45,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument(
         '--scene', default=None, help='scene YAML (default: the one installed with tactile_common)'
     )
-    parser.add_argument(
-        '--restart',
-        action='store_true',
-        help='discard an unfinished run of this --out instead of resuming it',
-    )
-    parser.add_argument(
-        '--overwrite', action='store_true', help='replace an existing complete --out'
-    )
-    parser.add_argument('--quiet', action='store_true', help='no progress bar')
+    add_output_arguments(parser)
     return parser
 
 

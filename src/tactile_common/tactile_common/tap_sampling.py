@@ -96,6 +96,19 @@ def add_sampling_arguments(parser: argparse.ArgumentParser, taps_default: int) -
     )
 
 
+def add_output_arguments(parser: argparse.ArgumentParser) -> None:
+    """The flags of a tool that writes one data set resumably: --restart, --overwrite, --quiet."""
+    parser.add_argument(
+        '--restart',
+        action='store_true',
+        help='discard an unfinished run of this --out instead of resuming it',
+    )
+    parser.add_argument(
+        '--overwrite', action='store_true', help='replace an existing complete --out'
+    )
+    parser.add_argument('--quiet', action='store_true', help='no progress bar')
+
+
 def check_sampling_args(args) -> None:
     """ValueError with the reason for sampling values argparse cannot check."""
     if not np.isfinite(args.depth_mm) or args.depth_mm < 0:

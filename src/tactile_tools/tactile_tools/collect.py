@@ -36,6 +36,7 @@ from tactile_common.node_support import stop_signal_thread
 from tactile_common.plate import N_STIMULI, Plate, PlateError
 from tactile_common.qos import EVENT_QOS, SENSOR_QOS
 from tactile_common.tap_sampling import (
+    add_output_arguments,
     add_sampling_arguments,
     check_sampling_args,
     sampling_params,
@@ -246,15 +247,7 @@ def build_parser() -> argparse.ArgumentParser:
         default=1.0,
         help='contact where the largest marker displacement exceeds this (px, as mcap_to_dataset)',
     )
-    parser.add_argument(
-        '--restart',
-        action='store_true',
-        help='discard an unfinished run of this --out instead of resuming it',
-    )
-    parser.add_argument(
-        '--overwrite', action='store_true', help='replace an existing complete --out'
-    )
-    parser.add_argument('--quiet', action='store_true', help='no progress bar')
+    add_output_arguments(parser)
     return parser
 
 
