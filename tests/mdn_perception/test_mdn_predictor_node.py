@@ -4,19 +4,12 @@ import numpy as np
 import pytest
 from isolation import domain
 from mdn_perception.predictor_core import PredictorCore
-from predictor_support import N_VALUES, Harness, train_tiny_models
+from predictor_support import N_VALUES, Harness
 
 
 @pytest.fixture(autouse=True)
 def _domain(monkeypatch):
     monkeypatch.setenv('ROS_DOMAIN_ID', str(domain(47)))
-
-
-@pytest.fixture(scope='module')
-def model_dir(tmp_path_factory):
-    directory = tmp_path_factory.mktemp('models')
-    train_tiny_models(directory)
-    return directory
 
 
 def test_predictions_carry_stamp_tap_id_and_si_estimates(ros, model_dir):

@@ -19,13 +19,6 @@ def _domain(monkeypatch):
     monkeypatch.setenv('ROS_DOMAIN_ID', str(domain(47)))
 
 
-@pytest.fixture(scope='module')
-def model_dir(tmp_path_factory):
-    directory = tmp_path_factory.mktemp('models')
-    train_tiny_models(directory)
-    return directory
-
-
 def all_finite(prediction) -> bool:
     values = []
     for estimate in prediction.estimates:
