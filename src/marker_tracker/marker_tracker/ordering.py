@@ -164,12 +164,19 @@ def lattice_coordinates(
 
     Grown twice: on the points with the dome's radial squeeze undone (``rectified``), and on
     the points as they are (for a lattice with a gap, which shifts every rank beyond it); the
-    growth that places more pins wins, the rectified one on a tie."""
+    growth that places more pins wins, on a tie the one whose pins lie nearer the centre (it
+    took no blob beyond the rim), then the rectified one."""
     points = np.asarray(points, dtype=np.float64)
     if len(points) < 2 or rings < 1:
         return _grow(points, centre, rings, theta)
     grown = [_grow(p, centre, rings, theta) for p in (rectified(points, centre, rings), points)]
-    return max(grown, key=lambda coords: int((coords[:, 0] != UNREACHED).sum()))
+    radius = np.hypot(*(points - points[centre]).T)
+
+    def score(coords):  # more pins placed, then the tighter set (a blob beyond the rim left out)
+        placed = coords[:, 0] != UNREACHED
+        return int(placed.sum()), -float(radius[placed].sum())
+
+    return max(grown, key=score)
 
 
 def _grow(points: np.ndarray, centre: int, rings: int, theta: float) -> np.ndarray:
