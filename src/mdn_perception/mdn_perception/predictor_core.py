@@ -24,10 +24,10 @@ path names and reloads them when its files change.
 from __future__ import annotations
 
 import os
-import traceback
 from dataclasses import dataclass
 
 import numpy as np
+from tactile_common.callback_guard import ErrorsOncePerKind
 from tactile_common.health import HealthCounters
 
 from .data import QUANTITIES
@@ -378,7 +378,7 @@ class TapHandler:
         self.core = core
         self.health = HealthCounters()
         self.taps = TapSequence()
-        self._errors_logged: set[str] = set()
+        self._errors = ErrorsOncePerKind(self.health)
         self._reported = (0, 0)
 
     def handle(self, tap_id: int, displacement, n_markers: int | None = None) -> Outcome:
@@ -407,14 +407,10 @@ class TapHandler:
         return Outcome(estimates, note)
 
     def internal_error(self, error: Exception) -> Outcome:
-        """Count an exception while handling a tap; its traceback is logged once per kind."""
-        self.health.reject('internal_error')
-        kind = type(error).__name__
-        if kind in self._errors_logged:
-            return Outcome(None)
-        self._errors_logged.add(kind)
-        trace = ''.join(traceback.format_exception(error)).rstrip()
-        return Outcome(None, f'internal error on a tap, answered nothing: {trace}', error=True)
+        """Count an exception while handling a tap (answered with nothing); its traceback is
+        logged once per kind."""
+        line = self._errors.record('a tap', error)
+        return Outcome(None, line, error=bool(line))
 
     def status(self, source: ModelSource | None) -> tuple[str, str, dict]:
         """(level, message, values) for ~/status: WARN while there is no model (message

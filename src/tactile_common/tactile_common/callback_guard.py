@@ -17,6 +17,30 @@ from .health import HealthCounters
 REASON = 'internal_error'
 
 
+class ErrorsOncePerKind:
+    """Counts exceptions as ``internal_error`` and gives each kind's traceback only once.
+
+    A kind is (where, exception type): the first of a kind is worth a log line, the next
+    ones only a count, so a fault on every message cannot flood the log."""
+
+    def __init__(self, health: HealthCounters):
+        self.health = health
+        self._seen: set = set()
+
+    def record(self, where: str, error: Exception) -> str:
+        """Count ``error``; its log line the first time its kind is seen, '' after that."""
+        self.health.reject(REASON)
+        kind = (where, type(error).__name__)
+        if kind in self._seen:
+            return ''
+        self._seen.add(kind)
+        trace = ''.join(traceback.format_exception(error)).rstrip()
+        return (
+            f'internal error in {where} (counted as {REASON}; further {kind[1]} there are '
+            f'only counted): {trace}'
+        )
+
+
 class CallbackGuard:
     """Wraps a node's callbacks; ``log`` takes one line of text (e.g. a logger's ``error``)."""
 
@@ -24,7 +48,7 @@ class CallbackGuard:
         self.health = health
         self.log = log
         self.on_error = on_error  # (name, exception) -> None, e.g. end the work in progress
-        self._logged: set = set()
+        self._errors = ErrorsOncePerKind(health)
 
     def wrap(self, name: str, callback, fallback=None):
         def guarded(*args):
@@ -46,12 +70,6 @@ class CallbackGuard:
                 self._count(f'{name} (recovery)', second)
 
     def _count(self, name: str, error: Exception) -> None:
-        self.health.reject(REASON)
-        kind = (name, type(error).__name__)
-        if kind not in self._logged:
-            self._logged.add(kind)
-            trace = ''.join(traceback.format_exception(error)).rstrip()
-            self.log(
-                f'internal error in {name} (counted as {REASON}; further {kind[1]} there are '
-                f'only counted): {trace}'
-            )
+        line = self._errors.record(name, error)
+        if line:
+            self.log(line)
