@@ -58,13 +58,7 @@ from mdn_perception.evaluation import rejection_curve, rejection_for_target  # n
 from mdn_perception.mixture import difference  # noqa: E402
 from sequential_decision.ambiguity import AmbiguityMap, AmbiguityMapError  # noqa: E402
 from sequential_decision.ambiguity_cli import load_models  # noqa: E402
-from sequential_decision.decision_core import (  # noqa: E402
-    EpisodeRunner,
-    Pose2D,
-    SendTap,
-    TargetLimits,
-    Timeouts,
-)
+from sequential_decision.decision_core import EpisodeRunner, SendTap, Timeouts  # noqa: E402
 from sequential_decision.episode_metrics import (  # noqa: E402
     EpisodeResult,
     label_truth,
@@ -75,6 +69,7 @@ from sequential_decision.fusion import on_episode_circle  # noqa: E402
 from sequential_decision.policies import HUBER_GAP, PolicySettings  # noqa: E402
 from sim_tactip.sim import MAX_POSITION_MM, TacTipSim  # noqa: E402
 from tactile_common.plate import N_STIMULI, Plate  # noqa: E402
+from tactile_common.tap_targets import Pose2D, TargetLimits  # noqa: E402
 from tqdm import tqdm  # noqa: E402
 
 torch.set_num_threads(1)

@@ -15,7 +15,6 @@
        with mcap_to_dataset's rule -->
   <exec_depend>tactip_driver</exec_depend>
   <!-- collect checks poses with the decision core's TargetLimits and retry rule -->
-  <exec_depend>sequential_decision</exec_depend>
   <exec_depend>python3-h5py</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>

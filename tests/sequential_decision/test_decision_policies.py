@@ -6,13 +6,7 @@ import numpy as np
 import pytest
 from mdn_perception.mixture import Mixture
 from sequential_decision.ambiguity import AmbiguityMap, AmbiguityMapError
-from sequential_decision.decision_core import (
-    EpisodeRunner,
-    Pose2D,
-    SendTap,
-    TargetLimits,
-    Timeouts,
-)
+from sequential_decision.decision_core import EpisodeRunner, SendTap, Timeouts, move_bounds
 from sequential_decision.fusion import EpisodeFusion
 from sequential_decision.policies import (
     MoveBounds,
@@ -24,6 +18,7 @@ from sequential_decision.policies import (
     fuse,
 )
 from tactile_common.plate import Plate
+from tactile_common.tap_targets import Pose2D, TargetLimits
 
 BOUNDS = MoveBounds(-5.0, 5.0, -45.0, 45.0)
 FLAT_LROC = Plate.load().lroc(9)
@@ -331,13 +326,13 @@ def test_a_silent_predictor_and_a_stalled_bridge_time_out():
 
 def test_targets_outside_the_block_are_never_asked_for():
     start = Pose2D(0.025, 0.0, 0.0)  # 5 mm inside the block's edge at 30 mm
-    bounds = LIMITS.bounds(start, 10.0, 45.0)
+    bounds = move_bounds(LIMITS, start, 10.0, 45.0)
     assert bounds.dx_hi <= 5.0 and bounds.dx_lo == pytest.approx(-10.0)
     refusal = LIMITS.refusal(start.moved(6.0, 0.0))
     assert 'outside the stimulus block' in refusal
     assert 'yaw' in LIMITS.refusal(start.moved(0.0, 100.0))
     with pytest.raises(ValueError, match='no stimulus block'):
-        LIMITS.bounds(Pose2D(0.035, 0.0, 0.0), 5.0, 45.0)
+        move_bounds(LIMITS, Pose2D(0.035, 0.0, 0.0), 5.0, 45.0)
 
 
 def test_settings_changed_mid_episode_apply_to_the_next_decision():

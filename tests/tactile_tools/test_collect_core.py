@@ -7,9 +7,9 @@ import math
 
 import numpy as np
 import pytest
-from sequential_decision.decision_core import Pose2D
 from tactile_common.dataset import DatasetError, load_dataset, partial_path
 from tactile_common.plate import Plate
+from tactile_common.tap_targets import Pose2D
 from tactile_tools.collect_core import (
     CollectedTap,
     CollectError,

@@ -32,70 +32,31 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
+from tactile_common.tap_targets import Pose2D, TargetLimits, retryable
 
 from .policies import MoveBounds, PolicySettings, TapRecord, decide
 
 
-@dataclass(frozen=True)
-class Pose2D:
-    """A tap pose in the work frame: x, y (m), yaw theta (rad)."""
-
-    x: float
-    y: float
-    theta: float
-
-    def moved(self, dx_mm: float, dtheta_deg: float) -> Pose2D:
-        return Pose2D(self.x + dx_mm * 1e-3, self.y, self.theta + math.radians(dtheta_deg))
-
-
-@dataclass(frozen=True)
-class TargetLimits:
-    """Where the decision may send the sensor: work-frame box (m), yaw (rad), blocks in x (m)."""
-
-    workspace: tuple  # x_lo, x_hi, y_lo, y_hi
-    yaw_limits: tuple  # lo, hi
-    blocks: tuple  # ((x_lo, x_hi), ...): the stimulus blocks of the plate
-
-    def block_of(self, x: float) -> tuple | None:
-        for lo, hi in self.blocks:
-            if lo <= x <= hi:
-                return (lo, hi)
-        return None
-
-    def refusal(self, pose: Pose2D, block: tuple | None = None) -> str | None:
-        """Why ``pose`` may not be tapped (None when it may)."""
-        x_lo, x_hi, y_lo, y_hi = self.workspace
-        if not (x_lo <= pose.x <= x_hi and y_lo <= pose.y <= y_hi):
-            return (
-                f'({pose.x * 1e3:.1f}, {pose.y * 1e3:.1f}) mm is outside the workspace x '
-                f'[{x_lo * 1e3:.0f}, {x_hi * 1e3:.0f}], y [{y_lo * 1e3:.0f}, {y_hi * 1e3:.0f}] mm'
-            )
-        if not self.yaw_limits[0] <= pose.theta <= self.yaw_limits[1]:
-            lo, hi = (math.degrees(v) for v in self.yaw_limits)
-            return f'yaw {math.degrees(pose.theta):.1f} deg is outside [{lo:.0f}, {hi:.0f}] deg'
-        inside = self.block_of(pose.x) if block is None else block
-        if inside is None or not inside[0] <= pose.x <= inside[1]:
-            return f'x {pose.x * 1e3:.1f} mm is outside the stimulus block'
-        return None
-
-    def bounds(self, start: Pose2D, region_mm: float, region_deg: float) -> MoveBounds:
-        """Moves from ``start`` inside the re-tap region, the block, the box and the yaw limits."""
-        block = self.block_of(start.x)
-        if block is None:
-            raise ValueError(f'the start x {start.x * 1e3:.1f} mm is over no stimulus block')
-        x_lo = max(block[0], self.workspace[0])
-        x_hi = min(block[1], self.workspace[1])
-        dx_lo = max(-region_mm, (x_lo - start.x) * 1e3)
-        dx_hi = min(region_mm, (x_hi - start.x) * 1e3)
-        dth_lo = max(-region_deg, math.degrees(self.yaw_limits[0] - start.theta))
-        dth_hi = min(region_deg, math.degrees(self.yaw_limits[1] - start.theta))
-        # Rounding must never let a bound step outside the limits.
-        return MoveBounds(
-            math.nextafter(dx_lo, 0.0) if dx_lo < 0 else dx_lo,
-            math.nextafter(dx_hi, 0.0) if dx_hi > 0 else dx_hi,
-            math.nextafter(dth_lo, 0.0) if dth_lo < 0 else dth_lo,
-            math.nextafter(dth_hi, 0.0) if dth_hi > 0 else dth_hi,
-        )
+def move_bounds(
+    limits: TargetLimits, start: Pose2D, region_mm: float, region_deg: float
+) -> MoveBounds:
+    """Moves from ``start`` inside the re-tap region, the block, the box and the yaw limits."""
+    block = limits.block_of(start.x)
+    if block is None:
+        raise ValueError(f'the start x {start.x * 1e3:.1f} mm is over no stimulus block')
+    x_lo = max(block[0], limits.workspace[0])
+    x_hi = min(block[1], limits.workspace[1])
+    dx_lo = max(-region_mm, (x_lo - start.x) * 1e3)
+    dx_hi = min(region_mm, (x_hi - start.x) * 1e3)
+    dth_lo = max(-region_deg, math.degrees(limits.yaw_limits[0] - start.theta))
+    dth_hi = min(region_deg, math.degrees(limits.yaw_limits[1] - start.theta))
+    # Rounding must never let a bound step outside the limits.
+    return MoveBounds(
+        math.nextafter(dx_lo, 0.0) if dx_lo < 0 else dx_lo,
+        math.nextafter(dx_hi, 0.0) if dx_hi > 0 else dx_hi,
+        math.nextafter(dth_lo, 0.0) if dth_lo < 0 else dth_lo,
+        math.nextafter(dth_hi, 0.0) if dth_hi > 0 else dth_hi,
+    )
 
 
 @dataclass
@@ -110,17 +71,6 @@ class Timeouts:
             raise ValueError('timeouts must be positive and the retry delay non-negative')
         if self.max_tap_retries < 0:
             raise ValueError('max_tap_retries must be >= 0')
-
-
-#: Refusals that pass: the bridge is reconnecting (pose unknown) or still busy.
-TRANSIENT_REFUSALS = ('current pose unknown', 'busy')
-
-
-def retryable(message: str) -> bool:
-    """Whether a failed tap may succeed if asked again; a refusal on the limits would not."""
-    if not message.startswith('refused'):
-        return True
-    return any(reason in message for reason in TRANSIENT_REFUSALS)
 
 
 @dataclass(frozen=True)
@@ -342,7 +292,7 @@ class EpisodeRunner:
         tap_id, mixtures, _received = self.prediction
         self.taps.append(TapRecord(tap_id, self.move[0], self.move[1], mixtures))
         settings = self.settings
-        bounds = self.limits.bounds(self.start, *settings.region())
+        bounds = move_bounds(self.limits, self.start, *settings.region())
         try:
             verdict = decide(settings, self.taps, bounds, self.rng, self.ambiguity)
         except ValueError as error:

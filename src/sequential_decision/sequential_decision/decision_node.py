@@ -42,6 +42,7 @@ from tactile_common.health import HealthCounters
 from tactile_common.node_support import declare, pending_value, spin_node, status_message
 from tactile_common.plate import N_STIMULI, Plate, PlateError
 from tactile_common.qos import EVENT_QOS, STATUS_QOS
+from tactile_common.tap_targets import Pose2D, TargetLimits
 
 from tactile_common import topics
 from tactile_msgs.action import Tap
@@ -55,7 +56,7 @@ from tactile_msgs.msg import (
 from tactile_msgs.srv import StartEpisodes
 
 from .ambiguity import AmbiguityMap, AmbiguityMapError
-from .decision_core import EpisodeRunner, Pose2D, SendTap, TargetLimits, Timeouts
+from .decision_core import EpisodeRunner, SendTap, Timeouts
 from .fusion import QUANTITIES
 from .policies import HUBER_GAP, POLICIES, PolicySettings, default_thresholds
 from .prediction_check import TO_PAPER_UNITS, PredictionRefused, prediction_mixtures

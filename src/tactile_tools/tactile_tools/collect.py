@@ -29,7 +29,6 @@ import numpy as np
 import rclpy
 from rclpy.action import ActionClient
 from rclpy.node import Node
-from sequential_decision.decision_core import Pose2D
 from tactile_common.conversions import stamp_to_ns
 from tactile_common.dataset import DatasetError, partial_path
 from tactile_common.node_support import stop_signal_thread
@@ -41,6 +40,7 @@ from tactile_common.tap_sampling import (
     check_sampling_args,
     sampling_params,
 )
+from tactile_common.tap_targets import Pose2D
 from tactip_driver.mcap_to_dataset import Observation
 from tqdm import tqdm
 

@@ -25,11 +25,11 @@ from collections import Counter
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
-from sequential_decision.decision_core import Pose2D, TargetLimits, retryable
 from tactile_common.atomic_file import write_atomically
 from tactile_common.dataset import FILLED_COLUMN, DatasetWriter, load_dataset, partial_path
 from tactile_common.plate import N_STIMULI, Plate, PlateError
 from tactile_common.tap_sampling import sample_batches
+from tactile_common.tap_targets import Pose2D, TargetLimits, retryable
 from tactip_driver.mcap_to_dataset import Observation, label_row
 
 #: Per-row columns a collected set carries beside the labels (``n_filled``: the tracker's count
