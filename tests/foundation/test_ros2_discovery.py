@@ -85,7 +85,7 @@ def test_a_participant_that_never_answers_bounds_the_wait_and_is_reported(publis
     """A socket on a participant's discovery port stands for one that never answers: the
     verb waits for it no longer than --spin-time and says the answer may be incomplete."""
     silent = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    silent.bind(('0.0.0.0', discovery_ports(DOMAIN)[100]))
+    silent.bind(('127.0.0.1', discovery_ports(DOMAIN)[100]))
     try:
         result = ros2('node', 'list', '--spin-time', '2')
     finally:
@@ -123,7 +123,7 @@ def test_local_participant_count_counts_bound_discovery_ports():
     try:
         for port in free[:2]:
             held.append(socket.socket(socket.AF_INET, socket.SOCK_DGRAM))
-            held[-1].bind(('0.0.0.0', port))
+            held[-1].bind(('127.0.0.1', port))
         assert local_participant_count(quiet) == before + 2
     finally:
         for sock in held:
