@@ -120,6 +120,9 @@ def make_rig(ros, **params):
     node = ros.add(DecisionNode(context=ros.context, parameter_overrides=overrides))
     fake = FakeRig(ros, Plate.load(SCENE))
     fake.decision = node
+    # Episodes sent before the node has discovered the fake's action server fail with "no Tap
+    # action server" (on a loaded machine, longer than the quick retries above).
+    ros.wait_for(node.tap_client.server_is_ready, timeout=10)
     return fake
 
 
