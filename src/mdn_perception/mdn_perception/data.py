@@ -23,7 +23,9 @@ class Quantity:
     unit: str  # the paper's unit: CLI output, tables, plots, model files
     si_unit: str  # the unit string QuantityEstimate carries
     si_scale: float  # SI value = si_scale * value in the paper's unit
-    period: float | None  # period in the paper's unit, for wrap-aware models; None: linear
+    #: The label's period in the paper's unit where no data set or model file declares one
+    #: (``default_period``); None: linear.
+    period: float | None
 
 
 QUANTITIES = {
@@ -53,14 +55,23 @@ def quantity(name: str) -> Quantity:
         ) from None
 
 
-def load_xy(path, quantity_name: str, subset: str = 'aliasing') -> tuple[np.ndarray, np.ndarray]:
-    """Inputs (N, 2 * n_markers) float32 pixels and labels (N,) float64 in the paper's unit.
+def default_period(quantity_name: str) -> float | None:
+    """A quantity's period where nothing declares one: orientation 180 deg (a ridge), else
+    None (linear). What data sets and model files made before periods were declared get."""
+    return quantity(quantity_name).period
 
-    ``subset``: 'aliasing' (every tap) or 'no-aliasing' (``no_aliasing_mask``). Raises
-    tactile_common.dataset.DatasetError for a missing or malformed file, and for NaN in the
-    displacement (lost markers of an older conversion; the message says how to fill them).
-    Lost markers that a converter filled (``extra/n_filled``) train as they are.
-    """
+
+def dataset_period(data: Dataset, quantity_name: str) -> float | None:
+    """The period of ``quantity_name``'s label in ``data``: the one its maker declared
+    (``--period``, ``Dataset.periods``), else ``default_period``."""
+    spec = quantity(quantity_name)
+    return data.periods.get(spec.column, spec.period)
+
+
+def load_labelled(
+    path, quantity_name: str, subset: str = 'aliasing'
+) -> tuple[np.ndarray, np.ndarray, float | None]:
+    """``load_xy``'s inputs and labels, and the label's period (``dataset_period``)."""
     if subset not in SUBSETS:
         raise ValueError(f'unknown subset {subset!r}: choose one of {", ".join(SUBSETS)}')
     column = quantity(quantity_name).column
@@ -71,6 +82,18 @@ def load_xy(path, quantity_name: str, subset: str = 'aliasing') -> tuple[np.ndar
     if subset == 'no-aliasing':
         keep = no_aliasing_mask(data, quantity_name)
         x, y = x[keep], y[keep]
+    return x, y, dataset_period(data, quantity_name)
+
+
+def load_xy(path, quantity_name: str, subset: str = 'aliasing') -> tuple[np.ndarray, np.ndarray]:
+    """Inputs (N, 2 * n_markers) float32 pixels and labels (N,) float64 in the paper's unit.
+
+    ``subset``: 'aliasing' (every tap) or 'no-aliasing' (``no_aliasing_mask``). Raises
+    tactile_common.dataset.DatasetError for a missing or malformed file, and for NaN in the
+    displacement (lost markers of an older conversion; the message says how to fill them).
+    Lost markers that a converter filled (``extra/n_filled``) train as they are.
+    """
+    x, y, _ = load_labelled(path, quantity_name, subset)
     return x, y
 
 

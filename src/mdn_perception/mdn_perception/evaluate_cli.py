@@ -5,8 +5,10 @@
 
 Works on simulated and real data alike: only the displacements and the label column of each
 model's quantity are needed (no stimulus column; a stimulus of 0 means unknown). Per quantity,
-in the paper's units (mm, deg, LROC): RMS and MAE of the mode and of the mean (orientation also
-wrap-aware, modulo 180 deg), the mean negative log-likelihood, the 50 % and 90 % central
+in the paper's units (mm, deg, LROC): RMS and MAE of the mode and of the mean (a periodic label
+also wrap-aware, modulo the period the model file declares: orientation 180 deg for a ridge, 360
+for an edge, 180 for a file without one; a data set that declares another period for the
+label is refused), the mean negative log-likelihood, the 50 % and 90 % central
 interval coverage; the error after rejecting 10 %, 20 %, ... 90 % of the taps by entropy and by
 std; and the errors binned along each label. ``--out DIR`` writes ``evaluation.md`` (tables),
 ``evaluation.json`` and one PNG per quantity; ``--json`` prints one JSON object on stdout, keyed
@@ -31,7 +33,7 @@ from tactile_common.dataset import DatasetError, load_dataset
 from tqdm import tqdm
 
 from . import evaluation as ev
-from .data import QUANTITIES, SUBSETS, no_aliasing_mask
+from .data import QUANTITIES, SUBSETS, dataset_period, no_aliasing_mask
 from .mixture import Mixture, difference
 from .model_file import ModelFileError, load_model
 
@@ -41,8 +43,6 @@ REJECT_FRACTIONS = tuple(round(0.1 * k, 1) for k in range(1, 10))
 UNCERTAINTIES = ('entropy', 'std')
 #: Label columns the errors are binned along; the stimulus is binned per value.
 BINNED_LABELS = ('position_mm', 'orientation_deg', 'lroc', 'stimulus')
-#: Orientation errors are also given modulo this (deg): -90 and +90 deg are the same ridge.
-WRAP_PERIOD_DEG = 180.0
 #: Rows per forward pass.
 BATCH = 4096
 
@@ -70,8 +70,8 @@ def score_quantity(
 ) -> dict:
     """Every score of one quantity's predictions against ``truth`` (paper units).
 
-    ``labels``: label columns (same rows) to bin the mode's error along; ``wrap_period`` (deg,
-    orientation) adds wrap-aware errors (``*_wrap``).
+    ``labels``: label columns (same rows) to bin the mode's error along; ``wrap_period`` (the
+    label's period, paper units) adds wrap-aware errors (``*_wrap``).
     """
     points = {'mode': mixture.mode(), 'mean': mixture.mean()}
     errors = {name: difference(point, truth, mixture.period) for name, point in points.items()}
@@ -126,6 +126,13 @@ def evaluate(model_paths, data_path, subset: str = 'aliasing', bins: int = 10, p
                 f'two models of {model.quantity} given ({path}); evaluate one per quantity'
             )
         spec = QUANTITIES[model.quantity]
+        wrap_period = model.label_period
+        if spec.column in data.periods and dataset_period(data, model.quantity) != wrap_period:
+            raise EvaluationError(
+                f'{data_path} declares {spec.column} period {data.periods[spec.column]}, '
+                f'but {path} was trained with period {wrap_period}: its errors would be '
+                'measured modulo the wrong period (train a model on data of this period)'
+            )
         truth_all = np.asarray(getattr(data, spec.column), dtype=np.float64)
         keep = finite_rows & np.isfinite(truth_all)
         if subset == 'no-aliasing':
@@ -139,11 +146,11 @@ def evaluate(model_paths, data_path, subset: str = 'aliasing', bins: int = 10, p
         }
         if np.any(labels['stimulus'] <= 0):  # 0: unknown, as on a rig's data
             del labels['stimulus']
-        wrap_period = WRAP_PERIOD_DEG if model.quantity == 'orientation' else None
         mixture = predict(model, x_all[keep], progress)
         scores = score_quantity(mixture, truth_all[keep], labels, wrap_period, bins)
         scores.update(
             unit=spec.unit,
+            period=wrap_period,
             model=str(path),
             model_id=model.model_id,
             skipped_non_finite_displacement=int((~finite_rows).sum()),
@@ -162,9 +169,10 @@ def markdown(results: dict, data_path) -> str:
     lines = [
         f'# Evaluation on `{data_path}`',
         '',
-        'Errors of the mode and the mean in the paper\'s units; orientation also wrap-aware '
-        '(modulo 180 deg). NLL: mean negative log-likelihood per tap. Coverage: share of truths '
-        'inside the central 50 % / 90 % interval.',
+        'Errors of the mode and the mean in the paper\'s units; a periodic label also '
+        'wrap-aware (modulo the period its model file declares). NLL: mean negative '
+        'log-likelihood per tap. Coverage: share of truths inside the central 50 % / 90 % '
+        'interval.',
         '',
         '| quantity | unit | taps | MAE mode | RMS mode | MAE mean | RMS mean | NLL '
         '| cov. 50 % | cov. 90 % |',
@@ -179,7 +187,8 @@ def markdown(results: dict, data_path) -> str:
         )
         if 'mae_mode_wrap' in s:
             lines.append(
-                f'| {quantity} (wrap) | {s["unit"]} | {s["taps"]} | {_fmt(s["mae_mode_wrap"])} '
+                f'| {quantity} (modulo {s["period"]:g}) | {s["unit"]} | {s["taps"]} '
+                f'| {_fmt(s["mae_mode_wrap"])} '
                 f'| {_fmt(s["rms_mode_wrap"])} | {_fmt(s["mae_mean_wrap"])} '
                 f'| {_fmt(s["rms_mean_wrap"])} | | | |'
             )
@@ -262,7 +271,9 @@ def summary_lines(results: dict) -> list[str]:
     """The headline figures, one line per quantity (paper units)."""
     lines = []
     for quantity, s in results.items():
-        wrap = f', wrap-aware MAE {_fmt(s["mae_mode_wrap"])}' if 'mae_mode_wrap' in s else ''
+        wrap = ''
+        if 'mae_mode_wrap' in s:
+            wrap = f', MAE mode modulo {s["period"]:g} {s["unit"]} {_fmt(s["mae_mode_wrap"])}'
         lines.append(
             f'{quantity} ({s["unit"]}, {s["taps"]} taps): MAE mode {_fmt(s["mae_mode"])}, '
             f'RMS mode {_fmt(s["rms_mode"])}, MAE mean {_fmt(s["mae_mean"])}{wrap}; '

@@ -4,14 +4,17 @@ Layout: a magic line, one JSON header line, then a ``torch.save`` payload::
 
     MDN-PERCEPTION-MODEL\\n
     {"format_version": 1, "kind": "mdn", "quantity": "position", "unit": "mm",
-     "input_length": 254, "payload_bytes": N, "sha256": "..."}\\n
+     "input_length": 254, "period": null, "payload_bytes": N, "sha256": "..."}\\n
     <N bytes: torch.save({'kind': ..., 'state': model.state(), 'input_spread': ...})>
 
 The payload holds the kind's ``state()``: weights, config, input length, target,
 unit and normalisation; and, where training recorded it, the training inputs'
 per-input minimum and maximum (``input_spread``: {'low': [...], 'high': [...]}), against
 which the predictor refuses out-of-range taps. Files without it (written before it
-existed) load with ``input_spread`` None. It is read with
+existed) load with ``input_spread`` None. The header's ``period`` is the label's period in
+the paper's unit (null: linear), from the training set's declaration
+(``TrainedModel.label_period``); files written before it existed have none and get the
+quantity's default (``header_period``: orientation 180 deg). It is read with
 ``torch.load(weights_only=True)``, which only rebuilds tensors and plain containers,
 so a file from elsewhere cannot execute anything. The header's length and SHA-256
 tell a truncated file from a corrupt one before torch sees a byte. Files are written
@@ -28,6 +31,7 @@ import os
 import torch
 from tactile_common.atomic_file import write_atomically
 
+from .data import default_period
 from .trained import InputSpread, TrainedModel, kind_class
 
 MAGIC = b'MDN-PERCEPTION-MODEL\n'
@@ -54,6 +58,7 @@ def save_model(model: TrainedModel, path) -> str:
         'quantity': model.quantity,
         'unit': model.unit,
         'input_length': model.input_length,
+        'period': model.label_period,
         'payload_bytes': len(payload),
         'sha256': hashlib.sha256(payload).hexdigest(),
     }
@@ -65,6 +70,29 @@ def read_header(path) -> dict:
     """The JSON header of a model file (checks magic and version, not the payload)."""
     header, _ = _read(path, payload=False)
     return header
+
+
+def header_period(header: dict) -> float | None:
+    """The label period a model file's header declares (paper units; None: linear); for a file
+    written before headers carried one, its quantity's default (orientation 180 deg, others
+    None). ModelFileError for a period that is neither null nor a positive number."""
+    if 'period' not in header:
+        try:
+            return default_period(header['quantity'])
+        except ValueError as error:
+            raise ModelFileError(f'model file header: {error}') from None
+    period = header['period']
+    if period is None:
+        return None
+    if isinstance(period, bool) or not isinstance(period, (int, float)) or not period > 0:
+        raise ModelFileError(f'model file header: period {period!r} is not a positive number')
+    return float(period)
+
+
+def read_period(path) -> float | None:
+    """The label period of the model in ``path`` (``header_period`` of its header): what the
+    loop compares the model's answers modulo."""
+    return header_period(read_header(path))
 
 
 def _read(path, payload: bool = True) -> tuple[dict, bytes]:
@@ -155,5 +183,14 @@ def load_model(path, quantity: str | None = None, input_length: int | None = Non
             raise ModelFileError(f'model file {path} is corrupt (input spread: {error})') from None
         if model.input_spread.low.shape != (model.input_length,):
             raise ModelFileError(f'model file {path} is mismatched: input spread of other length')
+    try:
+        model.label_period = header_period(header)
+    except ModelFileError as error:
+        raise ModelFileError(f'model file {path} is corrupt ({error})') from None
+    if model.period is not None and model.period != model.label_period:
+        raise ModelFileError(
+            f'model file {path} is mismatched: its output wraps every {model.period:g} '
+            f'{model.unit} but its header declares period {model.label_period}'
+        )
     model.model_id = f'{os.path.basename(path)}@{header["sha256"][:12]}'
     return model

@@ -25,12 +25,12 @@ import numpy as np
 import torch
 from tactile_common.dataset import DatasetError
 
-from .data import QUANTITIES, SUBSETS, load_xy
+from .data import QUANTITIES, SUBSETS, load_labelled, load_xy
 from .mixture import difference
 from .model_file import save_model
 from .optimize import OptimizeError, train
 from .optimize_cli import add_study_arguments, optimise_and_save
-from .training import ORIENTATION_MODES, TrainConfig
+from .training import NEURAL_KINDS, ORIENTATION_MODES, TrainConfig, train_model
 
 #: Flags for the TrainConfig fields a user tunes: (flag, field, type, help).
 HYPERPARAMETERS = (
@@ -46,7 +46,12 @@ HYPERPARAMETERS = (
     ('--lr', 'lr', float, 'initial learning rate (default 1e-3)'),
     ('--val-fraction', 'val_fraction', float, 'validation hold-out (default 0.1)'),
     ('--seed', 'seed', int, 'random seed (default 0)'),
-    ('--orientation-mode', 'orientation_mode', str, 'linear (as the paper) or wrap (180 deg)'),
+    (
+        '--orientation-mode',
+        'orientation_mode',
+        str,
+        "linear (as the paper) or wrap (modulo the data set's period: 180 deg unless declared)",
+    ),
 )
 
 
@@ -127,11 +132,18 @@ def train_and_save(settings: dict, args: argparse.Namespace) -> dict:
     A GP takes its settings (kernel, lengthscale, ...) from --config, e.g. the JSON an
     optimisation wrote.
     """
-    x, y = load_xy(args.data, args.quantity, args.subset)
+    x, y, period = load_labelled(args.data, args.quantity, args.subset)
     kind = settings.get('kind', 'mdn')
     fixed = {k: v for k, v in settings.items() if k != 'kind'}
     started = time.perf_counter()
-    model, history = train(kind, {}, fixed, x, y, args.quantity, progress=not args.quiet)
+    if kind in NEURAL_KINDS:
+        config = TrainConfig.from_dict({**fixed, 'kind': kind})
+        model, history = train_model(
+            config, x, y, args.quantity, progress=not args.quiet, label_period=period
+        )
+    else:
+        model, history = train(kind, {}, fixed, x, y, args.quantity, progress=not args.quiet)
+        model.label_period = period
     save_model(model, args.out)
     mixture = model.predict(x)
     estimate = mixture.mode() if model.kind == 'mdn' else mixture.mean()
@@ -142,6 +154,7 @@ def train_and_save(settings: dict, args: argparse.Namespace) -> dict:
         'quantity': model.quantity,
         'unit': model.unit,
         'rows': int(len(y)),
+        'period': period,
         'epochs_run': history.get('epochs_run'),
         'best_epoch': history.get('best_epoch'),
         'best_val_loss': min(history['val_loss']) if history.get('val_loss') else None,

@@ -130,10 +130,17 @@ class TrainedModel:
         self.unit = spec.unit
         self.input_length = int(input_length)
         self.config = dict(config)
+        #: The period of the quantity's label in the paper's unit (None: linear): the training
+        #: set's declaration, saved in the model file's header ('period'); a model whose file
+        #: predates it, or that was never told, has the quantity's default (orientation 180
+        #: deg). Whatever the model's own output does (``period``), the loop and ``evaluate``
+        #: compare its answers modulo this one.
+        self.label_period: float | None = spec.period
 
     @property
     def period(self) -> float | None:
-        """The period of this model's output (None: a linear target)."""
+        """The period of this model's output mixture (None: a linear target, as the paper's
+        linear orientation models; a wrap-aware model's is its ``label_period``)."""
         return None
 
     def check_input(self, x) -> np.ndarray:

@@ -28,7 +28,7 @@ import torch
 from tqdm import tqdm
 
 from .calibration import fit_sigma_scale
-from .data import quantity as lookup_quantity
+from .data import default_period
 from .mixture import difference
 from .networks import l2_parameters, mixture_nll, regression_mse
 from .neural import MDNModel, NeuralModel, NNModel, Normalisation
@@ -99,11 +99,18 @@ class TrainConfig:
         return cls(**values)
 
 
-def period_for(config: TrainConfig, quantity_name: str) -> float | None:
-    """The target period: the quantity's own in 'wrap' mode (orientation: 180 deg), else None."""
-    if config.orientation_mode == 'wrap':
-        return lookup_quantity(quantity_name).period
-    return None
+#: ``train_model``'s ``label_period`` when the caller declares none: the quantity's default.
+QUANTITY_DEFAULT = 'quantity default'
+
+
+def period_for(
+    config: TrainConfig, quantity_name: str, label_period=QUANTITY_DEFAULT
+) -> float | None:
+    """The model output's period: in 'wrap' mode the label's (``label_period``, by default the
+    quantity's: orientation 180 deg), else None (a linear target)."""
+    if label_period == QUANTITY_DEFAULT:
+        label_period = default_period(quantity_name)
+    return label_period if config.orientation_mode == 'wrap' else None
 
 
 def _split(n: int, fraction: float, rng: np.random.Generator):
@@ -122,9 +129,18 @@ def _loss(model: NeuralModel, x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
 
 
 def train_model(
-    config: TrainConfig, x, y, quantity: str, progress: bool = True
+    config: TrainConfig,
+    x,
+    y,
+    quantity: str,
+    progress: bool = True,
+    label_period=QUANTITY_DEFAULT,
 ) -> tuple[TrainedModel, dict]:
     """Train one model of ``quantity`` on inputs ``x`` (N, L) pixels and labels ``y`` (N,).
+
+    ``label_period``: the labels' period in the paper's unit (None: linear), as the data set
+    declares it (``data.dataset_period``); by default the quantity's. The model keeps it
+    (``label_period``, saved in its file) and, in 'wrap' mode, wraps its output with it.
 
     Returns the model (best validation epoch's weights) and a history dict: per-epoch
     ``train_loss`` and ``val_loss`` (standardised units), ``best_epoch``, ``epochs_run``,
@@ -142,8 +158,12 @@ def train_model(
     rng = np.random.default_rng(config.seed)
     torch.manual_seed(config.seed)
     train_rows, val_rows = _split(len(y), config.val_fraction, rng)
-    norm = Normalisation.fit(x[train_rows], y[train_rows], period_for(config, quantity))
+    norm = Normalisation.fit(
+        x[train_rows], y[train_rows], period_for(config, quantity, label_period)
+    )
     model = NEURAL_KINDS[config.kind](quantity, x.shape[1], config.to_dict(), norm)
+    if label_period != QUANTITY_DEFAULT:
+        model.label_period = label_period
     # Every row, validation included: the predictor refuses taps well outside these.
     model.input_spread = InputSpread.of(x)
     x_all = model.standardise_x(x)

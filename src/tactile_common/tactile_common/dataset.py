@@ -12,7 +12,12 @@ one lost-marker rule (``tactile_common.lost_markers``); -1 = not known. The
 displacement is finite: a file with NaN there (lost markers written as NaN by an
 ``images_to_dataset`` before the rule) is named by ``require_finite``. File
 attributes: ``format_version``, ``n_markers``, ``source`` ('sim', 'recording' or
-'images'), ``params_json``, ``seed``, ``complete``.
+'images'), ``params_json``, ``seed``, ``complete``; and, where the set's maker declared
+them (``--period orientation_deg=360``), ``periods_json``: a JSON object mapping label
+columns to their period in the column's unit, or null for a linear label (a straight
+edge's orientation repeats every 360 deg, a ridge's every 180 deg). A column not
+declared there (every column of a file written before it existed) has no declared
+period, and its users keep their own default (``Dataset.periods``).
 
 A writer fills ``PATH.partial``; only ``finish()`` marks it complete, fsyncs
 it and renames it to ``PATH``. So a file at ``PATH`` is always whole, and an
@@ -23,6 +28,7 @@ batch that was being written when the process died are dropped on resume.
 
 from __future__ import annotations
 
+import argparse
 import json
 import os
 from dataclasses import dataclass, field
@@ -51,8 +57,70 @@ EXTRA_KINDS = {
 }
 
 
+#: The label columns a period may be declared for (``--period COLUMN=VALUE``).
+PERIODIC_COLUMNS = ('position_mm', 'orientation_deg', 'lroc')
+PERIODS_ATTR = 'periods_json'
+
+
 class DatasetError(Exception):
     """A data-set file is missing, incomplete, malformed or cannot be written."""
+
+
+def parse_period(text: str) -> tuple[str, float | None]:
+    """``'orientation_deg=360'`` -> ('orientation_deg', 360.0); ``'=none'`` -> None (linear).
+
+    ValueError, naming the choices, for another column or a value that is not a positive
+    number or 'none'.
+    """
+    column, sep, value = str(text).partition('=')
+    column, value = column.strip(), value.strip().lower()
+    if not sep or column not in PERIODIC_COLUMNS:
+        raise ValueError(
+            f'--period {text!r}: expected COLUMN=PERIOD with COLUMN one of '
+            f'{", ".join(PERIODIC_COLUMNS)} (e.g. orientation_deg=360, =180 or =none)'
+        )
+    if value == 'none':
+        return column, None
+    try:
+        period = float(value)
+    except ValueError:
+        period = float('nan')
+    if not (np.isfinite(period) and period > 0):
+        raise ValueError(f'--period {text!r}: the period must be a positive number or none')
+    return column, period
+
+
+def add_period_argument(parser) -> None:
+    """The converters' ``--period COLUMN=PERIOD`` option (repeatable), parsed to pairs."""
+
+    def parsed(text):
+        try:
+            return parse_period(text)
+        except ValueError as error:
+            raise argparse.ArgumentTypeError(str(error)) from None
+
+    parser.add_argument(
+        '--period',
+        dest='periods',
+        action='append',
+        type=parsed,
+        default=[],
+        metavar='COLUMN=PERIOD',
+        help='declare a label\'s period, stored with the set: orientation_deg=360 (a straight '
+        'edge), =180 (a ridge) or =none (linear); repeatable. Undeclared: the trainer\'s '
+        'default (orientation 180 deg)',
+    )
+
+
+def period_attrs(periods) -> dict:
+    """The writer attribute declaring ``periods`` ((column, period) pairs or a dict); {} for
+    none, so a set made without ``--period`` is the file it always was."""
+    declared = dict(periods or {})
+    for column, period in declared.items():
+        parse_period(f'{column}={"none" if period is None else period}')
+    if not declared:
+        return {}
+    return {PERIODS_ATTR: json.dumps(declared, sort_keys=True)}
 
 
 def partial_path(path: str) -> str:
@@ -325,6 +393,24 @@ class Dataset:
     def params(self) -> dict:
         """``params_json`` decoded."""
         return json.loads(self.attrs.get('params_json', '{}'))
+
+    @property
+    def periods(self) -> dict[str, float | None]:
+        """The label periods its maker declared (``periods_json``): column -> period in the
+        column's unit, or None (declared linear); {} when none were declared. DatasetError
+        for a malformed declaration."""
+        text = self.attrs.get(PERIODS_ATTR)
+        if text is None:
+            return {}
+        try:
+            declared = json.loads(text)
+            if not isinstance(declared, dict):
+                raise ValueError('not a JSON object')
+            for column, period in declared.items():
+                parse_period(f'{column}={"none" if period is None else period}')
+        except ValueError as error:
+            raise DatasetError(f'malformed {PERIODS_ATTR} attribute {text!r}: {error}') from None
+        return {c: None if p is None else float(p) for c, p in declared.items()}
 
     @property
     def n_filled(self) -> np.ndarray | None:
