@@ -298,7 +298,11 @@ def test_a_failed_tap_is_retried_then_given_up_with_the_reason():
     [again] = r.poll()
     assert again.attempt == 2
     r.on_tap_result(False, 0, lost)
-    assert r.done and not r.outcome.accepted
+    # The robot was not there: one more delay shows whether a fault is under way (status
+    # lags); with nothing missing, the spent attempts give the episode up.
+    assert not r.done
+    clock.now += 2.1
+    assert r.poll() == [] and r.done and not r.outcome.accepted
     assert 'connection lost' in r.outcome.reason and '3 attempt(s)' in r.outcome.reason
 
 

@@ -18,7 +18,11 @@ reason:
   refused on its limits is not retried;
 - a tap that succeeded but whose prediction does not come within
   ``prediction_timeout_s`` of its result (no observation, predictor silent):
-  retried the same way.
+  retried the same way;
+- a fault (``unavailable()`` names a missing dependency: the controller, the camera, the
+  predictor; or the tap failed because the robot was not there): the retry waits until the
+  dependency is back and the attempt the fault failed is not counted; the node bounds the wait
+  (``abandon`` gives the episode up with the reason).
 
 Targets are checked against ``TargetLimits`` (workspace box, yaw limits, the
 stimulus block the episode started over) before they are asked for, so a
@@ -32,6 +36,7 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
+from tactile_common.readiness import robot_unavailable
 from tactile_common.tap_targets import Pose2D, TargetLimits, retryable
 
 from .policies import MoveBounds, PolicySettings, TapRecord, decide
@@ -121,6 +126,7 @@ class EpisodeRunner:
         rng: np.random.Generator,
         ambiguity=None,
         clock=time.monotonic,
+        unavailable=lambda: '',
     ):
         self.episode = episode
         self.start = start
@@ -131,6 +137,10 @@ class EpisodeRunner:
         self.rng = rng
         self.ambiguity = ambiguity
         self.clock = clock
+        #: callable -> '' or what is missing now (tactile_common.readiness.Readiness.summary)
+        self.unavailable = unavailable
+        #: The retry waited for a fault (its failed attempt is not counted).
+        self.held = False
         self.taps: list[TapRecord] = []
         self.failures: list[str] = []
         #: When the latest verdict had all it needed (its prediction and the tap's result):
@@ -187,15 +197,21 @@ class EpisodeRunner:
         return []
 
     def _failed(self, why: str, retry: bool = True) -> list:
-        """A tap attempt failed: retry it after the delay, or give up with the reason."""
+        """A tap attempt failed: retry it after the delay, or give up with the reason.
+
+        In a fault (something missing now, or the robot was not there) the retry is planned even
+        with the attempts spent: ``poll`` decides once the delay has passed, by whether it had
+        to wait for the fault."""
         self.failures.append(why)
         if self.pending is not None:
             # The tap was observed and decided on before it failed (e.g. while retracting):
             # what is retried is the next tap.
             self.move, self.pending = self.pending, None
             self.attempt = 0
-        if retry and self.attempt < self.timeouts.max_tap_retries:
+        fault = robot_unavailable(why) or bool(self.unavailable())
+        if retry and (fault or self.attempt < self.timeouts.max_tap_retries):
             self.attempt += 1
+            self.held = False
             self.state = 'waiting_retry'
             # Doubling delays: a bridge reconnecting with backoff gets the time it needs.
             delay = self.timeouts.retry_delay_s * 2 ** (self.attempt - 1)
@@ -267,6 +283,12 @@ class EpisodeRunner:
             return self.on_prediction(tap_id, unclaimed[tap_id])
         return []
 
+    def abandon(self, reason: str) -> list:
+        """Give the episode up with ``reason`` (the node's bound on waiting out a fault)."""
+        if self.done:
+            return []
+        return self._finish('gave_up', f'gave up: {reason}')
+
     def poll(self) -> list:
         """Deadlines: call periodically (the node's timer)."""
         if self.clock() < self.deadline:
@@ -283,6 +305,17 @@ class EpisodeRunner:
                 '(no observation, or the predictor is silent)'
             )
         if self.state == 'waiting_retry':
+            if self.unavailable():
+                self.held = True  # wait for the fault to pass (the node bounds the wait)
+                return []
+            if self.held:
+                self.attempt -= 1  # the attempt the fault failed was not the target's
+            elif self.attempt > self.timeouts.max_tap_retries:
+                return self._finish(
+                    'gave_up',
+                    f'gave up: {self.failures[-1]} ({self.attempt} attempt(s) at this target)',
+                )
+            self.held = False
             return self._send(self.move)
         return []
 

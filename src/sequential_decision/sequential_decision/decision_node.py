@@ -21,6 +21,14 @@ exception in a callback is counted (``rejected.internal_error``, logged once
 per kind) and ends the running episode with a stated give-up. ``~/start`` is
 refused while the predictor's last ``~/status`` (``predictor_status_topic``)
 says ``models_loaded: false``; with no predictor status heard it is not.
+
+A fault is waited out, not burnt through (``tactile_common.readiness``): while the robot (the
+bridge's ``~/status`` says not connected, or the Tap action server is gone), the camera (the
+tracker's ``~/status`` counts no frames) or the predictor (no model) is unavailable, or one of
+those nodes has been silent for ``status_silence_s``, no episode starts and a failed tap's retry
+waits (its failed attempt not counted). After ``fault_wait_s`` of waiting, the episode in
+flight and every queued one are given up with what was missing. ``~/status`` says what it is
+waiting for (``waiting_for``).
 """
 
 from __future__ import annotations
@@ -42,6 +50,13 @@ from tactile_common.health import HealthCounters
 from tactile_common.node_support import declare, pending_value, spin_node, status_message
 from tactile_common.plate import N_STIMULI, Plate, PlateError
 from tactile_common.qos import EVENT_QOS, STATUS_QOS
+from tactile_common.readiness import (
+    FaultWait,
+    Readiness,
+    bridge_problem,
+    predictor_problem,
+    tracker_problem,
+)
 from tactile_common.tap_targets import Pose2D, TargetLimits
 
 from tactile_common import topics
@@ -231,6 +246,38 @@ class DecisionNode(Node):
             "the predictor's ~/status: ~/start is refused while it says models_loaded false",
             read_only=True,
         )
+        status_topics = {
+            'robot': declare(
+                self,
+                'bridge_status_topic',
+                '/bridge/status',
+                "the bridge's ~/status: no episode starts while it says not connected",
+                read_only=True,
+            ),
+            'camera': declare(
+                self,
+                'tracker_status_topic',
+                '/tracker/status',
+                "the tracker's ~/status: no episode starts while it counts no camera frames",
+                read_only=True,
+            ),
+            'predictor': self.predictor_status_topic,
+        }
+        self.fault_wait_s = declare(
+            self,
+            'fault_wait_s',
+            300.0,
+            'seconds to wait for a missing robot, camera or predictor before giving up the '
+            'running and queued episodes with the reason',
+            value_range=(0.1, 86400.0),
+        )
+        silence = declare(
+            self,
+            'status_silence_s',
+            5.0,
+            'a node whose ~/status has been silent this long (after one was heard) is missing',
+            value_range=(0.1, 3600.0),
+        )
         self.plate = Plate.load(scene or None)  # PlateError is a ValueError: exit code 2
         if len(workspace) != 4 or len(yaw) != 2:
             raise ValueError('workspace needs 4 values and yaw_limits 2')
@@ -265,6 +312,11 @@ class DecisionNode(Node):
 
         self.rng = np.random.default_rng(seed if seed else None)
         self.health = HealthCounters()
+        self.readiness = Readiness()
+        for name, topic in status_topics.items():
+            self.readiness.require(name, silence, topic)
+        self.readiness.require('tap_server', source=topics.ROBOT_TAP_ACTION)
+        self.fault_wait = FaultWait(self.fault_wait_s)
         self.guard = CallbackGuard(
             self.health, self.get_logger().error, on_error=self._on_internal_error
         )
@@ -299,6 +351,8 @@ class DecisionNode(Node):
             'failures': 0,  # every failed attempt: tap failed or timed out, no prediction
             'tap_timeouts': 0,
             'prediction_timeouts': 0,
+            'fault_waits': 0,  # times the episodes waited for a missing dependency
+            'given_up_in_fault': 0,  # episodes given up after fault_wait_s
         }
         self.last_event = 'idle'
         self.failures_seen = 0
@@ -319,12 +373,18 @@ class DecisionNode(Node):
         self.create_subscription(
             PoseStamped, topics.ROBOT_POSE, guard('pose', self._on_pose), EVENT_QOS
         )
-        self.create_subscription(
-            DiagnosticStatus,
-            self.predictor_status_topic,
-            guard('predictor status', self._on_predictor_status),
-            STATUS_QOS,
-        )
+        problems = {
+            'robot': bridge_problem,
+            'camera': tracker_problem,
+            'predictor': predictor_problem,
+        }
+        for name, topic in status_topics.items():
+            self.create_subscription(
+                DiagnosticStatus,
+                topic,
+                guard(f'{name} status', self._status_reader(name, problems[name])),
+                STATUS_QOS,
+            )
         self.create_service(
             StartEpisodes, '~/start', guard('start', self._on_start, fallback=self._start_failed)
         )
@@ -484,10 +544,61 @@ class DecisionNode(Node):
         response.message = 'internal error while starting episodes (see the log); none queued'
         return response
 
-    def _on_predictor_status(self, message: DiagnosticStatus) -> None:
-        values = {kv.key: kv.value for kv in message.values}
-        if 'models_loaded' in values:
-            self.predictor_state = (values['models_loaded'].strip().lower(), message.message)
+    def _status_reader(self, name: str, problem):
+        """A status topic's callback: what the node says goes to the readiness."""
+
+        def read(message: DiagnosticStatus) -> None:
+            values = {kv.key: kv.value for kv in message.values}
+            self.readiness.report(name, problem(values, message.message))
+            if name == 'predictor' and 'models_loaded' in values:
+                self.predictor_state = (values['models_loaded'].strip().lower(), message.message)
+
+        return read
+
+    def _wait_out_faults(self) -> str:
+        """What is missing ('' when nothing); past ``fault_wait_s`` of waiting, the running and
+        queued episodes are given up with it."""
+        self.readiness.report(
+            'tap_server',
+            '' if self.tap_client.server_is_ready() else 'no Tap action server (bridge down?)',
+        )
+        missing = self.readiness.summary()
+        busy = self.runner is not None or bool(self.queue)
+        was_waiting = self.fault_wait.since is not None
+        self.fault_wait.update(bool(missing) and busy)
+        if self.fault_wait.since is not None and not was_waiting:
+            self.counts['fault_waits'] += 1
+            self.get_logger().warning(f'waiting for: {missing}')
+            self._publish_status()
+        elif was_waiting and self.fault_wait.since is None:
+            self.get_logger().info('nothing missing any more: the episodes go on')
+        if not self.fault_wait.exceeded:
+            return missing
+        reason = f'waited {self.fault_wait_s:g} s (fault_wait_s) for: {missing}'
+        if self.runner is not None:
+            self.counts['given_up_in_fault'] += 1
+            self._dispatch(self.runner.abandon(reason))
+        while self.queue:
+            episode, start = self.queue.popleft()
+            self.active_episode = episode
+            self.runner = self._runner(episode, start)
+            self.counts['episodes'] += 1
+            self.counts['given_up_in_fault'] += 1
+            self._dispatch(self.runner.abandon(f'{reason} (before its first tap)'))
+        self.fault_wait.update(False)
+        return missing
+
+    def _runner(self, episode: int, start: Pose2D) -> EpisodeRunner:
+        return EpisodeRunner(
+            episode,
+            start,
+            lambda: self.settings,
+            self.limits,
+            self.timeouts,
+            self.rng,
+            self.ambiguity,
+            unavailable=self.readiness.summary,
+        )
 
     def _random_start(self) -> Pose2D:
         stimulus = int(self.rng.choice(self.stimuli))
@@ -505,18 +616,11 @@ class DecisionNode(Node):
             self.goal_active = False
         if self.held and not self._awaiting_id():
             self._release_held()
-        if self.runner is None and self.queue and not self.goal_active:
+        missing = self._wait_out_faults()
+        if self.runner is None and self.queue and not self.goal_active and not missing:
             episode, start = self.queue.popleft()
             self.active_episode = episode
-            self.runner = EpisodeRunner(
-                episode,
-                start,
-                lambda: self.settings,
-                self.limits,
-                self.timeouts,
-                self.rng,
-                self.ambiguity,
-            )
+            self.runner = self._runner(episode, start)
             self.counts['episodes'] += 1
             self.failures_seen = 0
             self._dispatch(self.runner.begin())
@@ -750,6 +854,7 @@ class DecisionNode(Node):
 
     def _publish_status(self) -> None:
         level = 'ok'
+        missing = self.readiness.summary()
         if self.runner is None and not self.queue:
             state = 'idle'
         else:
@@ -758,6 +863,8 @@ class DecisionNode(Node):
                 if self.runner
                 else 'starting'
             )
+            if missing:
+                state = f'{state}; waiting for: {missing}'
         values = {
             'state': state,
             'policy': self.settings.policy,
@@ -774,7 +881,9 @@ class DecisionNode(Node):
                 values[f'latency_ms.{name}.{key}'] = value
         if self.predictor_state is not None:
             values['predictor.models_loaded'] = self.predictor_state[0]
-        if self.counts['failures'] or (self.predictor_state or ('',))[0] == 'false':
+        values['waiting_for'] = missing
+        values['fault_wait_s'] = self.fault_wait_s
+        if self.counts['failures'] or (self.predictor_state or ('',))[0] == 'false' or missing:
             level = 'warn'
         self.status_pub.publish(status_message(self.get_name(), level, state, values))
 
