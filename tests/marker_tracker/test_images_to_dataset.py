@@ -191,7 +191,6 @@ def lossy_folder(tmp_path_factory):
 def test_lost_markers_are_filled_by_the_one_rule_counted_and_reported(
     lossy_folder, tmp_path, capsys
 ):
-    from marker_tracker.detection import DetectorConfig, MarkerDetector
     from tactile_common.lost_markers import fill_lost
 
     root, truth = lossy_folder
@@ -210,16 +209,14 @@ def test_lost_markers_are_filled_by_the_one_rule_counted_and_reported(
     assert data.extra['n_filled'].tolist() == [len(HIDDEN[i]) for i in written]
     assert (data.extra['n_matched'] + data.extra['n_filled'] == 127).all()
     assert np.isfinite(data.displacement).all()
-    tracker, _ = images_to_dataset.build_reference(
-        [str(root / 'init.png')], MarkerDetector(DetectorConfig()), 127, 0.0
-    )
+    reference = np.array(data.params['reference_positions'])  # the one it converted with
     for row, i in enumerate(written):
         values = data.displacement[row].astype(np.float64).reshape(-1, 2)
         lost = np.zeros(127, bool)
         lost[HIDDEN[i]] = True
         measured = np.where(lost[:, None], np.nan, values)
         # the same function as the tracker's, on the tap's measured markers
-        np.testing.assert_allclose(values, fill_lost(measured, tracker.reference), atol=1e-4)
+        np.testing.assert_allclose(values, fill_lost(measured, reference), atol=1e-4)
         # Near the truth: a pin under the ridge's crest moves most, which no neighbour shows, so
         # up to a third of its 15 px is missed there; at the rim, within a pixel.
         error = np.hypot(*(values - truth[i])[lost].T)

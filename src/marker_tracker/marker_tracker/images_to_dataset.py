@@ -1,21 +1,37 @@
 """``images_to_dataset``: a folder of tap frames and a labels table -> a tap data set (HDF5).
 
 The way labs collect TacTip data: one image per tap at the bottom of the press,
-a no-contact reference image, and a CSV table with one row per tap (for example
-``image_name, pose_1 ... pose_6, move_1 ... move_6``). Every row's frame is
-detected and matched straight to the reference (``correspondence``: the frames
-are isolated, not a stream), and written in the project's data-set format
-(``tactile_common.dataset``): the displacement, the labels mapped with ``--map
-LABEL=COLUMN``, every other numeric column as an extra label, the markers
-matched and filled and the source file per tap. Lost markers are filled by the
-project's one rule (``tactile_common.lost_markers``: the mean displacement of
-their reference neighbours), as the live tracker fills them. Rows whose frame is
-missing, unreadable, of another size than the reference, or with fewer than
-``--min-matched`` markers matched (a quality gate, default 80 % of the markers)
-are refused with their name and reason; the rest converts. Like generate_dataset
-the output is written to ``OUT.partial`` batch by batch and renamed when
-complete; an interrupted run resumes with the same command. A quality report
-is printed and saved beside the output (``OUT.report.json``).
+often a no-contact reference image, and a CSV table with one row per tap (for
+example ``image_name, pose_1 ... pose_6, move_1 ... move_6``). With no
+configuration it decides what it needs from the folder, prints what it found
+and decided and saves it in the report and the data set, so that the same
+command on the same folder gives the same set:
+
+- the reference: ``--reference`` frames; else no-contact frames found by rule
+  (``find_reference_frames``: a file named ``init``, ``ref``, ``reference``,
+  ``rest`` or ``no_contact``, optionally ``_N``, not a row of the table; else the
+  rows whose mapped ``contact`` is 0); else built from the taps themselves
+  (``tap_reference``: each marker's median position over the taps after
+  correspondence). ``--reference TRAIN.h5`` reuses the reference (and marker count
+  and detector) of a set this tool wrote, so a test folder shares its training
+  folder's reference;
+- the detector: ``--detector``, else suggested (``suggest``) from the reference
+  frame, or from the first of the sampled taps that gives one.
+
+Every row's frame is detected and matched straight to the reference
+(``correspondence``: the frames are isolated, not a stream), and written in
+the project's data-set format (``tactile_common.dataset``): the displacement,
+the labels mapped with ``--map LABEL=COLUMN``, every other numeric column as an
+extra label, the markers matched and filled and the source file per tap. Lost
+markers are filled by the project's one rule (``tactile_common.lost_markers``:
+the mean displacement of their reference neighbours), as the live tracker
+fills them. Rows whose frame is missing, unreadable, of another size than the
+reference, or with fewer than ``--min-matched`` markers matched (a quality
+gate, default 80 % of the markers) are refused with their name and reason; the
+rest converts. Like generate_dataset the output is written to ``OUT.partial``
+batch by batch and renamed when complete; an interrupted run resumes with the
+same command. A quality report is printed and saved beside the output
+(``OUT.report.json``).
 """
 
 from __future__ import annotations
@@ -25,6 +41,7 @@ import csv
 import json
 import math
 import os
+import re
 import sys
 from collections import Counter
 from dataclasses import asdict, dataclass
@@ -45,7 +62,15 @@ from tqdm import tqdm
 
 from .correspondence import ReferenceMatcher
 from .detection import DetectionError, DetectorConfig, MarkerDetector, load_detector_config
-from .tracking import MarkerTracker
+from .ordering import nearest_neighbour_distances
+from .suggest import SuggestError, suggest_config
+from .tap_reference import (
+    DEFAULT_SAMPLE,
+    TapReferenceError,
+    reference_from_taps,
+    sample_indices,
+)
+from .tracking import Lattice, MarkerTracker
 
 VERSION = 2
 IMAGE_COLUMNS = ('image_name', 'sensor_image')
@@ -59,6 +84,17 @@ OWN_COLUMNS = {
 #: Default --min-matched: this fraction of the markers (rounded up) must be matched.
 MIN_MATCHED_FRACTION = 0.8
 REASONS = ('missing_file', 'unreadable_image', 'wrong_size', 'bad_label', 'too_few_markers')
+#: A file in --images with one of these names (any extension, optionally numbered ``_N``) that
+#: no table row names is a no-contact reference frame.
+REFERENCE_NAME = re.compile(r'^(init|ref|reference|rest|no_?contact)([_-]?\d+)?$', re.IGNORECASE)
+#: At most this many of the table's no-contact rows become the reference.
+MAX_FOUND_REFERENCES = 5
+#: Frames tried for a detector suggestion, in order, until one gives the lattice.
+SUGGEST_TRIES = 16
+#: The suggested mask is widened by this many pin spacings for tap frames.
+TAP_MASK_MARGIN = 1.0
+#: The marker count when neither --markers nor a reused set gives it.
+DEFAULT_MARKERS = 127
 
 
 class ConversionError(ValueError):
@@ -84,11 +120,27 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument('--labels', required=True, help='CSV table, one row per tap')
     parser.add_argument(
         '--reference',
-        required=True,
         nargs='+',
-        help='no-contact reference frame(s); several must agree (the tip still)',
+        help='no-contact reference frame(s), several must agree (the tip still); or a set this '
+        'tool wrote (TRAIN.h5), whose reference, markers and detector are reused; default: '
+        'frames found by rule, else built from the taps',
     )
-    parser.add_argument('--markers', type=int, default=127, help='markers per frame (127)')
+    parser.add_argument(
+        '--reference-from-taps',
+        action='store_true',
+        help='build the reference from the taps even when a no-contact frame is found',
+    )
+    parser.add_argument(
+        '--reference-taps',
+        type=int,
+        default=DEFAULT_SAMPLE,
+        help=f'taps sampled evenly over the table for a reference from taps ({DEFAULT_SAMPLE})',
+    )
+    parser.add_argument(
+        '--markers',
+        type=int,
+        help=f'markers per frame (default: a reused set\'s, else {DEFAULT_MARKERS})',
+    )
     parser.add_argument(
         '--map',
         type=_parse_map,
@@ -214,17 +266,235 @@ def default_min_matched(markers: int) -> int:
     return math.ceil(MIN_MATCHED_FRACTION * markers - 1e-9)
 
 
+def find_reference_frames(images: str, names: list[str], rows: list[dict], maps: dict):
+    """No-contact frames found by rule: (paths, the rule that found them), or ([], '').
+
+    First, files in ``images`` named ``init``, ``ref``, ``reference``, ``rest`` or
+    ``no_contact`` (optionally ``_N``; any extension) that no row of the table names; else the
+    rows (at most ``MAX_FOUND_REFERENCES``) whose mapped ``contact`` label is 0.
+    """
+    listed = set(names)
+    files = sorted(
+        name
+        for name in os.listdir(images)
+        if REFERENCE_NAME.match(os.path.splitext(name)[0])
+        and name not in listed
+        and os.path.isfile(os.path.join(images, name))
+    )
+    if files:
+        return [os.path.join(images, f) for f in files], f'named {", ".join(files)}'
+    column = maps.get('contact')
+    if column:
+        chosen = []
+        for row, name in zip(rows, names, strict=True):
+            try:
+                untouched = _number(row.get(column, '')) == 0
+            except ValueError:
+                continue
+            if untouched and name:
+                chosen.append(name)
+        if chosen:
+            chosen = chosen[:MAX_FOUND_REFERENCES]
+            return [os.path.join(images, n) for n in chosen], (
+                f'table rows with {column} = 0: {", ".join(chosen)}'
+            )
+    return [], ''
+
+
+@dataclass
+class StoredReference:
+    """The reference a set written by this tool was converted with (``--reference SET.h5``)."""
+
+    path: str
+    positions: np.ndarray
+    shape: tuple
+    markers: int
+    detector: DetectorConfig
+
+
+def load_stored_reference(path: str) -> StoredReference:
+    """The reference, frame size, marker count and detector saved in ``path``'s parameters."""
+    try:
+        data = load_dataset(path)
+    except DatasetError as error:
+        raise ConversionError(f'--reference {path}: {error}') from error
+    params = data.params
+    if 'reference_positions' not in params:
+        raise ConversionError(
+            f'--reference {path}: not a set written by images_to_dataset {VERSION} or later '
+            '(no reference_positions in its parameters)'
+        )
+    detector = {k: tuple(v) if isinstance(v, list) else v for k, v in params['detector'].items()}
+    width, height = params['frame_size']
+    return StoredReference(
+        path,
+        np.array(params['reference_positions'], dtype=np.float64),
+        (height, width),
+        data.n_markers,
+        DetectorConfig(**detector).validated(),
+    )
+
+
+def choose_detector(given, stored, frames: list[str], n_markers: int, start_angle):
+    """(DetectorConfig, what decided it): ``--detector``, the reused set's, or suggested from
+    the first of ``frames`` that gives the lattice; the defaults when none does."""
+    if given:
+        try:
+            return load_detector_config(given), {'source': f'given: {given}'}
+        except ValueError as error:
+            raise ConversionError(str(error)) from error
+    if stored is not None:
+        return stored.detector, {'source': f'reused from {stored.path}'}
+    tried = 0
+    for path in frames[:SUGGEST_TRIES]:
+        image = _read_grey(path)
+        if isinstance(image, tuple):
+            continue
+        tried += 1
+        try:
+            suggestion = suggest_config(image, n_markers, start_angle)
+        except SuggestError:
+            continue
+        return widened_for_taps(suggestion, image.shape), {
+            'source': f'suggested from {os.path.basename(path)}, its mask widened by '
+            f'{TAP_MASK_MARGIN:g} pin spacing',
+            'polarity': suggestion.polarity,
+        }
+    return DetectorConfig(), {
+        'source': f'defaults: none of the {tried} frames tried gave a suggestion (detect '
+        'FRAME --suggest says why)'
+    }
+
+
+def widened_for_taps(suggestion, shape) -> DetectorConfig:
+    """The suggestion's configuration with its circular mask ``TAP_MASK_MARGIN`` pin spacings
+    wider (and no crop): the suggestion fits the mask just beyond the outer ring of the frame
+    it saw, and a tap pushes rim pins outwards and slides the skin."""
+    config = suggestion.config
+    if config.mask_radius <= 0:
+        return config
+    x0, y0, width, height = config.crop or (0, 0, shape[1], shape[0])
+    cx, cy = config.mask_center or (width / 2.0, height / 2.0)
+    radius = config.mask_radius * min(width, height) / 2.0
+    radius += TAP_MASK_MARGIN * float(np.median(nearest_neighbour_distances(suggestion.markers)))
+    return config.updated(
+        crop=None,
+        mask_center=(round(x0 + cx, 2), round(y0 + cy, 2)),
+        mask_radius=round(min(2.0, radius / (min(shape) / 2.0)), 4),
+    )
+
+
+def _reference_from_tap_frames(paths, detector, n_markers, start_angle, min_matched):
+    """(Lattice, frame shape, decision) for a reference built from the tap frames ``paths``."""
+    images = [(path, _read_grey(path)) for path in paths]
+    images = [(path, image) for path, image in images if not isinstance(image, tuple)]
+    if not images:
+        raise ConversionError('no sampled tap frame can be read: no reference from the taps')
+    shape = Counter(image.shape for _, image in images).most_common(1)[0][0]
+    taps = []
+    for path, image in images:
+        if image.shape != shape:
+            continue
+        try:
+            taps.append((os.path.basename(path), detector.detect(image)))
+        except DetectionError:
+            continue
+    try:
+        found = reference_from_taps(taps, n_markers, start_angle, min_matched)
+    except TapReferenceError as error:
+        raise ConversionError(f'no reference from the taps: {error}') from error
+    decision = {
+        'source': 'taps',
+        'rule': "each marker's median position over the sampled taps after correspondence "
+        '(marker_tracker.tap_reference)',
+        'seed': found.seed,
+        'taps_sampled': found.sampled,
+        'taps_used': found.used,
+        'median_matched': found.median_matched,
+        'median_spread_px': round(found.median_spread_px, 3),
+    }
+    return Lattice(found.positions), shape, decision
+
+
+def decide_reference(args, names, rows, maps, markers, min_matched, stored):
+    """(Lattice, frame shape, DetectorConfig, decisions) from the arguments and the folder."""
+    frames, found_by = [], ''
+    if stored is None and args.reference:
+        frames, found_by = args.reference, 'given'
+    elif stored is None and not args.reference_from_taps:
+        frames, found_by = find_reference_frames(args.images, names, rows, maps)
+    sample = [
+        os.path.join(args.images, names[i])
+        for i in sample_indices(len(rows), args.reference_taps)
+        if names[i]
+    ]
+    config, detector_decision = choose_detector(
+        args.detector, stored, frames or sample, markers, args.start_angle
+    )
+    detector = MarkerDetector(config)
+    if stored is not None:
+        lattice, shape = Lattice(stored.positions), stored.shape
+        decision = {'source': 'set', 'rule': f'reused from {stored.path}'}
+    elif frames:
+        tracker, shape = build_reference(frames, detector, markers, args.start_angle)
+        lattice = tracker.lattice
+        decision = {
+            'source': 'frames' if found_by == 'given' else 'found',
+            'rule': found_by,
+            'frames': [os.path.abspath(p) for p in frames],
+        }
+    else:
+        why = (
+            'given --reference-from-taps'
+            if args.reference_from_taps
+            else (
+                'no no-contact frame given or found (no file named init, ref, reference, rest or '
+                'no_contact outside the table, no row with a mapped contact of 0)'
+            )
+        )
+        lattice, shape, decision = _reference_from_tap_frames(
+            sample, detector, markers, args.start_angle, min_matched
+        )
+        decision['why'] = why
+    decision['spacing_px'] = round(lattice.spacing, 3)
+    decision['frame_size'] = [shape[1], shape[0]]
+    return lattice, shape, config, {'detector': detector_decision, 'reference': decision}
+
+
+def print_decisions(decisions: dict) -> None:
+    """What the conversion found and decided, before it converts (also in the report)."""
+    markers, detector, reference = (
+        decisions['markers'],
+        decisions['detector'],
+        decisions['reference'],
+    )
+    print(f'markers: {markers["value"]} ({markers["source"]})')
+    config = detector['config']
+    polarity = f'; {detector["polarity"]}' if 'polarity' in detector else ''
+    print(
+        f'detector: {detector["source"]}{polarity}; {"dark" if config["invert"] else "bright"} '
+        f'pins, threshold {config["threshold"]:g}, window {config["block_size"]} px, '
+        f'downscale {config["downscale"]}'
+    )
+    width, height = reference['frame_size']
+    scale = f'pin spacing {reference["spacing_px"]:g} px in {width}x{height} frames'
+    if reference['source'] == 'taps':
+        print(
+            f'reference: {reference["why"]}: built from {reference["taps_used"]} of '
+            f'{reference["taps_sampled"]} sampled taps, each marker\'s median position after '
+            f'correspondence (seed {reference["seed"]}; a typical pin '
+            f'{reference["median_spread_px"]:g} px from it in a tap); {scale}'
+        )
+    else:
+        print(f'reference: {reference["source"]} ({reference["rule"]}); {scale}')
+
+
 def run(args) -> dict:
     """Convert as ``args`` say; return the quality report."""
-    if args.markers < 7:
-        raise ConversionError(f'--markers must be >= 7, got {args.markers}')
-    min_matched = (
-        default_min_matched(args.markers) if args.min_matched is None else args.min_matched
-    )
-    if not 1 <= min_matched <= args.markers:
-        raise ConversionError(f'--min-matched must be in [1, {args.markers}], got {min_matched}')
     if args.batch < 1:
         raise ConversionError(f'--batch must be >= 1, got {args.batch}')
+    if args.reference_taps < 1:
+        raise ConversionError(f'--reference-taps must be >= 1, got {args.reference_taps}')
     if not os.path.isdir(args.images):
         raise ConversionError(f'--images {args.images} is not a folder')
     if os.path.exists(args.out) and not args.overwrite:
@@ -244,19 +514,43 @@ def run(args) -> dict:
     clash = sorted(set(extras) & set(OWN_COLUMNS))
     if clash:
         raise ConversionError(f'table columns {clash} clash with the converter\'s own columns')
+    stored = None
+    if args.reference and len(args.reference) == 1 and args.reference[0].endswith('.h5'):
+        stored = load_stored_reference(args.reference[0])
+    if args.markers is not None:
+        markers = {'value': args.markers, 'source': 'given --markers'}
+    elif stored is not None:
+        markers = {'value': stored.markers, 'source': f'reused from {stored.path}'}
+    else:
+        markers = {'value': DEFAULT_MARKERS, 'source': 'the default'}
+    n_markers = markers['value']
+    if n_markers < 7:
+        raise ConversionError(f'--markers must be >= 7, got {n_markers}')
+    if stored is not None and stored.markers != n_markers:
+        raise ConversionError(
+            f'--markers {n_markers}, but {stored.path} was converted with {stored.markers}'
+        )
+    min_matched = default_min_matched(n_markers) if args.min_matched is None else args.min_matched
+    if not 1 <= min_matched <= n_markers:
+        raise ConversionError(f'--min-matched must be in [1, {n_markers}], got {min_matched}')
 
-    try:
-        config = load_detector_config(args.detector) if args.detector else DetectorConfig()
-    except ValueError as error:
-        raise ConversionError(str(error)) from error
-    detector = MarkerDetector(config)
-    tracker, shape = build_reference(args.reference, detector, args.markers, args.start_angle)
-    matcher = ReferenceMatcher(tracker.lattice)
+    names = [row.get(image_column, '').strip() for row in rows]
+    lattice, shape, config, decisions = decide_reference(
+        args, names, rows, maps, n_markers, min_matched, stored
+    )
+    decisions = {'markers': markers, **decisions}
+    decisions['detector']['config'] = asdict(config)
+    print_decisions(decisions)
+    matcher = ReferenceMatcher(lattice)
     params = {
         'converter': f'marker_tracker.images_to_dataset {VERSION}',
         'images': os.path.abspath(args.images),
         'labels': os.path.abspath(args.labels),
-        'reference': [os.path.abspath(p) for p in args.reference],
+        'reference': [os.path.abspath(p) for p in args.reference or []],
+        'reference_source': decisions['reference'],
+        'reference_positions': lattice.reference.tolist(),
+        'markers_source': markers['source'],
+        'detector_source': decisions['detector']['source'],
         'image_column': image_column,
         'map': maps,
         'extra_labels': extras,
@@ -277,7 +571,7 @@ def run(args) -> dict:
         maps=maps,
         extras=extras,
         shape=shape,
-        detector=detector,
+        detector=MarkerDetector(config),
         matcher=matcher,
         min_matched=min_matched,
         contact_threshold_px=args.contact_threshold_px,
@@ -285,7 +579,7 @@ def run(args) -> dict:
     extra_columns = {**{c: 'float' for c in extras}, **OWN_COLUMNS}
     with DatasetWriter(
         args.out,
-        n_markers=args.markers,
+        n_markers=n_markers,
         attrs=attrs,
         resume=not args.restart,
         extra_columns=extra_columns,
@@ -304,10 +598,10 @@ def run(args) -> dict:
                         batch.append(outcome)
                     else:
                         refused.append(outcome)
-                _append(writer, batch, extras, args.markers, stop, refused)
+                _append(writer, batch, extras, n_markers, stop, refused)
                 bar.update(stop - start)
         writer.finish()
-    return _report(args, rows, refused, min_matched)
+    return _report(args, rows, refused, min_matched, n_markers, decisions)
 
 
 @dataclass
@@ -391,7 +685,7 @@ def _append(writer, batch, extras, n_markers, rows_done, refused) -> None:
     )
 
 
-def _report(args, rows, refused, min_matched) -> dict:
+def _report(args, rows, refused, min_matched, n_markers, decisions) -> dict:
     data = load_dataset(args.out)
     matched = data.extra['n_matched']
     filled = data.extra[FILLED_COLUMN]
@@ -403,13 +697,14 @@ def _report(args, rows, refused, min_matched) -> dict:
         'taps_refused': len(refused),
         'refused_by_reason': {reason: reasons.get(reason, 0) for reason in REASONS},
         'refused': refused,
-        'markers': args.markers,
+        'markers': n_markers,
+        'decisions': decisions,
         'min_matched': min_matched,
         'markers_matched': {
             'min': int(matched.min()) if len(matched) else None,
             'median': float(np.median(matched)) if len(matched) else None,
             'max': int(matched.max()) if len(matched) else None,
-            'taps_with_all': int((matched == args.markers).sum()),
+            'taps_with_all': int((matched == n_markers).sum()),
             'histogram': {str(k): int(v) for k, v in sorted(Counter(matched.tolist()).items())},
         },
         'markers_filled': {
