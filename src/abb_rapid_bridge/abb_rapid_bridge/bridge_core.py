@@ -83,6 +83,7 @@ class RobotBridge:
         tool: Frame | None = None,
         work_object: Frame | None = None,
         clock=time.monotonic,
+        wait=None,
     ):
         if not 0 < reconnect_initial_s <= reconnect_max_s:
             raise ValueError('need 0 < reconnect_initial_s <= reconnect_max_s')
@@ -92,7 +93,9 @@ class RobotBridge:
         self.reconnect_initial_s = reconnect_initial_s
         self.reconnect_max_s = reconnect_max_s
         self.tool, self.work_object = tool, work_object
-        self._clock = clock
+        self._clock = clock  # wall: reconnect backoff against a TCP peer
+        # wait(seconds, cancel) -> True if cancelled: the settle and dwell, on the rig's time
+        self._wait = wait or (lambda seconds, cancel: cancel.wait(seconds))
         self._io = threading.Lock()
         self._wire_speed = None
         self._pose: Frame | None = None
@@ -333,10 +336,10 @@ class RobotBridge:
                 with self._io:
                     self._move_locked(frame, speed, f'tap {name} pose')
                 reached.append(name)
-            if cancel.wait(settings.settle):
+            if self._wait(settings.settle, cancel):
                 return self._retract_cancelled(plan, reached, on_phase)
             on_phase(AT_DEPTH, '')
-            cancel.wait(settings.dwell)
+            self._wait(settings.dwell, cancel)
             for name, frame, speed in plan[3:]:
                 with self._io:
                     self._move_locked(frame, speed, f'tap {name} pose')

@@ -26,6 +26,7 @@ from rclpy.node import Node
 from tactile_common.health import HealthCounters
 from tactile_common.node_support import declare, pending_value, spin_node, status_message
 from tactile_common.qos import EVENT_QOS, STATUS_QOS
+from tactile_common.sim_time import clock_wait
 
 from tactile_common import topics
 from tactile_msgs.action import Tap
@@ -165,6 +166,9 @@ class BridgeNode(Node):
             reconnect_max_s=backoff[1],
             tool=frame_from_list(tool, 'tool') if set_frames else None,
             work_object=frame_from_list(work_object, 'work_object') if set_frames else None,
+            # settle and dwell on the node's clock (simulated under use_sim_time); TCP
+            # timeouts and reconnect backoff stay wall-clock: they face a real socket
+            wait=functools.partial(clock_wait, self.get_clock()),
         )
 
         self.health = HealthCounters()

@@ -3,22 +3,33 @@
 The protocol server and the arm live in sim_core (ROS-free); this node only
 reads parameters, publishes the simulated sensor pose on /sim/sensor_pose
 (~50 Hz while moving, ~5 Hz idle) for sim_tactip's camera, and ~/status.
+
+With ``sim_speed`` set ('max' or N) it owns the rig's time: the arm moves on a
+SimClock that a ClockDriver thread steps (sim_clock), each step published on /clock
+(and, while moving, the pose at that time); the graph runs with use_sim_time.
 """
 
 from __future__ import annotations
 
 import math
+import threading
 
 from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
 from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.time import Time
+from rosgraph_msgs.msg import Clock
+from tactile_common.conversions import stamp_to_s
 from tactile_common.node_support import declare, spin_node, status_message
-from tactile_common.qos import EVENT_QOS, STATUS_QOS
+from tactile_common.qos import EVENT_QOS, SENSOR_QOS, STATUS_QOS
 
 from tactile_common import topics
+from tactile_msgs.msg import MarkerFrame
 
 from . import transforms
 from .ros_mapping import frame_from_list, pose_stamped
+from .sim_clock import ClockDriver, FrameGate, SimClock, WallClock, parse_speed
 from .sim_core import Faults, KinematicArm, SimController, parse_codes
 from .transforms import Frame
 
@@ -121,6 +132,38 @@ class SimControllerNode(Node):
         fault('reply_delay', 0.0, 'delay every reply by this (s)', value_range=(0.0, 60.0))
         for name, description in FAULT_CODES.items():
             fault(name, '', description, validate=parse_codes)
+        speed = parse_speed(
+            declare(
+                self,
+                'sim_speed',
+                '',
+                "simulated time: '' real time (no /clock), 'max' as fast as the graph keeps "
+                "up, or N (x the wall clock); the graph's nodes need use_sim_time",
+                validate=parse_speed,
+            )
+        )
+        frame_rate = declare(
+            self,
+            'sim_frame_rate',
+            30.0,
+            "simulated time's step while the arm is still (Hz): sim_camera's rate_hz",
+            value_range=(1.0, 1000.0),
+        )
+        motion_step = declare(
+            self,
+            'sim_motion_step',
+            0.5,
+            "at sim_speed 'max', the longest step of simulated time while the arm moves (s)",
+            value_range=(0.001, 10.0),
+        )
+        frame_timeout = declare(
+            self,
+            'sim_frame_timeout',
+            0.25,
+            "wall seconds a step waits for its frame to be had (the tracker's "
+            "displacement, else the camera's markers) before time goes on",
+            value_range=(0.001, 10.0),
+        )
         faults = self._faults()
         if len(initial) != 4:
             raise ValueError(f'initial_pose needs [x, y, z, theta], got {list(initial)}')
@@ -129,12 +172,15 @@ class SimControllerNode(Node):
         except UnicodeEncodeError:
             raise ValueError('info_text must be ASCII') from None
         start = Frame(initial[:3], transforms.from_yaw(initial[3]))
+        self.sim_clock = SimClock() if speed else None
+        clock = self.sim_clock or WallClock()
         arm = KinematicArm(
             start,
             workspace,
             frame_from_list(sensor_tool, 'sensor_tool'),
             linear_speed=linear_speed,
             angular_speed=angular_speed,
+            clock=clock.now,
         )
         self._pose_pub = self.create_publisher(PoseStamped, topics.SIM_SENSOR_POSE, EVENT_QOS)
         # the final pose of every move goes out at once, not at the next idle tick
@@ -144,6 +190,7 @@ class SimControllerNode(Node):
             faults=faults,
             info_text=info_text,
             on_motion_end=self._publish_now,
+            clock=clock,
         ).start()
         self.get_logger().info(f'simulated controller listening on 127.0.0.1:{self.server.port}')
 
@@ -152,6 +199,71 @@ class SimControllerNode(Node):
         self._last_publish_ns = 0
         self.create_timer(1.0 / moving_rate, self._publish_pose)
         self.create_timer(1.0, self._publish_status)
+        self.driver = None
+        if self.sim_clock is not None:
+            self._start_clock(speed, 1.0 / frame_rate, motion_step, frame_timeout)
+
+    # ---- simulated time ----
+
+    def _start_clock(self, speed, frame_period, motion_step, frame_timeout):
+        """/clock, the frame gates and the driver thread that steps simulated time."""
+        self._clock_pub = self.create_publisher(
+            Clock, '/clock', QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE)
+        )
+        # a step's frame has been had: the tracker's displacement (the frame went all the way
+        # through), or the camera's markers when no tracker runs; nobody: a 1 ms floor
+        self._gates = []
+        for topic in (topics.DISPLACEMENT, topics.SIM_MARKERS):
+            gate = FrameGate(frame_timeout)
+            self._gates.append((self.resolve_topic_name(topic), gate))
+            self.create_subscription(
+                MarkerFrame,
+                topic,
+                lambda msg, g=gate: g.had(stamp_to_s(msg.header.stamp)),
+                SENSOR_QOS,
+            )
+        arm = self.server.arm
+        self.driver = ClockDriver(
+            self.sim_clock,
+            speed,
+            frame_period,
+            max(motion_step, frame_period),
+            arm.motion_end,
+            self._publish_time,
+            self._wait_frame,
+        )
+        self._driver_stop = threading.Event()
+        self._driver_thread = threading.Thread(
+            target=self.driver.run, args=(self._driver_stop,), name='sim-clock', daemon=True
+        )
+        self._driver_thread.start()
+        self.get_logger().info(
+            f"simulated time at {'max' if math.isinf(speed) else f'{speed:g}x'} speed, "
+            f'{1.0 / frame_period:g} Hz frames'
+        )
+
+    def _wait_frame(self, t: float) -> bool:
+        for topic, gate in self._gates:
+            if self.count_publishers(topic):
+                return gate.wait(t)
+        self._driver_stop.wait(0.001)
+        return True
+
+    def _publish_time(self, t: float, moving: bool) -> None:
+        """The pose at t first (the camera renders the latest pose), then the time itself."""
+        stamp = Time(nanoseconds=round(t * 1e9)).to_msg()
+        if moving:
+            self._last_publish_ns = round(t * 1e9)
+            self._pose_pub.publish(
+                pose_stamped(self.server.arm.sensor_pose(t), stamp, self.frame_id)
+            )
+        self._clock_pub.publish(Clock(clock=stamp))
+
+    def _now(self) -> Time:
+        """The controller's time: simulated when it owns it (its own node clock lags a step)."""
+        if self.sim_clock is not None:
+            return Time(nanoseconds=round(self.sim_clock.now() * 1e9))
+        return self.get_clock().now()
 
     def _faults(self) -> Faults:
         """The fault.* parameters as the server's Faults."""
@@ -164,7 +276,7 @@ class SimControllerNode(Node):
         )
 
     def _publish_pose(self):
-        now = self.get_clock().now()
+        now = self._now()
         if (
             self.server.arm.moving()
             or now.nanoseconds - self._last_publish_ns >= self._idle_period_ns
@@ -172,7 +284,7 @@ class SimControllerNode(Node):
             self._publish_now()
 
     def _publish_now(self):
-        now = self.get_clock().now()
+        now = self._now()
         self._last_publish_ns = now.nanoseconds
         self._pose_pub.publish(
             pose_stamped(self.server.arm.sensor_pose(), now.to_msg(), self.frame_id)
@@ -192,6 +304,15 @@ class SimControllerNode(Node):
             'moving': self.server.arm.moving(),
             'last_error': s.last_error,
         }
+        if self.driver is not None:
+            values.update(
+                {
+                    'sim_time_s': f'{self.sim_clock.now():.3f}',
+                    'sim_steps': self.driver.steps,
+                    'sim_frames_late': self.driver.frames_late,
+                    'sim_behind': self.driver.behind,
+                }
+            )
         level = 'warn' if s.last_error else 'ok'
         message = f'listening on 127.0.0.1:{self.server.port}' + (
             f'; {s.last_error}' if s.last_error else ''
@@ -199,6 +320,9 @@ class SimControllerNode(Node):
         self._status_pub.publish(status_message(self.get_name(), level, message, values))
 
     def destroy_node(self):
+        if self.driver is not None:
+            self._driver_stop.set()
+            self._driver_thread.join(timeout=5.0)
         self.server.stop()
         return super().destroy_node()
 

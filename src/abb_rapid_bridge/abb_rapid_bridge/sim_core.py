@@ -7,6 +7,11 @@ motion time from the set speed, software workspace limits (NACK, no motion),
 IRB 120 joint limits, and a dropped client does not stop a running move (the
 controller finishes it, then returns to listening).
 
+Time: a move takes distance / speed on the controller's clock, the wall clock
+(``sim_clock.WallClock``) or simulated time (``sim_clock.SimClock``, stepped by the
+node's ``ClockDriver``); its reply goes out when that clock reaches the move's end.
+Fault delays (``reply_delay_s``) stay on the wall clock: they stand for a slow TCP peer.
+
 Frames: the arm holds the flange pose in the world frame (the stimulus plate's
 'work' frame of the shared contract). The wire pose is the current TCP in the
 current work object: ``wobj^-1 * flange * tcp``. The published sensor pose is
@@ -30,6 +35,7 @@ import numpy as np
 
 from . import protocol, transforms
 from .protocol import Command
+from .sim_clock import WallClock
 from .transforms import Frame
 
 #: IRB 120 joint limits, degrees (product specification).
@@ -172,6 +178,12 @@ class KinematicArm:
             frame = self.wobj.inverse() * self._flange_at(self._clock()) * self.tcp
         return protocol.pose_to_wire(frame.position, frame.quaternion)
 
+    def motion_end(self) -> float | None:
+        """The time the current move ends (on the arm's clock), or None when it is still."""
+        with self._lock:
+            m = self._motion
+            return None if m is None else m.start + m.duration
+
     def moving(self, now: float | None = None) -> bool:
         with self._lock:
             m = self._motion
@@ -302,12 +314,15 @@ class SimController:
         seed: int = 0,
         poll_s: float = 0.1,
         on_motion_end=None,
+        clock=None,
     ):
         if host not in ('127.0.0.1', 'localhost'):
             raise ValueError(
                 f'the simulated controller listens on loopback only (127.0.0.1), not {host!r}'
             )
         self.arm = arm
+        # the arm's clock with a wait: WallClock, or the SimClock the arm was built on
+        self.clock = clock or WallClock()
         self.faults = faults or Faults()
         self.info_text = info_text
         self._on_motion_end = on_motion_end  # called (server thread) when a move reaches its end
@@ -430,10 +445,12 @@ class SimController:
                 self._drop_now(conn)
             return protocol.encode_reply(code, ok=False)
         if duration is not None:
+            end = self.arm.motion_end()
+            end = self.clock.now() + duration if end is None else end  # MoveAbsJ: no path
             if drop:  # half-way through the move
-                self._stop.wait(duration / 2.0)
-                self._drop_now(conn, finish_motion_s=duration / 2.0)
-            self._stop.wait(duration)
+                self.clock.wait_until(end - duration / 2.0, self._stop)
+                self._drop_now(conn, finish_motion_at=end)
+            self.clock.wait_until(end, self._stop)
             self._finish_motion()
         elif drop:
             self._drop_now(conn)
@@ -464,13 +481,13 @@ class SimController:
             arm.set_zone(*v)
         return None
 
-    def _drop_now(self, conn, finish_motion_s: float = 0.0) -> None:
+    def _drop_now(self, conn, finish_motion_at: float | None = None) -> None:
         """Fault: close the client's connection; a running move still completes first."""
         self.stats.faults_injected += 1
         conn.shutdown(socket.SHUT_RDWR)
         conn.close()
-        if finish_motion_s > 0:
-            self._stop.wait(finish_motion_s)
+        if finish_motion_at is not None:
+            self.clock.wait_until(finish_motion_at, self._stop)
             self._finish_motion()
         raise _Dropped()
 
