@@ -7,9 +7,11 @@ from marker_tracker.ordering import (
     NEIGHBOUR_FACTOR,
     OrderingError,
     canonical_order,
+    lattice_count,
     lattice_defect,
     nearest_neighbour_distances,
     ring_indices,
+    rings_for,
 )
 from marker_tracker.synthetic import dome_positions, hex_lattice
 
@@ -101,9 +103,33 @@ def test_defects_that_noise_makes_are_named():
     bent = truth.copy()
     bent[20] += 0.38 * spacing[20]  # a pin well off its lattice lines
     assert lattice_defect(bent) is not None
-    outward = truth - truth[0]  # spacing growing towards the rim: no dome does that
-    widening = truth[0] + outward * (1.0 + 0.9 * np.hypot(*outward.T)[:, None] / 180)
-    assert 'a ring is spaced 1.37 times' in lattice_defect(widening)
+    flat = hex_lattice(127, 20.0)
+    r = np.hypot(*flat.T)
+    # Rings 3-4 squeezed to 0.4 of the spacing inside and outside them: no dome does that.
+    wavy = np.interp(r, [0, 40, 80, 120], [0, 40, 56, 100]) / np.maximum(r, 1e-9)
+    wavy = 300.0 + flat * np.where(r > 0, wavy, 1.0)[:, None]
+    assert 'squeezes towards the rim but one ring goes 1.41 times' in lattice_defect(wavy)
+
+
+@pytest.mark.parametrize('n_markers', [127, 331])
+@pytest.mark.parametrize('spread', [1.3, 1.73, 2.0])
+def test_a_rim_spread_as_a_camera_inside_the_dome_sees_it_is_accepted(n_markers, spread):
+    """Some TacTips' cameras see the pins spread towards the rim (the real 127-pin frame of
+    issue 22: nearest-neighbour spacing 11.3 px at the centre, 19.6 at the rim): the check
+    accepts a smooth monotone profile either way, with 3 % jitter and pixel noise."""
+    rng = np.random.default_rng(int(10 * spread) + n_markers)
+    flat = hex_lattice(n_markers, 10.0) + rng.normal(0.0, 0.3, (n_markers, 2))
+    u = np.hypot(*flat.T)[:, None] / np.hypot(*flat.T).max()
+    truth = 128.0 + flat * (1.0 + (spread - 1.0) * u**2) + rng.normal(0, 0.2, flat.shape)
+    rings = rings_for(n_markers)
+    nn = nearest_neighbour_distances(truth)
+    assert np.median(nn[-6 * rings :]) > (0.8 + 0.3 * spread) * np.median(nn[:7])  # spread
+    perm = rng.permutation(n_markers)
+    order = canonical_order(truth[perm], n_markers)
+    np.testing.assert_array_equal(perm[order], np.arange(n_markers))
+    assert lattice_defect(truth[perm][order]) is None
+    assert lattice_count(truth[perm]) == (n_markers, f'rings 0-{rings} full ({n_markers} pins)')
+    assert lattice_count(truth[: n_markers - 3])[0] == 1 + 3 * rings * (rings - 1)  # rim short
 
 
 def test_extra_blobs_on_one_side_that_pull_the_median_off_the_centre_pin():

@@ -5,7 +5,9 @@ Prints the number of markers found (and whether it matches --markers); with
 when the count allows a reference, else in detection order. --out saves an
 annotated image (green circles: detections; numbers: canonical indices).
 --suggest finds a detector configuration (ROI, mask, threshold, area limits,
-inversion) from a no-contact reference frame and prints it as YAML;
+inversion, scale) from one frame of the sensor (no-contact or a tap) and prints it as
+YAML, and what it found and decided on stderr; with --markers auto (its default) it finds
+the pin count too;
 --write-config FILE saves it (the node's ``detector_file``, ``images_to_dataset
 --detector`` and ``detect --detector`` read it). Flags override --detector.
 Exit status: 0 when the count matches --markers, 1 when it does not, 2 on bad input.
@@ -31,7 +33,20 @@ from .detection import (
     save_detector_config,
 )
 from .ordering import OrderingError, canonical_order
-from .suggest import SuggestError, suggest_config
+from .suggest import SuggestError, suggest_detector
+
+#: --markers not given: 127 to detect, found ('auto') with --suggest.
+_UNSET = -1
+
+
+def _marker_count(text: str) -> int | None:
+    """--markers: a positive count, or 'auto' (None: find it)."""
+    if text == 'auto':
+        return None
+    try:
+        return int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a count or 'auto', got {text!r}") from None
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -41,7 +56,11 @@ def _parser() -> argparse.ArgumentParser:
         'image', help='image file (any format OpenCV reads; colour is converted to gray)'
     )
     parser.add_argument(
-        '--markers', type=int, default=127, help='expected marker count (default 127)'
+        '--markers',
+        type=_marker_count,
+        default=_UNSET,
+        help="expected marker count, or 'auto': found from the frame (default: 127 to detect, "
+        'auto with --suggest)',
     )
     parser.add_argument('--out', help='write an annotated PNG here')
     parser.add_argument(
@@ -87,6 +106,11 @@ def _parser() -> argparse.ArgumentParser:
 
 def main(argv=None) -> int:
     args = _parser().parse_args(argv)
+    if args.markers is None and not args.suggest:
+        print('error: --markers auto needs --suggest (which finds the count)', file=sys.stderr)
+        return 2
+    if args.markers == _UNSET:
+        args.markers = None if args.suggest else 127
     if args.write_config and not args.suggest:
         print('error: --write-config needs --suggest', file=sys.stderr)
         return 2
@@ -155,16 +179,21 @@ def main(argv=None) -> int:
 def _suggest(image, args) -> int:
     """Print (and with --write-config save) a configuration found from the reference frame."""
     try:
-        found = suggest_config(image, args.markers, args.start_angle)
+        found = suggest_detector(image, args.markers, args.start_angle)
     except SuggestError as error:
         print(f'error: {error}', file=sys.stderr)
         return 1
     kind = 'binary (0/255)' if found.binary else 'grey'
+    how = 'found' if found.count_found else 'given'
     comment = (
         f'marker_tracker detector configuration suggested by `detect --suggest` from\n'
         f'{os.path.basename(args.image)} ({image.shape[1]}x{image.shape[0]} {kind}): '
-        f'{found.found} of {args.markers} markers found, {found.unmasked} blobs before the mask'
+        f'{found.found} of {found.n_markers} markers found ({how}), {found.unmasked} blobs '
+        f'before the mask, pin spacing {found.spacing_px:.1f} px, '
+        f'{"dark" if found.config.invert else "bright"} pins'
     )
+    for line in found.lines:
+        print(line, file=sys.stderr)
     print(detector_config_yaml(found.config, comment), end='')
     if args.write_config:
         try:
@@ -173,7 +202,7 @@ def _suggest(image, args) -> int:
             print(f'error: cannot write {args.write_config}: {error}', file=sys.stderr)
             return 2
         print(f'wrote {args.write_config}', file=sys.stderr)
-    return 0 if found.found == args.markers else 1
+    return 0 if found.found == found.n_markers else 1
 
 
 if __name__ == '__main__':

@@ -58,9 +58,14 @@ EDGE_RATIO = 1.8
 #: lattice line (lattice lines bend gently on the dome).
 BEND = 0.35
 
-#: The mean edge length of ring k may exceed the smallest of the rings inside it by this factor
-#: at most: a dome keeps or shrinks its spacing from the centre out, within pixel noise.
-GROWTH = 1.2
+#: The rings' mean edge lengths must change monotonically from the centre out, in either
+#: direction (a dome seen from inside squeezes its rim on some sensors and spreads it on
+#: others): a ring may go against the trend by this factor at most (pixel noise and jitter).
+REVERSAL = 1.2
+
+#: Consecutive rings' mean edge lengths may differ by this factor at most: the profile is
+#: smooth (a rim spread or squeezed to 4x its radial spacing changes ring by ring by < 1.4).
+RING_STEP = 1.6
 
 
 class OrderingError(ValueError):
@@ -368,6 +373,49 @@ def canonical_order(
     return chosen[np.lexsort((key, ring[chosen]))]
 
 
+#: Pin counts of full hexagonal lattices (rings 0..k: 1 + 3k(k+1)) that ``lattice_count``
+#: reports: 37 to 397 (rings 3 to 11).
+HEX_COUNTS = tuple(1 + 3 * k * (k + 1) for k in range(3, 12))
+
+
+def lattice_count(points: np.ndarray, start_angle_deg: float = 0.0) -> tuple[int, str]:
+    """The pin count of the full hexagonal lattice among ``points``, and how it was found.
+
+    The lattice is grown from the detection nearest the median (or, when that places fewer
+    rings, from one of the next six nearest) over as many rings as the points could fill;
+    the count is 1 + 3k(k+1) for the largest k with rings 0..k all full. 0 when even ring
+    ``HEX_COUNTS[0]`` needs is not full. The text names the first ring that is not full
+    (a ring beyond the lattice holding nearly all its pins means a pin is missing: the
+    caller should not trust a count one ring short).
+    """
+    points = np.asarray(points, dtype=np.float64)
+    if len(points) < HEX_COUNTS[0]:
+        return 0, f'{len(points)} blobs, fewer than the {HEX_COUNTS[0]} of the smallest lattice'
+    rings = rings_for(len(points))
+    nearest = np.argsort(np.hypot(*(points - np.median(points, axis=0)).T))
+    best = (-1, np.zeros(rings + 1, np.int64))
+    for centre in nearest[:7]:
+        theta = lattice_direction(points, int(centre), np.deg2rad(start_angle_deg))
+        coords = lattice_coordinates(points, int(centre), rings, theta)
+        reached = coords[:, 0] != UNREACHED
+        counts = np.bincount(hex_distance(coords[reached]), minlength=rings + 2)
+        full = counts[: rings + 1] == np.maximum(6 * np.arange(rings + 1), 1)
+        k = int(np.argmin(full)) - 1 if not full.all() else rings
+        if k > best[0]:
+            best = (k, counts)
+        if k == rings:  # as many rings as the points can fill
+            break
+    k, counts = best
+    if k < 3:
+        return 0, f'rings 0-{max(k, 0)} full only, a pin lattice has at least 4 rings'
+    count = 1 + 3 * k * (k + 1)
+    if k + 1 < len(counts) and k + 1 <= rings:
+        text = f'rings 0-{k} full ({count} pins), ring {k + 1} {counts[k + 1]} of {6 * (k + 1)}'
+    else:
+        text = f'rings 0-{k} full ({count} pins)'
+    return count, text
+
+
 def lattice_defect(points: np.ndarray) -> str | None:
     """Why ``points`` (centre pin first) are not a TacTip's hexagonal pin lattice, or None.
 
@@ -379,8 +427,9 @@ def lattice_defect(points: np.ndarray) -> str | None:
       orientation;
     - spacing changes smoothly: consecutive edges along a lattice line differ by less
       than ``EDGE_RATIO``, lattice lines bend by less than ``BEND`` spacings at a pin,
-      and no ring's mean spacing exceeds the rings inside it by more than ``GROWTH``
-      (the dome shrinks it towards the rim).
+      and the rings' mean spacings form a smooth monotone profile in either direction
+      (spreading or squeezing towards the rim: against the trend by at most ``REVERSAL``,
+      ring to ring by less than ``RING_STEP``).
 
     Exact graph-hop rings are not required: the dome's compression breaks them.
     """
@@ -408,8 +457,12 @@ def lattice_geometry(points: np.ndarray, coords: np.ndarray) -> dict[str, float]
     - ``edge_ratio``: the largest ratio of two consecutive edges along a lattice line;
     - ``bend``: the largest distance of a pin from the midpoint of its two neighbours along
       a lattice line, in units of that line's local edge length;
-    - ``growth``: the largest ratio of a ring's mean edge length to the smallest of the
-      rings inside it.
+    - ``profile``: the outermost ring's mean edge length over ring 1's (> 1: the rim spread,
+      < 1: squeezed);
+    - ``reversal``: the largest factor by which a ring's mean edge length goes against that
+      trend (below the widest ring inside it when spreading, above the narrowest when
+      squeezing);
+    - ``ring_step``: the largest ratio of two consecutive rings' mean edge lengths.
     """
     reach = int(hex_distance(coords).max()) + 1
     grid = _grid(coords, reach)
@@ -422,8 +475,14 @@ def lattice_geometry(points: np.ndarray, coords: np.ndarray) -> dict[str, float]
         folds += int((eu[:, 1] * ev[:, 0] - eu[:, 0] * ev[:, 1] <= 0).sum())  # CCW on screen
     ring = hex_distance(coords)
     edge = _edge_lengths(points, steps)
-    mean = [float(np.nanmean(edge[:, ring == k])) for k in range(1, int(ring.max()) + 1)]
-    growth = max([mean[k] / min(mean[:k]) for k in range(1, len(mean))], default=1.0)
+    mean = np.array([np.nanmean(edge[:, ring == k]) for k in range(1, int(ring.max()) + 1)])
+    profile, reversal, step = float(mean[-1] / mean[0]), 1.0, 1.0
+    if len(mean) > 1:
+        step = float(np.exp(np.abs(np.diff(np.log(mean))).max()))
+        # Against the trend: a ring below the widest inside it (spreading), above the
+        # narrowest (squeezing).
+        trend = mean if profile >= 1.0 else 1.0 / mean
+        reversal = float((np.maximum.accumulate(trend)[:-1] / trend[1:]).max())
     centre = int(np.flatnonzero(ring == 0)[0])
     points = rectified(points, centre, int(ring.max()))  # the dome's squeeze undone
     edge = _edge_lengths(points, steps)
@@ -438,7 +497,14 @@ def lattice_geometry(points: np.ndarray, coords: np.ndarray) -> dict[str, float]
         middle = 0.5 * (points[steps[j][both]] + points[steps[j + 3][both]])
         off = np.hypot(*(points[both] - middle).T) / (0.5 * (back[both] + forward[both]))
         bend = max(bend, float(off.max()))
-    return {'folds': folds, 'edge_ratio': edge_ratio, 'bend': bend, 'growth': growth}
+    return {
+        'folds': folds,
+        'edge_ratio': edge_ratio,
+        'bend': bend,
+        'profile': profile,
+        'reversal': reversal,
+        'ring_step': step,
+    }
 
 
 def _edge_lengths(points: np.ndarray, steps: list[np.ndarray]) -> np.ndarray:
@@ -465,9 +531,15 @@ def _geometry_defect(points: np.ndarray, coords: np.ndarray) -> str | None:
             f'a pin sits {worst["bend"]:.2f} spacings off the line of its neighbours, '
             f'a pin lattice less than {BEND}'
         )
-    if worst['growth'] > GROWTH:
+    if worst['reversal'] > REVERSAL:
+        way = 'spreads' if worst['profile'] >= 1.0 else 'squeezes'
         return (
-            f'a ring is spaced {worst["growth"]:.2f} times the rings inside it, a dome keeps '
-            'or shrinks its spacing towards the rim'
+            f'the spacing {way} towards the rim but one ring goes {worst["reversal"]:.2f} times '
+            f'against that, a dome changes it monotonically (within {REVERSAL})'
+        )
+    if worst['ring_step'] > RING_STEP:
+        return (
+            f'two neighbouring rings are spaced {worst["ring_step"]:.2f} times apart, a dome '
+            f'changes the spacing smoothly (less than {RING_STEP} ring to ring)'
         )
     return None

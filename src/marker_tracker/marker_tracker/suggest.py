@@ -1,37 +1,47 @@
-"""A detector configuration found from one no-contact reference frame (``detect --suggest``).
+"""A detector configuration found from one frame of a TacTip (``detect --suggest``).
 
-Real frames differ from the simulator's: 640x480 colour or grey from a USB
-camera, or small frames (256x256) already cropped and thresholded to black and
-white, with glare and the housing rim at the border. From the frame and the
-expected marker count this finds:
+Real frames differ from the simulator's: 640x480 colour or grey from a USB camera, or small
+frames (128x128, 256x256) already cropped and thresholded to black and white, with glare,
+bright arcs of the housing and blobs outside it near the border; domes squeeze their outer
+rings on some sensors and spread them on others; a lab may not know its pin count, and may
+have no no-contact frame (a tap frame, pins displaced by the contact, works too). From the
+frame alone (the pin count optional) this finds:
 
-1. scale: the lattice of n pins (rings 0..K) spans about 2K spacings of the
-   shorter side; the local-mean window, blur and downscale follow from that
-   spacing (binary frames get no blur, small markers no downscale);
-2. polarity (``invert``) and threshold, from the frame: every threshold is tried
-   on both sides (bright pins on dark gel, dark pins on a bright membrane) and
-   kept when the n pins it gives form the hexagonal lattice
-   (``ordering.lattice_defect``); the side with more such thresholds wins
-   (neither is assumed), and of its thresholds that give exactly n pins inside
-   the mask, the middle one;
-3. area limits from the pins' median area, never narrower than the pins found (a small or
-   clipped rim pin stays in);
-4. the circular mask: centred on the pins, just beyond the outermost ring and
-   short of the nearest extra blob (glare, the housing rim), and the ROI as the
-   mask's bounding box.
+1. scale, measured, not assumed: for each polarity the permissive detector runs with a
+   local-mean window of a tenth of the frame, then with one set from the pin spacing and pin
+   size that found (median nearest-neighbour distance; the largest pins' diameter), so the
+   window, blur, downscale and area limits scale with the pins at any frame size;
+2. polarity (``invert``) and threshold: every threshold is tried on both sides (bright pins on
+   dark gel, dark pins on a bright membrane); before the lattice is grown, blobs unlike a pin
+   of the lattice are dropped (isolated blobs near the border, housing fragments of another
+   size than their neighbours); a threshold counts when its pins form the hexagonal lattice
+   (``ordering.lattice_defect``); the side with more such thresholds wins (neither is
+   assumed);
+3. the pin count, when not given: the largest full hexagonal lattice (1 + 3k(k+1) pins,
+   ``ordering.lattice_count``) at each threshold, the count most thresholds agree on;
+4. area limits from the pins' areas (wide of the median, never narrower than the pins found),
+   the circular mask just beyond the outermost ring and short of the nearest extra blob, the
+   ROI as the mask's bounding box; of the thresholds giving exactly n pins, the middle one.
+
+``suggest_detector`` is the entry point (``images_to_dataset`` and ``detect --suggest`` call
+it); ``Suggestion.lines`` says in words what was found and decided.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections import Counter
+from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
+from scipy.spatial import cKDTree
 
 from .detection import DetectorConfig, MarkerDetector
 from .ordering import (
+    HEX_COUNTS,
     OrderingError,
     canonical_order,
+    lattice_count,
     lattice_defect,
     nearest_neighbour_distances,
     rings_for,
@@ -40,13 +50,21 @@ from .ordering import (
 _GREY_THRESHOLDS = (4.0, 6.0, 8.0, 12.0, 16.0, 24.0, 32.0, 48.0, 64.0)
 _BINARY_THRESHOLDS = (32.0, 64.0, 96.0, 128.0)
 
+#: A blob is dropped before the lattice is grown when its nearest neighbour is further than
+#: this many times the median nearest-neighbour distance of its six nearest blobs (a blob
+#: outside the housing near the border), or its area differs from theirs by more than this
+#: factor squared (a fragment of a housing arc among pins; pins change size smoothly).
+_ALIEN = 2.2
+
 
 class SuggestError(ValueError):
-    """No configuration gives the expected marker lattice in this frame."""
+    """No configuration gives a pin lattice in this frame."""
 
 
 @dataclass
 class Suggestion:
+    """What ``suggest_detector`` found in a frame and the detector it decided on."""
+
     config: DetectorConfig
     #: The markers the configuration finds in the frame.
     found: int
@@ -58,6 +76,14 @@ class Suggestion:
     binary: bool = False
     #: Which side of the threshold the pins are on, and the evidence (both sides are swept).
     polarity: str = ''
+    #: The pin count: the one given, or the one found (``count_found``).
+    n_markers: int = 0
+    #: True when the pin count was found from the frame, not given.
+    count_found: bool = False
+    #: Median distance (px) from a pin to its nearest neighbour, over the pins.
+    spacing_px: float = 0.0
+    #: What was found and decided, in words, one line each (``detect --suggest`` prints them).
+    lines: list[str] = field(default_factory=list)
 
 
 def _odd(value: float, low: int = 3) -> int:
@@ -73,76 +99,206 @@ def _lattice(points: np.ndarray, n_markers: int, start_angle_deg: float):
     return lattice_defect(chosen) or chosen
 
 
-def suggest_config(image: np.ndarray, n_markers: int, start_angle_deg: float = 0.0) -> Suggestion:
-    """Find a detector configuration that gives ``n_markers`` pins in ``image``.
+def pin_like(points: np.ndarray, areas: np.ndarray) -> np.ndarray:
+    """Which blobs could be pins of a lattice: not isolated from their neighbours (a blob
+    outside the housing), not of another size than them (a housing fragment); see
+    ``_ALIEN``. Scale-free: only ratios to the blob's own neighbourhood count."""
+    if len(points) < 8:
+        return np.ones(len(points), bool)
+    distances, index = cKDTree(points).query(points, k=7)
+    nn = distances[:, 1]
+    local_nn = np.median(nn[index[:, 1:]], axis=1)
+    local_area = np.median(areas[index[:, 1:]], axis=1)
+    ratio = areas / np.maximum(local_area, 1e-9)
+    return (nn <= _ALIEN * local_nn) & (ratio <= _ALIEN**2) & (ratio >= _ALIEN**-2)
 
-    Polarity is decided by the frame: both sides of the threshold are swept, and the
-    side on which the pins form the lattice at more thresholds wins (bright pins on
-    dark gel, or dark pins on a bright membrane); neither is assumed.
+
+def _measured_base(image: np.ndarray, binary: bool, invert: bool):
+    """(base configuration, pin spacing px, pin diameter px) measured on one side of the
+    threshold: a permissive pass with a window of a tenth of the frame, then one with the
+    window from the spacing and pin size that found; None when too few blobs."""
+    block = _odd(0.1 * min(image.shape), 5)
+    found = None
+    for _ in range(2):
+        config = DetectorConfig(
+            blur_sigma=0.0 if binary else 0.7,
+            block_size=block,
+            threshold=64.0 if binary else 8.0,
+            min_area=2,
+            max_area=max(10, block * block // 2),
+            downscale=1,
+            invert=invert,
+        )
+        points, areas = MarkerDetector(config).detect_with_areas(image)
+        if len(points) < HEX_COUNTS[0]:
+            break
+        keep = pin_like(points, areas)
+        points, areas = points[keep], areas[keep]
+        spacing = float(np.median(nearest_neighbour_distances(points)))
+        diameter, largest = 2.0 * np.sqrt(np.percentile(areas, [50, 90]) / np.pi)
+        found = (spacing, float(diameter), float(np.percentile(areas, 5)), float(areas.max()))
+        block = _odd(max(spacing, 2.0 * largest), 5)  # two diameters of the largest pins
+    if found is None:
+        return None
+    spacing, diameter, smallest, largest = found
+    base = DetectorConfig(
+        blur_sigma=0.0 if binary else round(min(1.0, diameter / 6.0), 2),
+        block_size=block,
+        min_area=max(1, int(0.25 * smallest)),
+        max_area=max(10, int(4.0 * largest)),
+        downscale=2 if diameter >= 12.0 and not binary else 1,
+        invert=invert,
+    )
+    return base, spacing, diameter
+
+
+def suggest_detector(
+    frame: np.ndarray, markers: int | None = None, start_angle_deg: float = 0.0
+) -> Suggestion:
+    """Find a detector configuration, the pin count, polarity and pin spacing from one frame.
+
+    ``frame``: an 8-bit grey, colour (BGR) or 0/255 thresholded image of the sensor, a
+    no-contact frame or a tap frame (pins displaced by the contact). ``markers``: the pin
+    count, or None (or 'auto') to find it (the largest full hexagonal lattice, 1 + 3k(k+1)).
+    Polarity, scale, threshold, areas and mask come from the frame; the returned
+    ``Suggestion`` holds the configuration (``config``), the count (``n_markers``,
+    ``count_found``), the polarity (``config.invert``, ``polarity`` in words), the pins'
+    median nearest-neighbour spacing (``spacing_px``), the reference pins in canonical order
+    (``markers``) and ``lines``: what was found and decided. Raises ``SuggestError`` (with
+    what each polarity gave) when no threshold gives a pin lattice.
     """
+    image = frame
     if image.ndim == 3:
         image = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
     if image.dtype != np.uint8 or image.ndim != 2:
         raise SuggestError(f'expected an 8-bit grey or colour image, got {image.dtype}')
-    if n_markers < 7:
-        raise SuggestError(f'--markers must be >= 7 to recognise a lattice, got {n_markers}')
-    height, width = image.shape
+    if markers == 'auto':
+        markers = None
+    if markers is not None and markers < 7:
+        raise SuggestError(f'--markers must be >= 7 to recognise a lattice, got {markers}')
     binary = bool(np.isin(np.unique(image), (0, 255)).all())
-    spacing = 0.85 * min(height, width) / max(2 * rings_for(n_markers), 1)
-    diameter = 0.45 * spacing
-    base = DetectorConfig(
-        blur_sigma=0.0 if binary else min(1.0, diameter / 6.0),
-        block_size=_odd(2.2 * diameter, 5),
-        min_area=max(2, int(0.05 * diameter**2)),
-        max_area=max(10, int(4.0 * diameter**2)),
-        downscale=2 if diameter >= 12.0 and not binary else 1,
-    )
     thresholds = _BINARY_THRESHOLDS if binary else _GREY_THRESHOLDS
     sides = {}
     for invert in (False, True):
-        candidates, counts, reasons = [], [], []
-        for threshold in thresholds:
-            config = base.updated(invert=invert, threshold=threshold)
-            points, areas = MarkerDetector(config).detect_with_areas(image)
-            counts.append(len(points))
-            if len(points) < n_markers:
-                continue
-            chosen = _lattice(points, n_markers, start_angle_deg)
-            if isinstance(chosen, str):
-                reasons.append(f'threshold {threshold:g}: {chosen}')
-                continue
-            candidate = _masked(image, config, points, areas, chosen, n_markers, start_angle_deg)
-            if candidate is not None:
-                candidates.append(candidate)
-        sides[invert] = (candidates, counts, reasons)
-    invert = max(sides, key=lambda side: (len(sides[side][0]), side is False))
-    candidates = sides[invert][0]
+        sides[invert] = _sweep(image, binary, invert, thresholds, markers, start_angle_deg)
+    invert = max(sides, key=lambda side: (len(sides[side]['candidates']), side is False))
+    side = sides[invert]
+    candidates = side['candidates']
     if not candidates:
+        what = f'{markers}-marker' if markers else 'pin'
         raise SuggestError(
-            f'no threshold gives a {n_markers}-marker lattice in this frame ('
-            + '; '.join(_side_summary(sides, side, thresholds) for side in sides)
-            + '); is it a no-contact reference frame with every marker in view as a blob of its '
-            'own (not merged with glare or the housing rim)?'
+            f'no threshold gives a {what} lattice in this frame ('
+            + '; '.join(_side_summary(sides[s], s, thresholds) for s in sides)
+            + '); is it a frame with every marker in view as a blob of its own (not '
+            'merged with glare or the housing rim)?'
         )
-    exact = [c for c in candidates if c.found == n_markers]
-    pool = exact or sorted(candidates, key=lambda c: abs(c.found - n_markers))[:1]
+    votes = Counter(c.n_markers for c in candidates)
+    count = markers or max(votes, key=lambda n: (votes[n], n))
+    pool = [c for c in candidates if c.n_markers == count]
+    exact = [c for c in pool if c.found == count]
+    pool = exact or sorted(pool, key=lambda c: abs(c.found - count))[:1]
     chosen = pool[len(pool) // 2]
+    other = len(sides[not invert]['candidates'])
     chosen.binary = binary
+    chosen.count_found = markers is None
     chosen.polarity = (
         f'{"dark" if invert else "bright"} pins: the lattice at {len(candidates)} of '
-        f'{len(thresholds)} thresholds, {len(sides[not invert][0])} with '
-        f'{"bright" if invert else "dark"} pins'
+        f'{len(thresholds)} thresholds, {other} with {"bright" if invert else "dark"} pins'
     )
+    chosen.lines = _report(image, binary, chosen, side, votes, markers, thresholds)
     return chosen
 
 
-def _side_summary(sides, invert, thresholds) -> str:
+def suggest_config(image: np.ndarray, n_markers: int, start_angle_deg: float = 0.0) -> Suggestion:
+    """``suggest_detector`` with the pin count given (the call sites before counts were
+    found)."""
+    return suggest_detector(image, n_markers, start_angle_deg)
+
+
+def _sweep(image, binary, invert, thresholds, markers, start_angle_deg) -> dict:
+    """One polarity's threshold sweep: its candidates, blob counts and refusal reasons."""
+    result = {'candidates': [], 'counts': [], 'reasons': [], 'spacing': None, 'dropped': 0}
+    measured = _measured_base(image, binary, invert)
+    if measured is None:
+        result['reasons'].append(f'fewer than {HEX_COUNTS[0]} blobs at any scale')
+        return result
+    base, result['spacing'], result['diameter'] = measured
+    result['base'] = base
+    for threshold in thresholds:
+        config = base.updated(threshold=threshold)
+        points, areas = MarkerDetector(config).detect_with_areas(image)
+        result['counts'].append(len(points))
+        keep = pin_like(points, areas)
+        result['dropped'] = max(result['dropped'], int((~keep).sum()))
+        pins, pin_areas = points[keep], areas[keep]
+        n = markers
+        if n is None:
+            n, text = lattice_count(pins, start_angle_deg)
+            if not n:
+                result['reasons'].append(f'threshold {threshold:g}: {text}')
+                continue
+        if len(pins) < n:
+            result['reasons'].append(f'threshold {threshold:g}: {len(pins)} pin-like blobs')
+            continue
+        chosen = _lattice(pins, n, start_angle_deg)
+        if isinstance(chosen, str):
+            result['reasons'].append(f'threshold {threshold:g}: {chosen}')
+            continue
+        candidate = _masked(image, config, pins, pin_areas, chosen, n, start_angle_deg)
+        if candidate is None:
+            result['reasons'].append(f'threshold {threshold:g}: the mask loses pins')
+            continue
+        candidate.unmasked = len(points)
+        result['candidates'].append(candidate)
+    return result
+
+
+def _side_summary(side, invert, thresholds) -> str:
     """One polarity's sweep in words, for the refusal."""
-    _, counts, reasons = sides[invert]
+    counts, reasons = side['counts'], side['reasons']
     name = 'dark pins (invert)' if invert else 'bright pins'
+    if not counts:
+        return f'{name}: {reasons[0]}'
     text = f'{name}: {min(counts)}-{max(counts)} blobs at thresholds {thresholds[0]:g}-'
     text += f'{thresholds[-1]:g}'
     return f'{text}, {reasons[len(reasons) // 2]}' if reasons else text
+
+
+def _report(image, binary, chosen, side, votes, markers, thresholds) -> list[str]:
+    """What ``suggest_detector`` found and decided, one line each."""
+    height, width = image.shape
+    pins = chosen.markers
+    radius = np.hypot(*(pins - pins[0]).T)
+    nn = nearest_neighbour_distances(pins)
+    outer = radius > 0.8 * radius.max()
+    inner = radius <= 0.3 * radius.max()
+    centre_nn, rim_nn = float(np.median(nn[inner])), float(np.median(nn[outer]))
+    ratio = rim_nn / centre_nn
+    way = 'spreading' if ratio > 1.05 else 'squeezing' if ratio < 0.95 else 'even'
+    cfg = chosen.config
+    kind = 'binary (0/255)' if binary else 'grey'
+    rings = rings_for(chosen.n_markers)
+    if markers is None:
+        agreed = ', '.join(f'{n}: {votes[n]}' for n in sorted(votes))
+        count = (
+            f'count: {chosen.n_markers} pins found (rings 0-{rings}; counts per threshold '
+            f'{agreed})'
+        )
+    else:
+        count = f'count: {chosen.n_markers} pins given (rings 0-{rings})'
+    lines = [
+        f'frame: {width}x{height} {kind}',
+        count,
+        f'polarity: {chosen.polarity}',
+        f'scale: pin spacing {chosen.spacing_px:.1f} px (centre {centre_nn:.1f}, rim '
+        f'{rim_nn:.1f}: {way} {ratio:.2f}x towards the rim); window {cfg.block_size} px from it',
+        f'decided: threshold {cfg.threshold:g}, areas {cfg.min_area}-{cfg.max_area} px2, blur '
+        f'{cfg.blur_sigma:g} px, downscale {cfg.downscale}, mask radius {cfg.mask_radius:g} of '
+        f'the ROI {cfg.crop}',
+        f'found: {chosen.found} markers with it, {chosen.unmasked} blobs before the mask, '
+        f'up to {side["dropped"]} not pin-like blobs dropped before the lattice was grown',
+    ]
+    return lines
 
 
 def _masked(image, config, points, areas, chosen, n_markers, start_angle_deg):
@@ -172,7 +328,7 @@ def _masked(image, config, points, areas, chosen, n_markers, start_angle_deg):
         return None
     config = config.updated(
         # Wide of the median area, and never narrower than the pins the lattice was found with
-        # (a small or clipped rim pin must not fall out).
+        # (a small or clipped rim pin must not fall out, nor a large one where pins grow).
         min_area=max(1, min(int(0.15 * area), int(0.8 * areas[index].min()))),
         max_area=max(2, int(np.ceil(4.0 * area)), int(np.ceil(1.25 * areas[index].max()))),
         crop=None if crop == (0, 0, width, height) else crop,
@@ -185,4 +341,7 @@ def _masked(image, config, points, areas, chosen, n_markers, start_angle_deg):
     markers = _lattice(found, n_markers, start_angle_deg)
     if isinstance(markers, str):
         return None
-    return Suggestion(config, len(found), len(points), markers)
+    spacing = float(np.median(nearest_neighbour_distances(markers)))
+    return Suggestion(
+        config, len(found), len(points), markers, n_markers=n_markers, spacing_px=spacing
+    )
