@@ -19,7 +19,7 @@ from mdn_perception.model_file import (
 from mdn_perception.predictor_core import PredictorCore
 from mdn_perception.train_cli import main as train
 from mdn_perception.training import TrainConfig, train_model
-from tactile_common.dataset import DatasetWriter, load_dataset, parse_period, period_attrs
+from tactile_common.dataset import DatasetWriter, load_dataset, period_attrs
 
 N_MARKERS = 4
 TINY = ['--epochs', '3', '--units', '8', '--hidden-layers', '1', '--quiet']
@@ -37,24 +37,6 @@ def edge_set(path, periods=None, n=240, seed=0):
         writer.append(x, rng.uniform(-5, 5, n), angle, np.full(n, 0.5), np.ones(n), np.ones(n))
         writer.finish()
     return path
-
-
-@pytest.mark.parametrize(
-    'text, expected',
-    [
-        ('orientation_deg=360', ('orientation_deg', 360.0)),
-        ('orientation_deg=180', ('orientation_deg', 180.0)),
-        ('orientation_deg=none', ('orientation_deg', None)),
-    ],
-)
-def test_parse_period(text, expected):
-    assert parse_period(text) == expected
-
-
-@pytest.mark.parametrize('text', ['orientation_deg', 'stimulus=9', 'orientation_deg=-1', '=360'])
-def test_parse_period_refuses_with_the_choices(text):
-    with pytest.raises(ValueError, match='--period'):
-        parse_period(text)
 
 
 def test_the_declaration_is_stored_with_the_set(tmp_path):

@@ -54,8 +54,10 @@ from tactile_common.dataset import (
     LABELS,
     DatasetError,
     DatasetWriter,
+    add_period_argument,
     load_dataset,
     partial_path,
+    period_attrs,
 )
 from tactile_common.lost_markers import FillError
 from tqdm import tqdm
@@ -182,6 +184,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument('--overwrite', action='store_true', help='replace an existing --out')
     parser.add_argument('--quiet', action='store_true', help='no progress bar')
+    add_period_argument(parser)
     return parser
 
 
@@ -564,7 +567,11 @@ def run(args) -> dict:
         '(tactile_common.lost_markers), counted per tap in extra/n_filled',
         'frame_size': [shape[1], shape[0]],
     }
-    attrs = {'source': 'images', 'params_json': json.dumps(params, sort_keys=True)}
+    attrs = {
+        'source': 'images',
+        'params_json': json.dumps(params, sort_keys=True),
+        **period_attrs(args.periods),
+    }
     convert = RowConverter(
         images=args.images,
         image_column=image_column,

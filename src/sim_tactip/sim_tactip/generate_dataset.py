@@ -20,7 +20,13 @@ import os
 import sys
 
 import numpy as np
-from tactile_common.dataset import DatasetError, DatasetWriter, partial_path
+from tactile_common.dataset import (
+    DatasetError,
+    DatasetWriter,
+    add_period_argument,
+    partial_path,
+    period_attrs,
+)
 from tactile_common.tap_sampling import (
     add_output_arguments,
     add_sampling_arguments,
@@ -46,6 +52,7 @@ def build_parser() -> argparse.ArgumentParser:
         '--scene', default=None, help='scene YAML (default: the one installed with tactile_common)'
     )
     add_output_arguments(parser)
+    add_period_argument(parser)
     return parser
 
 
@@ -75,7 +82,12 @@ def run(args) -> int:
         'noise': dataclasses.asdict(sim.noise),
         'lroc': {k: config.lroc(k) for k in range(1, N_STIMULI + 1)},
     }
-    attrs = {'source': 'sim', 'seed': args.seed, 'params_json': json.dumps(params, sort_keys=True)}
+    attrs = {
+        'source': 'sim',
+        'seed': args.seed,
+        'params_json': json.dumps(params, sort_keys=True),
+        **period_attrs(args.periods),
+    }
     per = args.taps_per_stimulus
     total = per * len(args.stimuli)
     try:

@@ -28,7 +28,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from tactile_common.conversions import stamp_to_ns, yaw_of
-from tactile_common.dataset import FILLED_COLUMN, DatasetError, DatasetWriter
+from tactile_common.dataset import (
+    FILLED_COLUMN,
+    DatasetError,
+    DatasetWriter,
+    add_period_argument,
+    period_attrs,
+)
 from tactile_common.dataset import LABELS as LABEL_COLUMNS
 from tactile_common.lost_markers import FillError, Neighbourhood, fill_lost
 from tactile_common.plate import Plate, PlateError
@@ -259,8 +265,14 @@ def convert(
     contact_threshold_px: float = 1.0,
     overwrite: bool = False,
     progress: bool = True,
+    periods=(),
 ) -> Report:
-    """Write the data set ``out`` from ``recording``; returns what was written and skipped."""
+    """Write the data set ``out`` from ``recording``; returns what was written and skipped.
+
+    ``periods``: the labels' declared periods, (column, period or None) pairs, stored with
+    the set (``tactile_common.dataset.period_attrs``). An orientation period other than 180
+    deg needs every tap's orientation from ``labels``: pose labels are folded for ridges.
+    """
     if os.path.exists(out) and not overwrite:
         raise ConversionError(f'{out} already exists; choose another name or allow overwriting')
     report = Report()
@@ -273,6 +285,15 @@ def convert(
         observation.tap_id not in given or set(LABEL_COLUMNS[:4]) - set(given[observation.tap_id])
         for observation in observations
     )
+    declared = dict(periods)
+    if 'orientation_deg' in declared and declared['orientation_deg'] != 180.0:
+        from_pose = sum('orientation_deg' not in given.get(o.tap_id, {}) for o in observations)
+        if from_pose:
+            raise ConversionError(
+                f'--period orientation_deg={declared["orientation_deg"]}: {from_pose} taps '
+                'would take their orientation from the pose, which the plate folds into '
+                '[-90, 90) deg (its stimuli are ridges); give orientation_deg in --labels'
+            )
     plate = load_plate(scene_path) if needs_scene else None
     n_markers = observations[0].displacement.shape[0] // 2
     columns = {name: [] for name in ('displacement', FILLED_COLUMN) + LABEL_COLUMNS}
@@ -313,7 +334,7 @@ def convert(
         writer = DatasetWriter(
             out,
             n_markers=n_markers,
-            attrs={'source': 'recording', 'params_json': params},
+            attrs={'source': 'recording', 'params_json': params, **period_attrs(periods)},
             extra_columns={FILLED_COLUMN: 'int'},
         )
         with writer:
@@ -360,6 +381,7 @@ def main(args=None) -> int:
         help='contact = largest marker displacement above this, px (unless the CSV says)',
     )
     parser.add_argument('--overwrite', action='store_true')
+    add_period_argument(parser)
     options = parser.parse_args(args)
     try:
         report = convert(
@@ -371,6 +393,7 @@ def main(args=None) -> int:
             options.pose_topic,
             options.contact_threshold_px,
             options.overwrite,
+            periods=options.periods,
         )
     except ConversionError as error:
         print(f'mcap_to_dataset: error: {error}', file=sys.stderr)
