@@ -165,7 +165,8 @@ def test_retries_back_off_then_a_tap_succeeds_or_is_skipped():
     assert dropped.may_retry
     tapper = FakeTapper({n: dropped for n in range(1, 10)})
     attempts = tap_with_retries(tapper.tap, TARGET, RetryPolicy(3, 0.5), sleeps.append)
-    assert attempts.tap is None and attempts.count == 4 and sleeps == [0.5, 1.0, 2.0]
+    # The robot was not there: one more delay lets a fault show in the status before the skip.
+    assert attempts.tap is None and attempts.count == 4 and sleeps == [0.5, 1.0, 2.0, 4.0]
 
     # A refusal on the bridge's limits would be refused again: no retry.
     refused = TapFailed.from_result('refused: tap depth pose: z = 4.0 mm is outside the workspace')
@@ -291,3 +292,80 @@ def test_the_fast_path_reference_measures_against_the_simulators_own_noise(tmp_p
     # generate_dataset's taps are the noisy fast path: as far from the truth as its noise.
     assert 0.8 <= generated['ratio'] <= 1.25, generated
     assert exact['observed_rms_px'] == 0.0 and generated['taps'] == 40
+
+
+class Rig:
+    """A fault in time: the rig is missing while ``down`` calls of ``missing`` remain."""
+
+    def __init__(self):
+        self.down = 0
+        self.checks = 0
+
+    def missing(self):
+        self.checks += 1
+        if self.down:
+            self.down -= 1
+            return 'robot: the bridge is not connected to the controller (for 3 s)'
+        return ''
+
+
+def test_a_fault_mid_run_pauses_the_run_and_its_tap_is_retried_not_skipped(tmp_path):
+    """The controller goes away during taps 3 and 4 (3 failed attempts each, more than the
+    retries): the run pauses, retries them uncounted, and writes what an undisturbed run does."""
+    whole_dir = tmp_path / 'whole'
+    whole_dir.mkdir()
+    collector(whole_dir, FakeTapper())[0].run()
+    rig = Rig()
+    dropped = TapFailed.from_result('connection lost during the move to tap depth pose')
+
+    class Faulty(FakeTapper):
+        def tap(self, target):
+            if self.calls + 1 in (3, 4, 5, 6, 7, 8):
+                rig.down = 5  # the status says so after the failure: 5 checks, 1 s of pauses
+            return super().tap(target)
+
+    made, sleeps = collector(
+        tmp_path, Faulty({n: dropped for n in (3, 4, 5, 6, 7, 8)}), missing=rig.missing
+    )
+    report = made.run()
+    assert report.complete and not report.skips and report.written == 8
+    assert report.pauses == 6 and sleeps.count(0.2) == 30  # paused in 0.2 s steps
+    a, b = load_dataset(whole_dir / 'set.h5'), load_dataset(tmp_path / 'set.h5')
+    for column in ('position_mm', 'orientation_deg', 'lroc', 'stimulus'):
+        np.testing.assert_array_equal(getattr(a, column), getattr(b, column))
+    np.testing.assert_array_equal(a.displacement, b.displacement)
+    assert 'paused 6 time(s)' in report.summary()
+
+
+def test_a_fault_longer_than_the_wait_stops_the_run_resumable_without_a_skip(tmp_path):
+    from tactile_tools.collect_core import RetryPolicy as Policy
+
+    rig = Rig()
+    clock = [0.0]
+
+    def sleep(seconds):
+        clock[0] += seconds
+
+    class Dies(FakeTapper):
+        def tap(self, target):
+            if self.calls == 2:
+                rig.down = 10**6  # gone for good after the third tap's first attempt
+            return super().tap(target)
+
+    dropped = TapFailed.from_result('refused: current pose unknown (not connected); not moving')
+    made = Collector(
+        tmp_path / 'set.h5',
+        small_plan(),
+        default_check(),
+        Dies({3: dropped}),
+        ATTRS,
+        Policy(2, 1.0, 3, fault_wait_s=30.0),
+        sleep=sleep,
+        clock=lambda: clock[0],
+        missing=rig.missing,
+    )
+    report = made.run()
+    assert not report.complete and not report.skips and report.written == 2
+    assert 'waited 30 s (--fault-wait) for: robot: the bridge is not connected' in report.stopped
+    again, _ = collector(tmp_path, FakeTapper())
+    assert again.next_index == 2 and again.run().complete

@@ -4,7 +4,8 @@ Position is across the ridge of a stimulus (mm from its crest line), orientation
 in degrees; the goal sent is in the work frame in metres/radians, placed on the
 stimulus plate of the scene file (tactile_common.plate). A position beyond the
 chosen stimulus's block is refused rather than tapping a neighbour.
-Exit code 0 when the tap succeeded, 1 when it failed or was rejected, 2 on bad arguments.
+Exit code 0 when the tap succeeded, 1 when it failed or was rejected, 2 on bad arguments, 130
+when interrupted (Ctrl-C or SIGTERM; a tap the bridge has begun runs to its end there).
 """
 
 from __future__ import annotations
@@ -14,8 +15,7 @@ import sys
 
 import rclpy
 from rclpy.action import ActionClient
-from rclpy.node import Node
-from tactile_common.node_support import stop_signal_thread
+from tactile_common.node_support import INTERRUPTED_EXIT, cli_node
 from tactile_common.plate import Plate, PlateError
 from tactile_common.tap_phase import phase_name
 
@@ -70,51 +70,52 @@ def main(argv=None) -> int:
         print(f'tap: {error}', file=sys.stderr)
         return 2
 
-    rclpy.init(args=ros_args)
-    node = Node('tap_cli')
     try:
-        client = ActionClient(node, Tap, args.action)
-        if not client.wait_for_server(timeout_sec=args.timeout):
-            print(
-                f'tap: no Tap action server on {args.action} within {args.timeout:g} s',
-                file=sys.stderr,
-            )
-            return 1
-        print(
-            f'tap: goal x={goal.x * 1000:.1f} mm y={goal.y * 1000:.1f} mm '
-            f'theta={args.orientation_deg:.1f} deg '
-            f'depth={args.depth_mm:.1f} mm approach={args.approach_mm:.1f} mm'
-        )
-
-        def feedback(msg):
-            print(f'tap: phase {phase_name(msg.feedback.phase)}', flush=True)
-
-        future = client.send_goal_async(goal, feedback_callback=feedback)
-        rclpy.spin_until_future_complete(node, future, timeout_sec=args.timeout)
-        handle = future.result()
-        if handle is None or not handle.accepted:
-            print(
-                'tap: goal rejected (bridge busy or not ready; see /bridge/status)',
-                file=sys.stderr,
-            )
-            return 1
-        result_future = handle.get_result_async()
-        rclpy.spin_until_future_complete(node, result_future, timeout_sec=args.timeout)
-        if result_future.result() is None:
-            print(f'tap: no result within {args.timeout:g} s', file=sys.stderr)
-            return 1
-        result = result_future.result().result
-        print(
-            f'tap: tap_id {result.tap_id} '
-            + ('succeeded' if result.success else f'failed: {result.message}')
-        )
-        return 0 if result.success else 1
+        with cli_node('tap_cli', ros_args) as node:
+            return tap(node, args, goal)
     except KeyboardInterrupt:
+        print('tap: interrupted', file=sys.stderr)
+        return INTERRUPTED_EXIT
+
+
+def tap(node, args, goal) -> int:
+    """Send the goal and wait for its result; the exit code."""
+    client = ActionClient(node, Tap, args.action)
+    if not client.wait_for_server(timeout_sec=args.timeout):
+        print(
+            f'tap: no Tap action server on {args.action} within {args.timeout:g} s',
+            file=sys.stderr,
+        )
         return 1
-    finally:
-        stop_signal_thread()
-        node.destroy_node()
-        rclpy.try_shutdown()
+    print(
+        f'tap: goal x={goal.x * 1000:.1f} mm y={goal.y * 1000:.1f} mm '
+        f'theta={args.orientation_deg:.1f} deg '
+        f'depth={args.depth_mm:.1f} mm approach={args.approach_mm:.1f} mm'
+    )
+
+    def feedback(msg):
+        print(f'tap: phase {phase_name(msg.feedback.phase)}', flush=True)
+
+    future = client.send_goal_async(goal, feedback_callback=feedback)
+    rclpy.spin_until_future_complete(node, future, timeout_sec=args.timeout)
+    handle = future.result()
+    if handle is None or not handle.accepted:
+        print(
+            'tap: goal rejected (bridge busy or not ready; see /bridge/status)',
+            file=sys.stderr,
+        )
+        return 1
+    result_future = handle.get_result_async()
+    rclpy.spin_until_future_complete(node, result_future, timeout_sec=args.timeout)
+    if result_future.result() is None:
+        print(f'tap: no result within {args.timeout:g} s', file=sys.stderr)
+        return 1
+    result = result_future.result().result
+    print(
+        f'tap: tap_id {result.tap_id} '
+        + ('succeeded' if result.success else f'failed: {result.message}')
+    )
+    return 0 if result.success else 1
 
 
 if __name__ == '__main__':

@@ -12,8 +12,14 @@ wrong), wrong accepted decisions, the correct-answer rate, and latencies
 (TapObservation -> TactilePrediction and AT_DEPTH -> prediction measured here;
 prediction -> next Tap goal or Decision from the decision node's status).
 The last line is one JSON object of the figures.
+
+While the decision node waits out a fault (robot, camera or predictor missing) this says what
+it waits for. If the decision node itself dies mid-run (its ~/status silent for
+--status-silence seconds, or gone from the graph), this says so, names the undecided
+episodes and stops with the figures so far.
 Exit code 0 when every episode ended in a decision (an answer or a stated
-give-up), 1 otherwise.
+give-up), 1 otherwise (a timeout, the decision node died or refused), 2 on bad arguments, 130
+when interrupted (Ctrl-C or SIGTERM; the decision node goes on with the episodes queued).
 """
 
 from __future__ import annotations
@@ -21,6 +27,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import re
 import sys
 import time
 
@@ -29,9 +36,10 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticStatus
 from rclpy.node import Node
 from tactile_common.decision_outcome import outcome_name
-from tactile_common.node_support import stop_signal_thread
+from tactile_common.node_support import INTERRUPTED_EXIT, cli_node
 from tactile_common.plate import Plate
 from tactile_common.qos import EVENT_QOS, STATUS_QOS
+from tactile_common.readiness import Readiness
 
 from tactile_common import topics
 from tactile_msgs.msg import Decision, TactilePrediction, TapEvent, TapObservation
@@ -59,10 +67,20 @@ def percentiles(samples_s) -> dict:
 class EpisodeWatcher(Node):
     """Listens to the loop's topics and keeps what the report needs."""
 
-    def __init__(self, decision_node: str = '/decision', echo=print, status_topics=()):
+    def __init__(
+        self,
+        decision_node: str = '/decision',
+        echo=print,
+        status_topics=(),
+        status_silence_s: float = 10.0,
+    ):
         super().__init__('episodes_cli')
         self.echo = echo
         self.decision_node = decision_node.rstrip('/')
+        #: The decision node itself: missing once its ~/status falls silent.
+        self.readiness = Readiness()
+        self.readiness.require('decision node', status_silence_s, f'{self.decision_node}/status')
+        self.waiting_for = ''
         self.observed_at: dict = {}
         self.at_depth_at: dict = {}
         self.observation_to_prediction: list = []
@@ -121,6 +139,22 @@ class EpisodeWatcher(Node):
 
     def _on_status(self, message: DiagnosticStatus) -> None:
         self.status = {kv.key: kv.value for kv in message.values}
+        self.readiness.report('decision node')
+        # What is missing, without how long (that changes every status).
+        waiting = re.sub(r' \(for \d+ s\)', '', self.status.get('waiting_for', ''))
+        if waiting != self.waiting_for:
+            self.echo(f'  waiting for: {waiting}' if waiting else '  nothing missing: going on')
+            self.waiting_for = waiting
+
+    def died(self) -> str:
+        """'' while the decision node is alive, else how it is known to have died."""
+        missing = self.readiness.summary()
+        if missing:
+            return missing
+        topic = f'{self.decision_node}/status'
+        if self.status and not self.count_publishers(topic):
+            return f'decision node: nothing publishes {topic} any more (the process ended)'
+        return ''
 
 
 def decision_result(message: Decision, truth) -> EpisodeResult:
@@ -174,6 +208,7 @@ def run_episodes(
     first = response.first_episode
     seen = len(watcher.decisions)
     results = []
+    died = stopped = ''
     started = time.monotonic()
     for k, truth in enumerate(truths):
         echo(
@@ -184,8 +219,18 @@ def run_episodes(
             if time.monotonic() - started > timeout_s:
                 break
             rclpy.spin_once(watcher, timeout_sec=0.05)
+            died = watcher.died()
+            if died:
+                break
         if len(watcher.decisions) <= seen + k:
-            echo(f'episode {first + k}: no decision within the {timeout_s:g} s timeout')
+            if died:
+                stopped = (
+                    f'the decision node {watcher.decision_node} died mid-run ({died}): '
+                    f'episodes {first + k} to {first + count - 1} were not decided'
+                )
+            else:
+                stopped = f'no decision within the {timeout_s:g} s timeout'
+            echo(f'episode {first + k}: {stopped}')
             break
         result = decision_result(watcher.decisions[seen + k], truth)
         results.append(result)
@@ -197,6 +242,7 @@ def run_episodes(
         rclpy.spin_once(watcher, timeout_sec=0.05)
     summary = summarise(results)
     summary['episodes_requested'] = count
+    summary['stopped'] = stopped
     summary['wall_s'] = round(time.monotonic() - started, 1)
     summary['latency'] = {
         'observation_to_prediction': percentiles(watcher.observation_to_prediction),
@@ -260,27 +306,44 @@ def main(argv=None) -> int:
         '--node', default='/decision', help='the decision node (default /decision)'
     )
     parser.add_argument('--scene', default=None, help='plate file (default: the installed one)')
+    parser.add_argument(
+        '--status-silence',
+        type=float,
+        default=10.0,
+        help="the decision node has died when its ~/status is silent this long (s, default 10)",
+    )
     args, ros_args = parser.parse_known_args(argv)
-    if args.count < 1 or not math.isfinite(args.timeout) or args.timeout <= 0:
-        print('episodes: --count must be >= 1 and --timeout positive', file=sys.stderr)
+    if (
+        args.count < 1
+        or not math.isfinite(args.timeout)
+        or args.timeout <= 0
+        or not args.status_silence > 0
+    ):
+        print(
+            'episodes: --count must be >= 1, --timeout and --status-silence positive',
+            file=sys.stderr,
+        )
         return 2
     plate = Plate.load(args.scene)
-    rclpy.init(args=ros_args)
-    watcher = EpisodeWatcher(args.node)
     try:
-        summary = run_episodes(watcher, args.count, args.timeout, plate)
+        with cli_node(
+            lambda: EpisodeWatcher(args.node, status_silence_s=args.status_silence), ros_args
+        ) as watcher:
+            summary = run_episodes(watcher, args.count, args.timeout, plate)
     except RuntimeError as error:
         print(f'episodes: {error}', file=sys.stderr)
         return 1
     except KeyboardInterrupt:
-        return 1
-    finally:
-        stop_signal_thread()
-        watcher.destroy_node()
-        rclpy.try_shutdown()
+        print(
+            'episodes: interrupted; the decision node goes on with the episodes it has queued',
+            file=sys.stderr,
+        )
+        return INTERRUPTED_EXIT
     print('\n== summary')
     for line in summary_lines(summary) + latency_lines(summary['latency']):
         print(line)
+    if summary['stopped']:
+        print(f'stopped early: {summary["stopped"]}')
     print(json.dumps(summary))
     return 0 if summary['episodes'] == args.count else 1
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import sys
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 
 import rclpy
@@ -15,6 +16,7 @@ from rcl_interfaces.msg import (
 )
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
 from rclpy.signals import uninstall_signal_handlers
 
 LEVELS = {
@@ -61,6 +63,54 @@ def spin_node(node_factory, args=None, executor_factory=None) -> int:
             node.destroy_node()
         rclpy.try_shutdown()
     return 0
+
+
+#: The exit code of a command line tool stopped by Ctrl-C or SIGTERM.
+INTERRUPTED_EXIT = 130
+
+
+@contextmanager
+def shutdown_as_interrupt(context=None):
+    """Inside this block, what Ctrl-C or SIGTERM does to a ROS call is a KeyboardInterrupt.
+
+    rclpy's signal handler raises nothing: it shuts the context down, and the wait under way
+    ends in ExternalShutdownException (spinning), RCLError (an action client's wait for its
+    server) or another failure of a call on the shut context, or returns early. Here each of
+    those is a KeyboardInterrupt, and so is leaving the block with the context shut; a failure
+    while the context is up propagates as it is. ``context``: rclpy's default when None. Also
+    a decorator (``@shutdown_as_interrupt()``).
+    """
+    try:
+        yield
+    except KeyboardInterrupt:
+        raise
+    except Exception as error:
+        if rclpy.ok(context=context):
+            raise
+        raise KeyboardInterrupt from error
+    if not rclpy.ok(context=context):
+        raise KeyboardInterrupt
+
+
+@contextmanager
+def cli_node(node, args=None):
+    """rclpy and one node for a command line tool, torn down cleanly however it ends.
+
+    ``node``: the node's name, or a callable making the node. Ctrl-C or SIGTERM inside the block
+    comes out of it as KeyboardInterrupt (``shutdown_as_interrupt``): the tool catches that,
+    says what was kept and returns ``INTERRUPTED_EXIT``, with no traceback.
+    """
+    rclpy.init(args=args)
+    made = None
+    try:
+        made = Node(node) if isinstance(node, str) else node()
+        with shutdown_as_interrupt():
+            yield made
+    finally:
+        stop_signal_thread()
+        if made is not None:
+            made.destroy_node()
+        rclpy.try_shutdown()
 
 
 def stop_signal_thread() -> None:

@@ -9,9 +9,14 @@ stimulus, taps at random positions across the crest (+/- --position-range-mm) an
 TapObservation on /tactip/tap (matched by the result's tap_id) becomes one row of the data set
 (tactile_common.dataset) with the commanded labels. Every pose is checked against the plate and
 the workspace before anything is sent. Lost taps and controller drops are retried, then skipped;
-the report (OUT.report.json) lists every skip with its reason. Interrupted or stopped runs are
-resumed by running the same command again. Exit code 0 when the set is complete, 1 when the run
-stopped before the end (resumable), 2 on bad arguments, 130 when interrupted.
+the report (OUT.report.json) lists every skip with its reason. A fault is waited out: while the
+bridge says it is not connected to the controller (/bridge/status), the tracker counts no camera
+frames or falls silent (/tracker/status), or the Tap action server is gone, collecting pauses
+(the bar says what it waits for) and goes on when it is back, retrying the tap the fault failed
+without counting it; a pause longer than --fault-wait stops the run, resumable. Interrupted or
+stopped runs are resumed by running the same command again. Exit code 0 when the set is
+complete, 1 when the run stopped before the end (resumable), 2 on bad arguments, 130 when
+interrupted (Ctrl-C or SIGTERM: the taps written so far are kept).
 """
 
 from __future__ import annotations
@@ -27,13 +32,15 @@ from collections import OrderedDict
 
 import numpy as np
 import rclpy
+from diagnostic_msgs.msg import DiagnosticStatus
 from rclpy.action import ActionClient
 from rclpy.node import Node
 from tactile_common.conversions import stamp_to_ns
 from tactile_common.dataset import DatasetError, partial_path
-from tactile_common.node_support import stop_signal_thread
+from tactile_common.node_support import INTERRUPTED_EXIT, cli_node, shutdown_as_interrupt
 from tactile_common.plate import N_STIMULI, Plate, PlateError
-from tactile_common.qos import EVENT_QOS, SENSOR_QOS
+from tactile_common.qos import EVENT_QOS, SENSOR_QOS, STATUS_QOS
+from tactile_common.readiness import Readiness, bridge_problem, tracker_problem
 from tactile_common.tap_sampling import (
     add_output_arguments,
     add_sampling_arguments,
@@ -76,7 +83,10 @@ class RosTapper:
         server_timeout_s: float,
         result_timeout_s: float,
         observation_timeout_s: float,
+        status_topics: dict | None = None,
+        status_silence_s: float = 5.0,
     ):
+        """``status_topics``: {'robot': the bridge's ~/status, 'camera': the tracker's}."""
         self.node = node
         self.depth_m, self.approach_m = depth_m, approach_m
         self.server_timeout_s = server_timeout_s
@@ -89,12 +99,42 @@ class RosTapper:
         node.create_subscription(
             TapObservation, self.observation_topic, self._on_observation, EVENT_QOS
         )
+        self.readiness = Readiness()
+        problems = {'robot': bridge_problem, 'camera': tracker_problem}
+        for name, topic in (status_topics or {}).items():
+            self.readiness.require(name, status_silence_s, topic)
+            node.create_subscription(
+                DiagnosticStatus,
+                topic,
+                lambda m, name=name: self.readiness.report(
+                    name, problems[name]({kv.key: kv.value for kv in m.values}, m.message)
+                ),
+                STATUS_QOS,
+            )
+        self.readiness.require('tap_server', source=action)
+
+    @shutdown_as_interrupt()
+    def missing(self) -> str:
+        """'' or what is missing now: the statuses heard so far and the Tap action server."""
+        for _ in range(20):  # the statuses that came meanwhile, oldest first
+            rclpy.spin_once(self.node, timeout_sec=0.0)
+        ready = self.client.server_is_ready()
+        self.readiness.report('tap_server', '' if ready else 'no Tap action server (bridge down?)')
+        return self.readiness.summary()
+
+    @shutdown_as_interrupt()
+    def idle(self, seconds: float) -> None:
+        """Let ``seconds`` pass, hearing the statuses meanwhile."""
+        deadline = time.monotonic() + seconds
+        while (left := deadline - time.monotonic()) > 0:
+            rclpy.spin_once(self.node, timeout_sec=left)
 
     def _on_observation(self, msg) -> None:
         self.observations[int(msg.tap_id)] = msg
         while len(self.observations) > KEPT_OBSERVATIONS:
             self.observations.popitem(last=False)
 
+    @shutdown_as_interrupt()
     def wait_for_graph(self) -> str | None:
         """Why the graph is not ready (no Tap action server, no tracker, no reference yet),
         or None. The tracker publishes marker frames only once its reference is fixed; a tap
@@ -133,6 +173,7 @@ class RosTapper:
         rclpy.spin_until_future_complete(self.node, future, timeout_sec=timeout_s)
         return future.result() if future.done() else None
 
+    @shutdown_as_interrupt()
     def tap(self, target: Pose2D) -> CollectedTap:
         if not self.client.wait_for_server(timeout_sec=self.server_timeout_s):
             raise TapFailed('unavailable', 'no Tap action server (bridge down?)')
@@ -242,6 +283,25 @@ def build_parser() -> argparse.ArgumentParser:
         help='seconds after the result for its TapObservation, else the tap is lost (default 5)',
     )
     parser.add_argument(
+        '--fault-wait',
+        type=float,
+        default=600.0,
+        help='longest pause for a missing robot, camera or bridge before the run stops, '
+        'resumable (s, default 600)',
+    )
+    parser.add_argument(
+        '--status-silence',
+        type=float,
+        default=5.0,
+        help='a node whose ~/status has been silent this long is missing (s, default 5)',
+    )
+    parser.add_argument(
+        '--bridge-status', default='/bridge/status', help="the bridge's ~/status topic"
+    )
+    parser.add_argument(
+        '--tracker-status', default='/tracker/status', help="the tracker's ~/status topic"
+    )
+    parser.add_argument(
         '--contact-threshold-px',
         type=float,
         default=1.0,
@@ -256,7 +316,7 @@ def check_args(args) -> None:
     check_sampling_args(args)
     if args.approach_mm < 0 or not math.isfinite(args.approach_mm):
         raise ValueError(f'--approach-mm must be >= 0, got {args.approach_mm}')
-    for name in ('server_timeout', 'tap_timeout', 'observation_timeout'):
+    for name in ('server_timeout', 'tap_timeout', 'observation_timeout', 'status_silence'):
         if not getattr(args, name) > 0:
             raise ValueError(f'--{name.replace("_", "-")} must be > 0')
     if os.path.exists(args.out) and not args.overwrite:
@@ -298,7 +358,7 @@ def prepare(args):
         args.y_mm * 1e-3,
     )
     check.check_plan(plan)
-    policy = RetryPolicy(args.retries, args.backoff_s, args.max_consecutive_skips)
+    policy = RetryPolicy(args.retries, args.backoff_s, args.max_consecutive_skips, args.fault_wait)
     return plan, check, dataset_attrs(args, plate), policy
 
 
@@ -309,43 +369,9 @@ def main(argv=None) -> int:
     except (ValueError, PlateError, CollectError) as error:
         print(f'collect: error: {error}', file=sys.stderr)
         return 2
-    rclpy.init(args=ros_args)
-    node = Node('collect')
     try:
-        tapper = RosTapper(
-            node,
-            args.action,
-            args.depth_mm * 1e-3,
-            args.approach_mm * 1e-3,
-            args.server_timeout,
-            args.tap_timeout,
-            args.observation_timeout,
-        )
-        not_ready = tapper.wait_for_graph()
-        if not_ready:
-            print(f'collect: {not_ready}', file=sys.stderr)
-            return 1
-        collector = Collector(
-            args.out,
-            plan,
-            check,
-            tapper,
-            attrs,
-            policy,
-            args.contact_threshold_px,
-            restart=args.restart,
-        )
-        with tqdm(
-            total=len(plan),
-            initial=collector.next_index,
-            unit='tap',
-            disable=args.quiet,
-            desc=os.path.basename(args.out),
-        ) as bar:
-            report = collector.run(bar)
-        print(report.summary())
-        print(f'collect: report in {report_path(args.out)}')
-        return 0 if report.complete else 1
+        with cli_node('collect', ros_args) as node:
+            return collect(args, node, plan, check, attrs, policy)
     except (DatasetError, CollectError) as error:
         print(f'collect: error: {error}', file=sys.stderr)
         return 2
@@ -355,11 +381,49 @@ def main(argv=None) -> int:
             'run the same command again to resume',
             file=sys.stderr,
         )
-        return 130
-    finally:
-        stop_signal_thread()
-        node.destroy_node()
-        rclpy.try_shutdown()
+        return INTERRUPTED_EXIT
+
+
+def collect(args, node: Node, plan, check, attrs, policy) -> int:
+    """Wait for the graph, then collect; the exit code."""
+    tapper = RosTapper(
+        node,
+        args.action,
+        args.depth_mm * 1e-3,
+        args.approach_mm * 1e-3,
+        args.server_timeout,
+        args.tap_timeout,
+        args.observation_timeout,
+        {'robot': args.bridge_status, 'camera': args.tracker_status},
+        args.status_silence,
+    )
+    not_ready = tapper.wait_for_graph()
+    if not_ready:
+        print(f'collect: {not_ready}', file=sys.stderr)
+        return 1
+    collector = Collector(
+        args.out,
+        plan,
+        check,
+        tapper,
+        attrs,
+        policy,
+        args.contact_threshold_px,
+        restart=args.restart,
+        sleep=tapper.idle,
+        missing=tapper.missing,
+    )
+    with tqdm(
+        total=len(plan),
+        initial=collector.next_index,
+        unit='tap',
+        disable=args.quiet,
+        desc=os.path.basename(args.out),
+    ) as bar:
+        report = collector.run(bar)
+    print(report.summary())
+    print(f'collect: report in {report_path(args.out)}')
+    return 0 if report.complete else 1
 
 
 if __name__ == '__main__':

@@ -10,6 +10,12 @@ unavailable controller, a busy bridge) is retried after a delay that doubles, th
 skipped with the reason. A run of skips in a row means the rig is down: collecting stops,
 resumable.
 
+A fault is waited out instead (tactile_common.readiness): before each attempt, and after a
+failed one, collecting pauses while a dependency is missing (the bridge not connected to the
+controller, the tracker without camera frames or silent, no Tap action server) and goes on
+when it is back; the attempt the fault failed is not counted, so a tap interrupted by the fault
+is retried, not skipped. A pause longer than ``fault_wait_s`` stops the run, resumable.
+
 Rows are written one tap at a time to the data set's ``.partial``, together with the plan
 index to go on from and the skipped taps (file attributes ``collect_next`` and
 ``collect_skipped``), so an interrupted run resumed with the same command taps only what is
@@ -28,6 +34,7 @@ import numpy as np
 from tactile_common.atomic_file import write_atomically
 from tactile_common.dataset import FILLED_COLUMN, DatasetWriter, load_dataset, partial_path
 from tactile_common.plate import N_STIMULI, Plate, PlateError
+from tactile_common.readiness import robot_unavailable
 from tactile_common.tap_sampling import sample_batches
 from tactile_common.tap_targets import Pose2D, TargetLimits, retryable
 from tactip_driver.mcap_to_dataset import Observation, label_row
@@ -48,6 +55,10 @@ SKIPPED_ATTR = 'collect_skipped'
 
 class CollectError(Exception):
     """The collection cannot start or go on; the text says why."""
+
+
+class FaultTimeout(Exception):
+    """A dependency stayed missing longer than the fault wait: the run stops, resumable."""
 
 
 @dataclass(frozen=True)
@@ -151,10 +162,13 @@ class RetryPolicy:
     retries: int = 3  # attempts after the first
     backoff_s: float = 1.0  # before the first retry; doubles with each
     max_consecutive_skips: int = 5  # this many skipped taps in a row stop the collection
+    fault_wait_s: float = 600.0  # the longest pause for a missing dependency
 
     def __post_init__(self):
         if self.retries < 0 or not self.backoff_s >= 0 or self.max_consecutive_skips < 1:
             raise ValueError('need retries >= 0, backoff_s >= 0, max_consecutive_skips >= 1')
+        if not self.fault_wait_s > 0:
+            raise ValueError('need fault_wait_s > 0')
 
 
 @dataclass
@@ -163,28 +177,54 @@ class Attempts:
 
     tap: CollectedTap | None
     failures: list  # TapFailed, in order
+    paused_s: float = 0.0  # time waiting for missing dependencies
+    waits: int = 0  # pauses for them
 
     @property
     def count(self) -> int:
         return len(self.failures) + (self.tap is not None)
 
 
-def tap_with_retries(tap, target: Pose2D, policy: RetryPolicy, sleep=time.sleep) -> Attempts:
+def tap_with_retries(
+    tap, target: Pose2D, policy: RetryPolicy, sleep=time.sleep, wait_ready=lambda: 0.0
+) -> Attempts:
     """Call ``tap(target)`` until it gives a CollectedTap, raises a TapFailed it cannot
-    survive, or the retries are spent."""
-    failures = []
-    delay = policy.backoff_s
-    for attempt in range(policy.retries + 1):
-        if attempt:
-            sleep(delay)
-            delay *= 2
+    survive, or the retries are spent.
+
+    ``wait_ready()`` pauses while a dependency is missing and returns the seconds it waited
+    (FaultTimeout past the bound). It runs before every attempt and after the delay that follows
+    a failure: a failure followed by a pause was the fault's and is not counted. A failure that
+    says the robot was not there gets that delay even with the retries spent, so a fault the
+    status shows a moment later is still waited out.
+    """
+    failures, delay, counted = [], policy.backoff_s, 0
+    attempts = Attempts(None, failures)
+
+    def pause() -> float:
+        waited = wait_ready()
+        attempts.paused_s += waited
+        attempts.waits += waited > 0
+        return waited
+
+    pause()
+    while True:
         try:
-            return Attempts(tap(target), failures)
+            attempts.tap = tap(target)
+            return attempts
         except TapFailed as failure:
             failures.append(failure)
             if not failure.may_retry:
-                break
-    return Attempts(None, failures)
+                return attempts
+            hint = failure.kind == 'unavailable' or robot_unavailable(failure.reason)
+        if counted >= policy.retries and not hint:
+            return attempts
+        sleep(delay)
+        if pause():
+            continue  # the fault's attempt: not counted
+        if counted >= policy.retries:
+            return attempts
+        counted += 1
+        delay *= 2
 
 
 @dataclass
@@ -204,6 +244,8 @@ class Report:
     stopped: str = ''  # why the run stopped before the end of the plan
     filled_taps: int = 0  # rows of the file with lost markers filled by the tracker
     filled_markers: int = 0  # their filled markers, all rows (values: twice this)
+    pauses: int = 0  # this run: waits for a missing dependency
+    paused_s: float = 0.0  # this run: their time
 
     def as_dict(self) -> dict:
         per_tap = self.elapsed_s / self.attempted if self.attempted else None
@@ -225,6 +267,8 @@ class Report:
                 'failures_by_kind': dict(self.failures),
                 'elapsed_s': round(self.elapsed_s, 1),
                 's_per_tap': round(per_tap, 2) if per_tap is not None else None,
+                'pauses': self.pauses,
+                'paused_s': round(self.paused_s, 1),
             },
         }
 
@@ -241,6 +285,11 @@ class Report:
             f'{run["elapsed_s"]:.0f} s ({run["s_per_tap"] or 0:.2f} s per tap), '
             f'{self.retries} retries',
         ]
+        if self.pauses:
+            lines.append(
+                f'  paused {self.pauses} time(s), {self.paused_s:.0f} s in all, waiting for the '
+                'rig (the taps a fault failed were retried)'
+            )
         if self.failures:
             lines.append(
                 '  failures: ' + ', '.join(f'{k} {n}' for k, n in sorted(self.failures.items()))
@@ -276,8 +325,13 @@ class Collector:
         restart: bool = False,
         sleep=time.sleep,
         clock=time.monotonic,
+        missing=lambda: '',
     ):
+        """``missing()``: '' or what is missing now (Readiness.summary); ``sleep(s)``: let that
+        many seconds pass (the ROS side hears the statuses meanwhile)."""
         check.check_plan(plan)
+        self.missing = missing
+        self.progress = None
         self.out, self.plan, self.check, self.tapper = os.fspath(out), plan, check, tapper
         self.attrs, self.policy = attrs, policy
         self.contact_threshold_px = contact_threshold_px
@@ -364,6 +418,28 @@ class Collector:
             )
         return got
 
+    def _wait_ready(self) -> float:
+        """Pause while a dependency is missing; the seconds paused. FaultTimeout past the
+        policy's fault wait."""
+        missing = self.missing()
+        if not missing:
+            return 0.0
+        started = self.clock()
+        while missing:
+            waited = self.clock() - started
+            if waited > self.policy.fault_wait_s:
+                raise FaultTimeout(
+                    f'waited {waited:.0f} s (--fault-wait) for: {missing}; fix the rig and run '
+                    'the same command again to go on'
+                )
+            if self.progress is not None:
+                self.progress.set_postfix_str(f'paused, waiting for: {missing}'[:120])
+            self.sleep(0.2)
+            missing = self.missing()
+        if self.progress is not None:
+            self.progress.set_postfix_str('')
+        return self.clock() - started
+
     def run(self, progress=None) -> Report:
         """Collect what is left of the plan; ``progress`` (a tqdm bar) is advanced per tap.
 
@@ -373,12 +449,15 @@ class Collector:
         report = Report(self.out, len(self.plan), done_before=self.next_index, skips=self.skips)
         started = self.clock()
         in_a_row = 0
+        self.progress = progress
         try:
             for tap in self.plan[self.next_index :]:
                 attempts = tap_with_retries(
-                    self._tap, self.check.target(tap), self.policy, self.sleep
+                    self._tap, self.check.target(tap), self.policy, self.sleep, self._wait_ready
                 )
                 report.attempted += 1
+                report.pauses += attempts.waits
+                report.paused_s += attempts.paused_s
                 report.retries += max(0, attempts.count - 1)
                 report.failures.update(failure.kind for failure in attempts.failures)
                 if attempts.tap is not None:
@@ -402,6 +481,8 @@ class Collector:
                     report.stopped = 'no tap gave an observation'
                 else:
                     report.complete = True
+        except FaultTimeout as error:
+            report.stopped = str(error)
         except KeyboardInterrupt:
             report.stopped = 'interrupted; run the same command again to go on'
             raise
@@ -424,6 +505,7 @@ __all__ = [
     'CollectError',
     'CollectedTap',
     'Collector',
+    'FaultTimeout',
     'PlannedTap',
     'PoseCheck',
     'Report',

@@ -354,6 +354,7 @@ def main(args=None) -> int:
     parser = argparse.ArgumentParser(
         prog='mcap_to_dataset',
         description='Convert a recording\'s TapObservations into an HDF5 tap data set.',
+        epilog='Exit code 0 when written, 2 on bad input, 130 when interrupted (Ctrl-C).',
     )
     parser.add_argument('recording', help='the .mcap file (written by `record`)')
     parser.add_argument('--out', required=True, help='the .h5 data set to write')
@@ -398,6 +399,13 @@ def main(args=None) -> int:
     except ConversionError as error:
         print(f'mcap_to_dataset: error: {error}', file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print(
+            f'mcap_to_dataset: interrupted; {options.out} not written (a data set is renamed '
+            'into place only when complete): run the same command again',
+            file=sys.stderr,
+        )
+        return 130
     skipped = ', '.join(f'{count} {reason}' for reason, count in report.skipped.items()) or 'none'
     print(
         f'mcap_to_dataset: {report.written} taps of {report.observations} written to '

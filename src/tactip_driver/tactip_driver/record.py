@@ -131,6 +131,7 @@ def parse_args(argv):
     parser = argparse.ArgumentParser(
         prog='record',
         description='Record topics of the TacTip graph to an MCAP file (ROS 2 cdr messages).',
+        epilog='Ctrl-C or SIGTERM finishes the file and exits 0; 2 on bad arguments.',
     )
     parser.add_argument(
         'topics',
