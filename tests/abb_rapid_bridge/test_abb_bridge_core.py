@@ -249,11 +249,14 @@ def test_drop_mid_tap_fails_without_replay_then_reconnects():
         assert 'not retried' in outcome.message
         assert phases[-1][0] == bc.FAILED
         assert bridge.pose is None and not bridge.connected
+        assert bridge.outage_s() is not None and bridge.last_outage_s is None
         with pytest.raises(bc.MotionFailed, match='current pose unknown'):
             bridge.move_to(Frame([0, 0, 0.02]))
         received = server.stats.bytes_received
         assert bridge.maybe_reconnect()
         assert bridge.connection_losses == 1 and bridge.connects == 2
+        # ~/status says how long the controller was away (disconnected_s, last_outage_s).
+        assert bridge.outage_s() is None and bridge.last_outage_s >= 0.0
         # re-read after reconnect: the controller finished the approach move, nothing was replayed
         np.testing.assert_allclose(bridge.pose.position, [0, 0, 0.011], atol=1e-6)
         assert server.arm.visited_min[2] == pytest.approx(0.011, abs=1e-6)

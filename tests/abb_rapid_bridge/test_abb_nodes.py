@@ -336,6 +336,8 @@ def test_controller_restart_fails_taps_clearly_then_reconnects(graph, ros):
     probe = Probe(ros)
     graph.sim.stop()
     ros.wait_for(lambda: probe.status.get('connected') == 'False', timeout=10)
+    ros.wait_for(lambda: probe.status.get('disconnected_s'), timeout=10)  # how long, so far
+    assert probe.status['last_outage_s'] == ''
     response = probe.send_tap(x=0.0)
     assert not response.result.success
     assert 'current pose unknown' in response.result.message
@@ -347,6 +349,8 @@ def test_controller_restart_fails_taps_clearly_then_reconnects(graph, ros):
         ),
         timeout=20,
     )
+    ros.wait_for(lambda: probe.status.get('last_outage_s'), timeout=10)
+    assert probe.status['disconnected_s'] == '' and float(probe.status['last_outage_s']) > 0
     response = probe.call_move(0.0, 0.0, 0.025)
     assert response.success, response.message
 

@@ -105,6 +105,10 @@ class RobotBridge:
         self.connects = 0
         self.connect_attempts = 0
         self.connection_losses = 0
+        #: When the connection was lost (None while connected or before the first connect) and
+        #: how long the last loss lasted until a reconnect (s; None before any).
+        self.lost_at: float | None = None
+        self.last_outage_s: float | None = None
         self.moves = 0
         self._backoff = reconnect_initial_s
         self._next_attempt = 0.0
@@ -148,7 +152,14 @@ class RobotBridge:
                 self.last_error = f'connect failed: {error}'
                 raise
         self.connects += 1
+        if self.lost_at is not None:
+            self.last_outage_s = self._clock() - self.lost_at
+            self.lost_at = None
         self._backoff = self.reconnect_initial_s
+
+    def outage_s(self) -> float | None:
+        """Seconds since the connection was lost, while it is; else None."""
+        return None if self.lost_at is None else self._clock() - self.lost_at
 
     def maybe_reconnect(self) -> bool:
         """When disconnected and the backoff has passed, try once; True on success."""
@@ -174,6 +185,7 @@ class RobotBridge:
         self._pose = None
         self._wire_speed = None
         self.connection_losses += 1
+        self.lost_at = self._clock()
         self.last_error = str(error)
         self._next_attempt = 0.0  # first reconnect attempt right away, then back off
 

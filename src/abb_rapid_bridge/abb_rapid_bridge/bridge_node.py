@@ -359,7 +359,9 @@ class BridgeNode(Node):
             self._was_connected = False
             attempts = self.core.connect_attempts
             if self.core.maybe_reconnect():
-                self.get_logger().info(f'connected: {self.core.info}')
+                outage = self.core.last_outage_s
+                again = '' if outage is None else f' (reconnected after {outage:.1f} s)'
+                self.get_logger().info(f'connected: {self.core.info}{again}')
             else:
                 if self.core.connect_attempts > attempts and self.health.reject('connect_failed'):
                     self.get_logger().warning(f'{self.core.last_error}; retrying with backoff')
@@ -379,6 +381,8 @@ class BridgeNode(Node):
             'busy_with': self._busy_with,
             'connects': core.connects,
             'connection_losses': core.connection_losses,
+            'disconnected_s': _seconds(core.outage_s()),
+            'last_outage_s': _seconds(core.last_outage_s),
             'moves': core.moves,
             'commands': core.client.commands,
             'bytes_sent': core.client.bytes_sent,
@@ -388,6 +392,11 @@ class BridgeNode(Node):
         values.update(self.health.snapshot())
         if core.connected:
             level, message = 'ok', f'connected to {core.info}'
+            if core.last_outage_s is not None:
+                message += (
+                    f'; reconnected after {core.last_outage_s:.1f} s '
+                    f'({core.connection_losses} connection loss(es) so far)'
+                )
         else:
             level, message = 'error', f'not connected: {core.last_error}'
         self._status_pub.publish(status_message(self.get_name(), level, message, values))
@@ -395,6 +404,10 @@ class BridgeNode(Node):
     def destroy_node(self):
         self.core.close()
         return super().destroy_node()
+
+
+def _seconds(value: float | None) -> str:
+    return '' if value is None else f'{value:.1f}'
 
 
 def main(args=None) -> int:
