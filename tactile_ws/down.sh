@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
-# Stop the graph started by up.sh: SIGINT first (clean rclpy shutdown frees
+# Stop the graph started by up.sh: its supervisors first (so that nothing
+# restarts), then every node by its pid: SIGINT first (clean rclpy shutdown frees
 # Fast DDS shared memory), SIGTERM after a grace period, SIGKILL only as a
 # last resort, with a warning.
 #
@@ -14,6 +15,7 @@ if [ ! -L "$CURRENT_RUN" ] || ! compgen -G "$CURRENT_RUN/*.pid" >/dev/null; then
   exit 0
 fi
 
+stop_supervisors "$CURRENT_RUN"
 stop_pid_files "$GRACE" "$CURRENT_RUN"/*.pid
 status=$?
 echo "down.sh: graph stopped; logs kept in $(readlink -f "$CURRENT_RUN")"

@@ -1,4 +1,4 @@
-# Shared by up.sh, down.sh and status.sh: paths and the node registry.
+# Shared by up.sh, down.sh and status.sh: paths, the node registry, supervisors.
 TACTILE_ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 RUNS_DIR="${TACTILE_RUNS_DIR:-$TACTILE_ROOT/runs}"
 CURRENT_RUN="$RUNS_DIR/current"
@@ -61,4 +61,46 @@ stop_pid_files() {
     rm -f "$pid_file"
   done
   return $status
+}
+
+# Start a node under its supervisor (tactile_common.supervisor: restarts it when it exits,
+# records its state in $RUN/supervisors/NAME.json); the supervisor's pid goes to
+# $RUN/supervisors/NAME.pid, the node's to $RUN/NAME.pid and to STARTED_PID once known (not
+# printed: in a $(...) subshell the supervisor would lose up.sh's job control). Restarts
+# begin once up.sh has created $RUN/supervisors/up (the graph is up): a node that exits
+# during the bring-up is a failed bring-up, not restarted.
+# usage: start_supervised RUN NAME [SUPERVISOR_OPTION...] -- COMMAND...
+start_supervised() {
+  local run="$1" name="$2" deadline
+  shift 2
+  mkdir -p "$run/supervisors"
+  python3 -m tactile_common.supervisor run --name "$name" --run-dir "$run" \
+    --armed-by "$run/supervisors/up" "$@" \
+    >>"$run/supervisors/$name.log" 2>&1 </dev/null &
+  echo $! >"$run/supervisors/$name.pid"
+  deadline=$((SECONDS + 30))
+  until [ -s "$run/$name.pid" ]; do
+    if ! proc_running "$(cat "$run/supervisors/$name.pid")" || [ $SECONDS -ge "$deadline" ]; then
+      echo "supervisor of $name did not start it; see $run/supervisors/$name.log" >&2
+      return 1
+    fi
+    sleep 0.05
+  done
+  STARTED_PID="$(cat "$run/$name.pid")"
+}
+
+# Stop the supervisors of run $1 (SIGTERM; each exits at once, leaving its node running), so
+# that nothing restarts a node stopped next; waits until they are gone.
+stop_supervisors() {
+  local pid_file pid
+  for pid_file in "$1"/supervisors/*.pid; do
+    [ -e "$pid_file" ] || continue
+    pid_alive "$pid_file" && kill -TERM "$(cat "$pid_file")" 2>/dev/null
+  done
+  for pid_file in "$1"/supervisors/*.pid; do
+    [ -e "$pid_file" ] || continue
+    pid="$(cat "$pid_file")"
+    wait_gone "$pid" 5 || { echo "  supervisor of $(basename "$pid_file" .pid) did not stop; SIGKILL" >&2; kill -KILL "$pid" 2>/dev/null; }
+    rm -f "$pid_file"
+  done
 }
