@@ -43,7 +43,8 @@ def test_no_aliasing_subset_trains_on_fewer_taps(tmp_path, data_file, capsys):
     out = tmp_path / 'p.pt'
     argv = ['--data', str(data_file), '--quantity', 'position', '--out', str(out), '--quiet']
     assert main(argv + ['--subset', 'no-aliasing', '--epochs', '1', '--units', '4']) == 0
-    taps = int(capsys.readouterr().out.split(': ')[1].split(' taps')[0])
+    summary = capsys.readouterr().out.strip().splitlines()[-1]
+    taps = int(summary.split(': ')[1].split(' taps')[0])
     assert 0 < taps < 300
 
 

@@ -11,7 +11,9 @@ The payload holds the kind's ``state()``: weights, config, input length, target,
 unit and normalisation; and, where training recorded it, the training inputs'
 per-input minimum and maximum (``input_spread``: {'low': [...], 'high': [...]}), against
 which the predictor refuses out-of-range taps. Files without it (written before it
-existed) load with ``input_spread`` None. The header's ``period`` is the label's period in
+existed) load with ``input_spread`` None. Where ``train``'s built-in search chose the
+settings, the payload also holds its record (``hyperparameter_search``: what it tried, what it
+chose). The header's ``period`` is the label's period in
 the paper's unit (null: linear), from the training set's declaration
 (``TrainedModel.label_period``); files written before it existed have none and get the
 quantity's default (``header_period``: orientation 180 deg). It is read with
@@ -50,6 +52,8 @@ def save_model(model: TrainedModel, path) -> str:
     contents = {'kind': model.kind, 'state': model.state()}
     if model.input_spread is not None:
         contents['input_spread'] = model.input_spread.state()
+    if model.hyperparameter_search is not None:
+        contents['hyperparameter_search'] = model.hyperparameter_search
     torch.save(contents, buffer)
     payload = buffer.getvalue()
     header = {
@@ -183,6 +187,10 @@ def load_model(path, quantity: str | None = None, input_length: int | None = Non
             raise ModelFileError(f'model file {path} is corrupt (input spread: {error})') from None
         if model.input_spread.low.shape != (model.input_length,):
             raise ModelFileError(f'model file {path} is mismatched: input spread of other length')
+    search = contents.get('hyperparameter_search')
+    if search is not None and not isinstance(search, dict):
+        raise ModelFileError(f'model file {path} is corrupt (hyperparameter search record)')
+    model.hyperparameter_search = search
     try:
         model.label_period = header_period(header)
     except ModelFileError as error:

@@ -7,7 +7,11 @@
 Hyperparameters come from TrainConfig's defaults, then ``--config`` (a JSON
 object of TrainConfig fields, or one holding them under "config", such as the JSON
 ``optimize`` writes; with "kind": "gp", GPConfig fields), then the flags given on the
-command line. With ``--optimize`` the searched ones come from
+command line. With no ``--config``, the L2, learning rate and patience of an MDN or NN that
+no flag gives are chosen by a small built-in search on a validation split of the training
+taps (``training.search_defaults``; its table is printed and saved in the model file), so
+the simulator's L2 of 1.0 is not carried to a real sensor's data; ``--no-search`` keeps
+TrainConfig's fixed defaults. With ``--optimize`` the searched ones come from
 a Bayesian optimisation instead (``optimize``'s study options; the given ones stay
 fixed) and the best is retrained on all the data. Figures are printed in the
 paper's units. Exit code 2 for unusable input (missing data, bad configuration).
@@ -30,7 +34,7 @@ from .mixture import difference
 from .model_file import save_model
 from .optimize import OptimizeError, train
 from .optimize_cli import add_study_arguments, optimise_and_save
-from .training import NEURAL_KINDS, ORIENTATION_MODES, TrainConfig, train_model
+from .training import NEURAL_KINDS, ORIENTATION_MODES, TrainConfig, search_defaults, train_model
 
 #: Flags for the TrainConfig fields a user tunes: (flag, field, type, help).
 HYPERPARAMETERS = (
@@ -53,6 +57,10 @@ HYPERPARAMETERS = (
         "linear (as the paper) or wrap (modulo the data set's period: 180 deg unless declared)",
     ),
 )
+
+
+#: What the built-in search chooses when nothing gives it (training.search_defaults).
+SEARCHED = ('l2', 'lr', 'patience')
 
 
 def add_hyperparameter_arguments(parser: argparse.ArgumentParser) -> None:
@@ -116,6 +124,13 @@ def build_parser() -> argparse.ArgumentParser:
         '--threads', type=int, default=1, help='torch CPU threads (default 1; fastest on 2 cores)'
     )
     parser.add_argument('--quiet', action='store_true', help='no progress bar')
+    parser.add_argument(
+        '--no-search',
+        dest='search',
+        action='store_false',
+        help='train with TrainConfig\'s fixed defaults (L2 1.0, patience 30, lr 1e-3) instead '
+        'of choosing the ungiven ones by the built-in search',
+    )
     add_hyperparameter_arguments(parser)
     parser.add_argument(
         '--optimize',
@@ -126,11 +141,42 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def searched_settings(settings: dict, args: argparse.Namespace) -> tuple[str, ...]:
+    """The settings the built-in search chooses: of L2, learning rate and patience those that
+    neither --config nor a flag gives, for a neural kind, unless --no-search."""
+    if not getattr(args, 'search', True) or args.config:
+        return ()
+    if settings.get('kind', 'mdn') not in NEURAL_KINDS:
+        return ()
+    return tuple(name for name in SEARCHED if name not in settings)
+
+
+def search_table(search: dict, unit_loss: str) -> list[str]:
+    """The built-in search's table as printed lines: every candidate, the chosen one marked."""
+    lines = [
+        f"built-in search on {search['rows']} training taps (validation: "
+        f"{search['validation_fraction']:.0%} of them, <= {search['max_steps']} steps each), "
+        f"{search['seconds']:.0f} s:",
+        f'  {"L2":>6} {"lr":>7} {"patience":>8} {"epochs":>6} {"best":>5} {unit_loss:>14}',
+    ]
+    for row in search['tried']:
+        mark = '  <- chosen' if row['chosen'] else ''
+        lines.append(
+            f"  {row['l2']:>6g} {row['lr']:>7g} {row['patience']:>8d} {row['epochs']:>6d} "
+            f"{row['best_epoch']:>5d} {row['val_loss']:>14.4f}{mark}"
+        )
+    chosen = ', '.join(f'{k} {v:g}' for k, v in search['chosen'].items())
+    lines.append(f'  chosen: {chosen} (flags or --config fix a setting; --no-search: none)')
+    return lines
+
+
 def train_and_save(settings: dict, args: argparse.Namespace) -> dict:
     """Load the data, train ``settings``' kind, save; returns the printed summary as a dict.
 
     A GP takes its settings (kernel, lengthscale, ...) from --config, e.g. the JSON an
-    optimisation wrote.
+    optimisation wrote. For a neural kind the settings ``searched_settings`` names are chosen
+    first by ``search_defaults`` on the training taps; its table is printed and saved in the
+    model file.
     """
     x, y, period = load_labelled(args.data, args.quantity, args.subset)
     kind = settings.get('kind', 'mdn')
@@ -138,9 +184,20 @@ def train_and_save(settings: dict, args: argparse.Namespace) -> dict:
     started = time.perf_counter()
     if kind in NEURAL_KINDS:
         config = TrainConfig.from_dict({**fixed, 'kind': kind})
+        searched = searched_settings(settings, args)
+        search = None
+        if searched:
+            search = search_defaults(
+                config, x, y, args.quantity, searched, period, progress=not args.quiet
+            )
+            loss = 'val NLL (std.)' if kind == 'mdn' else 'val MSE (std.)'
+            for line in search_table(search, loss):
+                print(line)
+            config = TrainConfig.from_dict({**config.to_dict(), **search['chosen']})
         model, history = train_model(
             config, x, y, args.quantity, progress=not args.quiet, label_period=period
         )
+        model.hyperparameter_search = search
     else:
         model, history = train(kind, {}, fixed, x, y, args.quantity, progress=not args.quiet)
         model.label_period = period

@@ -123,6 +123,10 @@ class TrainedModel:
     #: The training inputs' InputSpread (set by training, saved in the model file); None for a
     #: model that does not know it (a file written before it was stored).
     input_spread: InputSpread | None = None
+    #: How ``train``'s built-in search chose its settings (``training.search_defaults``'s
+    #: result: what it tried, what it chose), saved in the model file; None when the settings
+    #: were given (``--config``, flags) or the file predates it.
+    hyperparameter_search: dict | None = None
 
     def __init__(self, quantity: str, input_length: int, config: dict):
         spec = lookup_quantity(quantity)

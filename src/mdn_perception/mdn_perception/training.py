@@ -242,6 +242,128 @@ def train_model(
     return model, history
 
 
+#: The built-in search (``search_defaults``): what it tries for each setting nobody gave.
+#: L2 from the simulator's 1.0 down to 0.01 (the paper's range starts at 0.1; a real sensor's
+#: data wanted 0.01, issue 22), two learning rates, and patience in optimiser steps, turned
+#: into epochs for the data set's size (a small set has few steps per epoch, so it waits more
+#: epochs: 1000 steps is 33 epochs at 9000 taps, about today's 30, and 77 at 3700).
+SEARCH_L2 = (1.0, 0.1, 0.01)
+SEARCH_LR = (1e-3, 3e-3)
+SEARCH_PATIENCE_STEPS = (1000, 2000)
+#: The share of the training taps each candidate is scored on (never the test set).
+SEARCH_VALIDATION_FRACTION = 0.2
+#: Each candidate trains for at most this many optimiser steps (bounds the search's time:
+#: about 1 min per candidate at 9000 taps on one core).
+SEARCH_MAX_STEPS = 3000
+#: A longer patience is chosen only when it lowers the validation loss by more than this
+#: (standardised units: nats per tap for an MDN); otherwise the shorter one, which stops
+#: sooner, is as good.
+SEARCH_PATIENCE_TOLERANCE = 0.01
+
+
+def patience_epochs(steps: int, rows: int, config: TrainConfig) -> int:
+    """Patience of ``steps`` optimiser steps as epochs for ``rows`` training taps (>= 5)."""
+    n_train = rows - int(round(rows * config.val_fraction))
+    per_epoch = max(1, n_train // config.batch_size)
+    return max(5, math.ceil(steps / per_epoch))
+
+
+def stopped_loss(val_loss, patience: int) -> tuple[float, int]:
+    """(best loss, its epoch) had early stopping with ``patience`` epochs run on the curve
+    ``val_loss`` (a longer run's): what that shorter patience would have kept."""
+    best, best_epoch = math.inf, -1
+    for epoch, value in enumerate(val_loss):
+        if value < best:
+            best, best_epoch = value, epoch
+        elif epoch - best_epoch >= patience:
+            break
+    return best, best_epoch
+
+
+def search_defaults(
+    base: TrainConfig,
+    x,
+    y,
+    quantity: str,
+    searched=('l2', 'lr', 'patience'),
+    label_period=QUANTITY_DEFAULT,
+    progress: bool = True,
+) -> dict:
+    """Choose the ``searched`` settings of ``base`` by validation loss on the training taps.
+
+    L2 (SEARCH_L2) is tried first at the base learning rate, then the other learning rates
+    (SEARCH_LR) at the best L2; each candidate trains on 80 % of the taps for at most
+    SEARCH_MAX_STEPS steps, stopping on the other 20 % (SEARCH_VALIDATION_FRACTION) with the
+    longest patience, and the shorter patiences are read off its validation curve
+    (``stopped_loss``). Patiences are SEARCH_PATIENCE_STEPS in steps, as epochs of this data
+    set (``patience_epochs``). A setting not in ``searched`` keeps ``base``'s value. Returns
+    {'chosen': {setting: value}, 'tried': [one row per candidate], 'seconds', 'rows',
+    'validation_fraction', 'max_steps'}; the rows carry l2, lr, patience, epochs, best_epoch
+    and val_loss (the chosen one ``chosen``: True).
+    """
+    unknown = set(searched) - {'l2', 'lr', 'patience'}
+    if unknown:
+        raise ValueError(f'search_defaults searches l2, lr and patience, not {sorted(unknown)}')
+    started = time.perf_counter()
+    rows = len(y)
+    if 'patience' in searched:
+        patiences = sorted({patience_epochs(p, rows, base) for p in SEARCH_PATIENCE_STEPS})
+    else:
+        patiences = [base.patience]
+    probe = TrainConfig.from_dict(
+        {**base.to_dict(), 'val_fraction': SEARCH_VALIDATION_FRACTION, 'calibrate': False}
+    )
+    per_epoch = max(1, (rows - int(round(rows * probe.val_fraction))) // probe.batch_size)
+    epochs = min(base.epochs, max(max(patiences) + 1, SEARCH_MAX_STEPS // per_epoch))
+    l2s = SEARCH_L2 if 'l2' in searched else (base.l2,)
+    lrs = SEARCH_LR if 'lr' in searched else (base.lr,)
+    plan = [(l2, lrs[0]) for l2 in l2s]
+    tried = []
+    bar = tqdm(
+        total=len(l2s) + len(lrs) - 1, desc=f'choosing {quantity} settings', disable=not progress
+    )
+    while plan:
+        l2, lr = plan.pop(0)
+        config = TrainConfig.from_dict(
+            {**probe.to_dict(), 'l2': l2, 'lr': lr, 'patience': max(patiences), 'epochs': epochs}
+        )
+        _, history = train_model(config, x, y, quantity, False, label_period)
+        for patience in patiences:
+            loss, best_epoch = stopped_loss(history['val_loss'], patience)
+            tried.append(
+                dict(
+                    l2=l2,
+                    lr=lr,
+                    patience=patience,
+                    epochs=history['epochs_run'],
+                    best_epoch=best_epoch,
+                    val_loss=loss,
+                )
+            )
+        bar.update(1)
+        bar.set_postfix(l2=f'{l2:g}', lr=f'{lr:g}', val=f'{min(r["val_loss"] for r in tried):.3f}')
+        if not plan and lr == lrs[0] and len(lrs) > 1:
+            best_l2 = min(tried, key=lambda r: r['val_loss'])['l2']
+            plan = [(best_l2, other) for other in lrs[1:]]
+    bar.close()
+    best = min(r['val_loss'] for r in tried)
+    # The shortest patience within the tolerance of the best, then the lowest loss.
+    chosen = min(
+        (r for r in tried if r['val_loss'] <= best + SEARCH_PATIENCE_TOLERANCE),
+        key=lambda r: (r['patience'], r['val_loss']),
+    )
+    for row in tried:
+        row['chosen'] = row is chosen
+    return {
+        'chosen': {name: chosen[name] for name in searched},
+        'tried': tried,
+        'seconds': time.perf_counter() - started,
+        'rows': rows,
+        'validation_fraction': SEARCH_VALIDATION_FRACTION,
+        'max_steps': SEARCH_MAX_STEPS,
+    }
+
+
 def _copy_state(network: torch.nn.Module) -> dict:
     return {name: value.detach().clone() for name, value in network.state_dict().items()}
 
