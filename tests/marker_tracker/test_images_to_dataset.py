@@ -8,6 +8,7 @@ import cv2
 import numpy as np
 import pytest
 from marker_tracker.correspondence import rotation_matrix
+from marker_tracker.detection import DetectorConfig, save_detector_config
 from tactile_common.dataset import load_dataset, partial_path
 
 from marker_tracker import images_to_dataset
@@ -144,12 +145,15 @@ def test_bad_arguments_are_refused_with_the_reason(folder, tmp_path, capsys, cha
 
 def test_a_reference_that_is_no_lattice_is_refused(folder, tmp_path, capsys):
     root = folder[0]
-    noise = np.random.default_rng(0).integers(0, 256, (480, 640), dtype=np.uint8)
+    noise = np.random.default_rng(0).integers(0, 256, (120, 160), dtype=np.uint8)
     cv2.imwrite(str(tmp_path / 'noise.png'), noise)
+    config = tmp_path / 'defaults.yaml'  # given, so no suggestion is swept over the noise
+    save_detector_config(DetectorConfig(), config)
     code = images_to_dataset.main(
         [
             '--images', str(root), '--labels', str(root / 'targets.csv'),
             '--reference', str(tmp_path / 'noise.png'), '--out', str(tmp_path / 'x.h5'),
+            '--markers', '127', '--detector', str(config),
         ]
     )  # fmt: skip
     assert code == 2 and '--suggest' in capsys.readouterr().err

@@ -61,7 +61,9 @@ def test_with_no_reference_it_builds_one_from_the_taps_and_says_so(taps_folder, 
     printed = capsys.readouterr().out
     assert 'reference: no no-contact frame given or found' in printed
     assert f'built from {TAPS} of {TAPS} sampled taps' in printed
-    assert 'markers: 127' in printed and 'detector: suggested from tap_' in printed
+    assert (
+        'markers: 127 (counted in tap_' in printed and 'detector: suggested from tap_' in printed
+    )
     report = json.loads((tmp_path / 'taps.h5.report.json').read_text())
     assert report['decisions']['reference']['source'] == 'taps'
     assert report['decisions']['reference']['taps_used'] == TAPS
@@ -136,18 +138,26 @@ def test_rows_the_table_marks_as_no_contact_are_the_reference(taps_folder, tmp_p
     assert np.hypot(*(reference - rest).T).max() < 1.0
 
 
-def test_taps_that_never_show_the_lattice_are_refused_with_the_reason(tmp_path, capsys):
+@pytest.mark.parametrize(
+    'extra,message',
+    [
+        ([], 'cannot count the pins: none of the 3 frames tried'),
+        (['--markers', '127'], 'no reference from the taps: none of the 3 sampled taps'),
+    ],
+)
+def test_taps_that_never_show_the_lattice_are_refused_with_the_reason(
+    tmp_path, capsys, extra, message
+):
     for i in range(3):  # a blank gel: no pins at all
         cv2.imwrite(str(tmp_path / f'n{i}.png'), np.full((120, 160), 40 + i, np.uint8))
     (tmp_path / 'targets.csv').write_text('image_name\nn0.png\nn1.png\nn2.png\n')
     code = images_to_dataset.main(
         [
             '--images', str(tmp_path), '--labels', str(tmp_path / 'targets.csv'),
-            '--out', str(tmp_path / 'x.h5'), '--quiet',
+            '--out', str(tmp_path / 'x.h5'), '--quiet', *extra,
         ]
     )  # fmt: skip
-    assert code == 2
-    assert 'no reference from the taps: none of the 3 sampled taps' in capsys.readouterr().err
+    assert code == 2 and message in capsys.readouterr().err
     assert not (tmp_path / 'x.h5').exists()
 
 

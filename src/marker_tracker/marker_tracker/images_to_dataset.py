@@ -65,7 +65,7 @@ from tqdm import tqdm
 from .correspondence import ReferenceMatcher
 from .detection import DetectionError, DetectorConfig, MarkerDetector, load_detector_config
 from .ordering import nearest_neighbour_distances
-from .suggest import SuggestError, suggest_config
+from .suggest import SuggestError, suggest_detector
 from .tap_reference import (
     DEFAULT_SAMPLE,
     TapReferenceError,
@@ -74,7 +74,7 @@ from .tap_reference import (
 )
 from .tracking import Lattice, MarkerTracker
 
-VERSION = 2
+VERSION = 3
 IMAGE_COLUMNS = ('image_name', 'sensor_image')
 #: Extra columns the converter itself writes.
 OWN_COLUMNS = {
@@ -95,8 +95,6 @@ MAX_FOUND_REFERENCES = 5
 SUGGEST_TRIES = 16
 #: The suggested mask is widened by this many pin spacings for tap frames.
 TAP_MASK_MARGIN = 1.0
-#: The marker count when neither --markers nor a reused set gives it.
-DEFAULT_MARKERS = 127
 
 
 class ConversionError(ValueError):
@@ -141,7 +139,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument(
         '--markers',
         type=int,
-        help=f'markers per frame (default: a reused set\'s, else {DEFAULT_MARKERS})',
+        help="markers per frame (default: a reused set's, else counted in the frames)",
     )
     parser.add_argument(
         '--map',
@@ -338,16 +336,10 @@ def load_stored_reference(path: str) -> StoredReference:
     )
 
 
-def choose_detector(given, stored, frames: list[str], n_markers: int, start_angle):
-    """(DetectorConfig, what decided it): ``--detector``, the reused set's, or suggested from
-    the first of ``frames`` that gives the lattice; the defaults when none does."""
-    if given:
-        try:
-            return load_detector_config(given), {'source': f'given: {given}'}
-        except ValueError as error:
-            raise ConversionError(str(error)) from error
-    if stored is not None:
-        return stored.detector, {'source': f'reused from {stored.path}'}
+def suggest_from_frames(frames: list[str], markers: int | None, start_angle):
+    """(Suggestion, frame path, frames tried) from the first of ``frames`` (at most
+    ``SUGGEST_TRIES``) that gives the pin lattice (``suggest.suggest_detector``: the count
+    found when ``markers`` is None); (None, None, frames tried) when none does."""
     tried = 0
     for path in frames[:SUGGEST_TRIES]:
         image = _read_grey(path)
@@ -355,18 +347,10 @@ def choose_detector(given, stored, frames: list[str], n_markers: int, start_angl
             continue
         tried += 1
         try:
-            suggestion = suggest_config(image, n_markers, start_angle)
+            return suggest_detector(image, markers, start_angle), path, tried
         except SuggestError:
             continue
-        return widened_for_taps(suggestion, image.shape), {
-            'source': f'suggested from {os.path.basename(path)}, its mask widened by '
-            f'{TAP_MASK_MARGIN:g} pin spacing',
-            'polarity': suggestion.polarity,
-        }
-    return DetectorConfig(), {
-        'source': f'defaults: none of the {tried} frames tried gave a suggestion (detect '
-        'FRAME --suggest says why)'
-    }
+    return None, None, tried
 
 
 def widened_for_taps(suggestion, shape) -> DetectorConfig:
@@ -419,21 +403,66 @@ def _reference_from_tap_frames(paths, detector, n_markers, start_angle, min_matc
     return Lattice(found.positions), shape, decision
 
 
-def decide_reference(args, names, rows, maps, markers, min_matched, stored):
-    """(Lattice, frame shape, DetectorConfig, decisions) from the arguments and the folder."""
-    frames, found_by = [], ''
-    if stored is None and args.reference:
-        frames, found_by = args.reference, 'given'
-    elif stored is None and not args.reference_from_taps:
-        frames, found_by = find_reference_frames(args.images, names, rows, maps)
-    sample = [
-        os.path.join(args.images, names[i])
-        for i in sample_indices(len(rows), args.reference_taps)
-        if names[i]
-    ]
-    config, detector_decision = choose_detector(
-        args.detector, stored, frames or sample, markers, args.start_angle
+def decide_markers_and_detector(args, stored, frames: list[str]):
+    """(marker count decision, DetectorConfig, detector decision): --markers or the reused
+    set's count, else counted (``suggest_detector``) in the first of ``frames`` that shows a
+    pin lattice; --detector, the reused set's, or suggested from that frame (its mask widened
+    for taps), else the defaults."""
+    if args.markers is not None:
+        markers = {'value': args.markers, 'source': 'given --markers'}
+    elif stored is not None:
+        markers = {'value': stored.markers, 'source': f'reused from {stored.path}'}
+    else:
+        markers = None
+    suggestion, path, tried = None, None, 0
+    if markers is None or (not args.detector and stored is None):
+        suggestion, path, tried = suggest_from_frames(
+            frames, None if markers is None else markers['value'], args.start_angle
+        )
+    if markers is None:
+        if suggestion is None:
+            raise ConversionError(
+                f'cannot count the pins: none of the {tried} frames tried shows a full '
+                'hexagonal pin lattice (`detect FRAME --markers auto --suggest` says why); give '
+                '--markers N'
+            )
+        markers = {
+            'value': suggestion.n_markers,
+            'source': f'counted in {os.path.basename(path)}: the largest full hexagonal lattice',
+        }
+    if args.detector:
+        try:
+            config = load_detector_config(args.detector)
+        except ValueError as error:
+            raise ConversionError(str(error)) from error
+        return markers, config, {'source': f'given: {args.detector}'}
+    if stored is not None:
+        return markers, stored.detector, {'source': f'reused from {stored.path}'}
+    if suggestion is None:
+        return (
+            markers,
+            DetectorConfig(),
+            {
+                'source': f'defaults: none of the {tried} frames tried gave a suggestion (detect '
+                'FRAME --suggest says why)'
+            },
+        )
+    shape = _read_grey(path).shape
+    return (
+        markers,
+        widened_for_taps(suggestion, shape),
+        {
+            'source': f'suggested from {os.path.basename(path)}, its mask widened by '
+            f'{TAP_MASK_MARGIN:g} pin spacing',
+            'polarity': suggestion.polarity,
+            'spacing_px': round(float(suggestion.spacing_px), 3),
+        },
     )
+
+
+def decide_reference(args, frames, found_by, sample, config, markers, min_matched, stored):
+    """(Lattice, frame shape, decision): the reused set's reference, the no-contact ``frames``,
+    or the reference built from the ``sample`` of tap frames."""
     detector = MarkerDetector(config)
     if stored is not None:
         lattice, shape = Lattice(stored.positions), stored.shape
@@ -450,10 +479,8 @@ def decide_reference(args, names, rows, maps, markers, min_matched, stored):
         why = (
             'given --reference-from-taps'
             if args.reference_from_taps
-            else (
-                'no no-contact frame given or found (no file named init, ref, reference, rest or '
-                'no_contact outside the table, no row with a mapped contact of 0)'
-            )
+            else 'no no-contact frame given or found (no file named init, ref, reference, rest '
+            'or no_contact outside the table, no row with a mapped contact of 0)'
         )
         lattice, shape, decision = _reference_from_tap_frames(
             sample, detector, markers, args.start_angle, min_matched
@@ -461,7 +488,7 @@ def decide_reference(args, names, rows, maps, markers, min_matched, stored):
         decision['why'] = why
     decision['spacing_px'] = round(lattice.spacing, 3)
     decision['frame_size'] = [shape[1], shape[0]]
-    return lattice, shape, config, {'detector': detector_decision, 'reference': decision}
+    return lattice, shape, decision
 
 
 def print_decisions(decisions: dict) -> None:
@@ -496,6 +523,8 @@ def run(args) -> dict:
     """Convert as ``args`` say; return the quality report."""
     if args.batch < 1:
         raise ConversionError(f'--batch must be >= 1, got {args.batch}')
+    if args.markers is not None and args.markers < 7:
+        raise ConversionError(f'--markers must be >= 7, got {args.markers}')
     if args.reference_taps < 1:
         raise ConversionError(f'--reference-taps must be >= 1, got {args.reference_taps}')
     if not os.path.isdir(args.images):
@@ -520,15 +549,21 @@ def run(args) -> dict:
     stored = None
     if args.reference and len(args.reference) == 1 and args.reference[0].endswith('.h5'):
         stored = load_stored_reference(args.reference[0])
-    if args.markers is not None:
-        markers = {'value': args.markers, 'source': 'given --markers'}
-    elif stored is not None:
-        markers = {'value': stored.markers, 'source': f'reused from {stored.path}'}
-    else:
-        markers = {'value': DEFAULT_MARKERS, 'source': 'the default'}
+    names = [row.get(image_column, '').strip() for row in rows]
+    frames, found_by = [], ''
+    if stored is None and args.reference:
+        frames, found_by = args.reference, 'given'
+    elif stored is None and not args.reference_from_taps:
+        frames, found_by = find_reference_frames(args.images, names, rows, maps)
+    sample = [
+        os.path.join(args.images, names[i])
+        for i in sample_indices(len(rows), args.reference_taps)
+        if names[i]
+    ]
+    markers, config, detector_decision = decide_markers_and_detector(
+        args, stored, frames or sample
+    )
     n_markers = markers['value']
-    if n_markers < 7:
-        raise ConversionError(f'--markers must be >= 7, got {n_markers}')
     if stored is not None and stored.markers != n_markers:
         raise ConversionError(
             f'--markers {n_markers}, but {stored.path} was converted with {stored.markers}'
@@ -536,13 +571,15 @@ def run(args) -> dict:
     min_matched = default_min_matched(n_markers) if args.min_matched is None else args.min_matched
     if not 1 <= min_matched <= n_markers:
         raise ConversionError(f'--min-matched must be in [1, {n_markers}], got {min_matched}')
-
-    names = [row.get(image_column, '').strip() for row in rows]
-    lattice, shape, config, decisions = decide_reference(
-        args, names, rows, maps, n_markers, min_matched, stored
+    lattice, shape, reference_decision = decide_reference(
+        args, frames, found_by, sample, config, n_markers, min_matched, stored
     )
-    decisions = {'markers': markers, **decisions}
-    decisions['detector']['config'] = asdict(config)
+    detector_decision['config'] = asdict(config)
+    decisions = {
+        'markers': markers,
+        'detector': detector_decision,
+        'reference': reference_decision,
+    }
     print_decisions(decisions)
     matcher = ReferenceMatcher(lattice)
     params = {

@@ -33,7 +33,7 @@ from .ordering import OrderingError, canonical_order, lattice_defect
 from .tracking import Lattice, MarkerTracker
 
 #: Taps sampled (evenly over the table) for the medians.
-DEFAULT_SAMPLE = 200
+DEFAULT_SAMPLE = 500
 #: A marker must be matched in at least this fraction of the sampled taps to get a median.
 MIN_MATCHED_FRACTION = 0.5
 #: Rounds of matching against the medians (the first round matches against the seed tap).
