@@ -1,4 +1,6 @@
-"""What the predictor's tests share: three tiny models on disk and a running-node harness."""
+"""What the predictor's tests share: tiny models on disk, broken copies, a running-node harness."""
+
+import copy
 
 import numpy as np
 from mdn_perception.model_file import save_model
@@ -24,6 +26,14 @@ def train_tiny_models(directory, seed: int = 0) -> dict:
         save_model(model, directory / f'{quantity}.pt')
         models[quantity] = model
     return models
+
+
+def broken(model, head, value):
+    """A copy of ``model`` whose ``head`` output layer's bias is ``value``."""
+    other = copy.deepcopy(model)
+    getattr(other.network, head).bias.data[:] = value
+    other.weights_changed()
+    return other
 
 
 class Harness:

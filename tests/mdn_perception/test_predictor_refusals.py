@@ -21,7 +21,7 @@ from mdn_perception.trained import (
     SPREAD_MARGIN_PX,
     TrainedModel,
 )
-from predictor_support import train_tiny_models
+from predictor_support import broken, train_tiny_models
 
 
 @pytest.fixture(scope='module')
@@ -109,14 +109,6 @@ def test_the_stacked_path_equals_the_per_model_path(three):
         np.testing.assert_allclose(one.sigmas, batch.sigmas, rtol=1e-6)
     many = core.estimates(three['x'][:40])
     assert many[3][1].mean == pytest.approx(fast[3][1].mean, rel=1e-5, abs=1e-9)
-
-
-def broken(model, head, value):
-    """A copy of ``model`` whose ``head`` output layer's bias is ``value``."""
-    other = copy.deepcopy(model)
-    getattr(other.network, head).bias.data[:] = value
-    other.weights_changed()
-    return other
 
 
 def test_non_finite_and_absurd_outputs_are_refused(three):

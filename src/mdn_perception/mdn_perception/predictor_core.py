@@ -12,13 +12,14 @@ messages' SI units (position m, orientation rad, curvature LROC), entropy
 included: the entropy of the density in SI units is the one in paper units plus
 log(scale).
 
-For a few taps, the neural models run as one stacked pass (``StackedForward``) and
-the quantities that share a period are summarised as one ``Mixture`` of several
-rows, so a tap costs a handful of numpy calls; ``predict`` and ``to_si`` are the
-per-model path it equals. ``TapHandler`` is what the node runs per message: it
-never raises, counts every refusal by reason (and 'internal_error' for any
-exception), and notes gaps in the tap ids. ``ModelSource`` loads the models a
-path names and reloads them when its files change.
+One tap (the node's case) of linear MDNs sharing K goes through ``TapKernel``: the
+whole answer in preallocated buffers, about 60 numpy calls, what a tap arriving to cold
+caches costs least. Otherwise, for a few taps, the neural models run as one stacked pass
+(``StackedForward``) and the quantities that share a period are summarised as one
+``Mixture`` of several rows; ``predict`` and ``to_si`` are the per-model path both
+equal. ``TapHandler`` is what the node runs per message: it never raises, counts every
+refusal by reason (and 'internal_error' for any exception), and notes gaps in the tap ids.
+``ModelSource`` loads the models a path names and reloads them when its files change.
 """
 
 from __future__ import annotations
@@ -34,6 +35,7 @@ from .data import QUANTITIES
 from .mixture import Mixture
 from .model_file import ModelFileError, load_model
 from .neural import SMALL_BATCH, NeuralModel, StackedForward
+from .tap_kernel import TapKernel, takes
 from .trained import (
     ABSURD_OUTPUT_SCALES,
     InputRejected,
@@ -160,6 +162,9 @@ class PredictorCore:
         neural = [m for m in self.models.values() if isinstance(m, NeuralModel)]
         self._stacked = StackedForward(neural) if neural else None
         self._layout = self._summary_layout()
+        kernel_models = list(self.models.values())
+        self._kernel = TapKernel(kernel_models) if takes(kernel_models) else None
+        self._units = [QUANTITIES[name].si_unit for name in self.models]
 
     def _summary_layout(self) -> list[_Group]:
         """The quantities summarised together: one group per period in SI units."""
@@ -218,12 +223,33 @@ class PredictorCore:
         stds ('absurd_output').
         """
         x = self.check(x)
+        if len(x) == 1 and self._kernel is not None:
+            found = self._kernel_estimates(x[0])
+            if found is not None:
+                return [found]
         n = len(x)
         components = self.components(x)
         found = {}
         for group in self._layout:
             found.update(group.estimates(components, n))
         return [[found[name][row] for name in self.models] for row in range(n)]
+
+    def _kernel_estimates(self, x: np.ndarray) -> list[Estimate] | None:
+        """One checked tap's Estimates through the kernel; None when its answer would be
+        refused (the general path then says why)."""
+        kernel = self._kernel
+        block = kernel(x)
+        if block is None or not kernel.sound():
+            return None
+        block = block.copy()
+        k = kernel.k
+        rows = block[:, 3 * k :].tolist()
+        return [
+            Estimate(
+                name, unit, *rows[i], block[i, :k], block[i, k : 2 * k], block[i, 2 * k : 3 * k]
+            )
+            for i, (name, unit) in enumerate(zip(kernel.names, self._units, strict=True))
+        ]
 
 
 class _Group:
