@@ -33,6 +33,10 @@ class FakeRig:
         self.mode = 'sharp'  # 'sharp' | 'aliased' | 'silent' | 'fail' | 'hang'
         #: (rig, goal, tap_id) -> None: publishes what it likes instead of the predictor.
         self.respond = None
+        #: Tap ids whose goal fails as in 'fail' mode (the controller going away mid-tap), and
+        #: (rig, tap_id) -> None called as each goal starts.
+        self.fail_taps = set()
+        self.on_goal = None
         self.tap_id = 0
         self.lock = threading.Lock()
         self.event_pub = self.node.create_publisher(TapEvent, '/robot/tap_event', EVENT_QOS)
@@ -66,7 +70,9 @@ class FakeRig:
             tap_id = self.tap_id
             self.goals.append(goal)
         result = Tap.Result(tap_id=tap_id)
-        if self.mode == 'fail':
+        if self.on_goal is not None:
+            self.on_goal(self, tap_id)
+        if self.mode == 'fail' or tap_id in self.fail_taps:
             handle.abort()
             result.message = 'connection lost during the move to tap approach pose'
             return result
