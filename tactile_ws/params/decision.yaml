@@ -28,3 +28,7 @@ decision:
     episode_source: random        # random (simulation) | current (the rig: start where the robot is)
     ambiguity_map: ''             # the active policy's map (written next to the trained models)
     predictor_status_topic: /predictor/status  # ~/start is refused while it says models_loaded false
+    bridge_status_topic: /bridge/status        # no episode starts while it says not connected
+    tracker_status_topic: /tracker/status      # ... or the tracker counts no camera frames
+    fault_wait_s: 300.0           # wait this long for a missing robot/camera/predictor, then give up
+    status_silence_s: 5.0         # a node whose ~/status is silent this long is missing

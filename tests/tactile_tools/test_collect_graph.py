@@ -2,16 +2,21 @@
 
 Integration: sim_controller, sim_camera, tracker and bridge run as processes; ``ros2 run
 tactile_tools collect`` taps 2 stimuli x 3 taps through the bridge, with the simulated controller
-dropping its connection during one tap (the tap is retried). The set's labels are exactly
-``generate_dataset``'s with the same arguments, and its displacements (rendered, detected,
-tracked, averaged) lie as close to the simulator's noise-free fast path at those labels as the
-simulator's own marker noise does; at other poses they do not.
+dropping its connection during one tap (the tap is retried) and, at a later tap's depth, killed
+outright (``kill -9``) and started again 3 s later: collect pauses while the bridge says it is
+not connected and retries the tap, so the set is complete with no tap skipped. The set's labels
+are exactly ``generate_dataset``'s with the same arguments, and its displacements (rendered,
+detected, tracked, averaged) lie as close to the simulator's noise-free fast path at those labels
+as the simulator's own marker noise does; at other poses they do not.
 """
 
 import json
 import os
+import signal
 import subprocess
 import sys
+import threading
+import time
 from pathlib import Path
 
 import numpy as np
@@ -27,22 +32,33 @@ SAMPLING = ['--stimuli', '4,6', '--taps-per-stimulus', '3', '--seed', '11', '--b
 #: Stated bound: the graph (rendering, detection, tracking) may add this much to the simulator's
 #: own marker noise (measured here 1.18 on 6 taps; live_vs_sim 1.16 on the demo's episodes).
 MAX_RATIO = 2.0
+#: The tap at whose depth the controller is killed, and how long it stays away (s).
+KILL_AT_TAP, AWAY_S = 4, 3.0
+
+
+@pytest.fixture(autouse=True)
+def _domain(monkeypatch):
+    monkeypatch.setenv('ROS_DOMAIN_ID', str(DOMAIN_ID))
+
+
+def controller(port, log_dir, name='sim_controller'):
+    # The 40th command since start (pose polls included) falls in a tap: the connection drops
+    # half-way through a move, the bridge reconnects, collect retries the tap.
+    return Process(
+        'abb_rapid_bridge',
+        'sim_controller',
+        {'port': port, 'fault.drop_on_command': 40},
+        DOMAIN_ID,
+        log_dir,
+        node_name=name,
+    )
 
 
 @pytest.fixture
 def graph(tmp_path):
     port = free_port()
     processes = [
-        Process(
-            'abb_rapid_bridge',
-            'sim_controller',
-            # The 40th command since start (pose polls included) falls in a tap: the connection
-            # drops half-way through a move, the bridge reconnects, collect retries the tap.
-            {'port': port, 'fault.drop_on_command': 40},
-            DOMAIN_ID,
-            tmp_path,
-            node_name='sim_controller',
-        ),
+        controller(port, tmp_path),
         Process('sim_tactip', 'sim_camera', {}, DOMAIN_ID, tmp_path, node_name='sim_camera'),
         Process(
             'marker_tracker',
@@ -73,16 +89,48 @@ def graph(tmp_path):
             node_name='bridge',
         ),
     ]
-    yield processes
+    yield processes, port
     for process in reversed(processes):
         process.stop()
 
 
-def test_collect_agrees_with_the_simulator_at_the_commanded_poses(graph, tmp_path):
+def kill_the_controller_at_depth(ros, processes, port, log_dir) -> list:
+    """At the AT_DEPTH of tap KILL_AT_TAP, SIGKILL the sim controller and start it again
+    AWAY_S later (in a thread); the list gets the kill's time."""
+    from tactile_common.qos import EVENT_QOS
+    from tactile_common.tap_phase import AT_DEPTH
+
+    from tactile_msgs.msg import TapEvent
+
+    killed = []
+
+    def on_event(event):
+        if event.phase == AT_DEPTH and event.tap_id >= KILL_AT_TAP and not killed:
+            processes[0].proc.send_signal(signal.SIGKILL)  # deliberately: a crashed controller
+            killed.append(time.monotonic())
+
+    probe = ros.node('kill_probe')
+    probe.create_subscription(TapEvent, '/robot/tap_event', on_event, EVENT_QOS)
+
+    def restart():
+        while not killed:
+            time.sleep(0.05)
+        processes[0].stop()  # reaped, its log closed
+        time.sleep(AWAY_S)
+        processes[0] = controller(port, log_dir, 'sim_controller')
+
+    threading.Thread(target=restart, daemon=True).start()
+    return killed
+
+
+def test_collect_agrees_with_the_simulator_at_the_commanded_poses(graph, tmp_path, ros):
     from sim_tactip.fast_path import FastPathReference
 
     from sim_tactip import generate_dataset
 
+    processes, port = graph
+    (tmp_path / 'restarted').mkdir()
+    killed = kill_the_controller_at_depth(ros, processes, port, tmp_path / 'restarted')
     out = tmp_path / 'collected.h5'
     env = {**os.environ, 'ROS_DOMAIN_ID': str(DOMAIN_ID), 'OMP_NUM_THREADS': '1'}
     run = subprocess.run(
@@ -109,12 +157,15 @@ def test_collect_agrees_with_the_simulator_at_the_commanded_poses(graph, tmp_pat
         text=True,
         timeout=240,
     )
-    logs = '\n'.join(f'--- {p.log_path.name}\n{p.log()[-1500:]}' for p in graph)
+    logs = '\n'.join(f'--- {p.log_path.name}\n{p.log()[-1500:]}' for p in processes)
     assert run.returncode == 0, run.stdout + run.stderr + logs
     report = json.loads(Path(f'{out}.report.json').read_text())
     assert report['complete'] and report['written'] == 6 and report['skipped'] == 0, report
     assert report['this_run']['retries'] >= 1, (report, logs)  # the dropped connection
     assert 'retries' in run.stdout
+    # The kill: collect paused for the controller and went on, skipping nothing.
+    assert killed and report['this_run']['pauses'] >= 1, (report, logs)
+    assert 'paused' in run.stdout
 
     collected = load_dataset(out)
     generated_path = tmp_path / 'generated.h5'
