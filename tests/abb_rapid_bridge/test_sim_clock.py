@@ -56,7 +56,7 @@ class FakeWall:
         self.t += seconds
 
 
-def driver(speed, end=None, frame_cost=0.0, frame_had=True, motion_step=0.5):
+def driver(speed, end=None, frame_cost=0.0, frame_had=True, motion_step=0.5, handoff_s=0.02):
     clock, wall = SimClock(), FakeWall()
     published = []
 
@@ -72,6 +72,7 @@ def driver(speed, end=None, frame_cost=0.0, frame_had=True, motion_step=0.5):
         lambda: end,
         lambda t, moving: published.append((t, moving)),
         wait_frame,
+        handoff_s=handoff_s,
         wall=wall,
         sleep=wall.sleep,
     )
@@ -89,11 +90,32 @@ def test_still_arm_steps_frame_by_frame_and_max_waits_only_on_frames():
 
 
 def test_max_speed_crosses_a_move_in_long_steps_landing_on_its_end():
-    d, clock, _, published = driver(math.inf, end=1.2, motion_step=0.5)
+    d, clock, wall, published = driver(math.inf, end=1.2, motion_step=0.5, frame_cost=0.01)
     times = [d.step() for _ in range(4)]
     assert times[:3] == pytest.approx([0.5, 1.0, 1.2])
     assert [m for _, m in published[:3]] == [True] * 3
     assert times[3] == pytest.approx(1.2 + PERIOD)  # still again: a frame period
+    # moving steps wait for no frame; the still one does, after the handoff wait for a move
+    assert wall.t == pytest.approx(0.02 + 0.01, abs=1e-3)
+
+
+def test_max_speed_goes_from_move_to_move_with_no_time_between():
+    ends = iter([1.0, 1.0, 1.0, 2.5])  # the next move is commanded during the handoff wait
+    clock = SimClock()
+    wall = FakeWall()
+    d = ClockDriver(
+        clock,
+        math.inf,
+        PERIOD,
+        5.0,
+        lambda: next(ends, 2.5),
+        lambda t, m: None,
+        lambda t: True,
+        wall=wall,
+        sleep=wall.sleep,
+    )
+    assert [d.step(), d.step()] == pytest.approx([1.0, 2.5])
+    assert d.steps == 2 and wall.t < 0.02
 
 
 def test_finite_speed_paces_to_n_times_the_wall_and_steps_every_frame_while_moving():

@@ -10,8 +10,11 @@ How the driver steps (design, docs/sim_tactip.md "Simulated time"):
   frame of this one has been had (``wait_frame``: the tracker's output for it, or a wall
   timeout): a lock-step, so no frame a tap needs is skipped however fast time runs.
 - While the arm moves, at ``--speed max``, steps of up to ``motion_step`` seconds, the last one
-  landing on the move's end (no tap uses frames of a moving arm); at a finite speed, frame by
-  frame as when still.
+  landing on the move's end, without waiting for frames (no tap uses frames of a moving arm;
+  the camera renders what it can); at a finite speed, frame by frame as when still.
+- At ``--speed max``, when a move has ended, up to ``handoff_s`` of wall time for the next
+  command (the bridge's next move comes within a TCP round trip) before time goes on: no
+  simulated time passes between back-to-back moves, and no frame is waited on for them.
 - A finite speed N paces the steps to N x the wall clock; when the graph falls behind (a frame
   not had in time) the pace restarts from there, so time slows down and never jumps ahead.
 """
@@ -95,6 +98,7 @@ class ClockDriver:
         motion_end,
         publish,
         wait_frame,
+        handoff_s: float = 0.02,
         wall=time.monotonic,
         sleep=time.sleep,
     ):
@@ -109,6 +113,8 @@ class ClockDriver:
         self.frame_period, self.motion_step = frame_period, motion_step
         self._motion_end, self._publish, self._wait_frame = motion_end, publish, wait_frame
         self._wall, self._sleep = wall, sleep
+        self.handoff_s = handoff_s
+        self._moved = False  # the last step ended a move
         self._anchor = None  # (wall, sim) the pace of a finite speed counts from
         self.steps = 0
         self.frames_late = 0  # steps whose frame did not come within wait_frame's timeout
@@ -123,9 +129,21 @@ class ClockDriver:
             return min(now + self.motion_step, end), True
         return now + self.frame_period, moving
 
+    def _await_next_move(self) -> None:
+        """At max, after a move's end: a short wall wait for the next move to start."""
+        deadline = self._wall() + self.handoff_s
+        while self._wall() < deadline:
+            end = self._motion_end()
+            if end is not None and end > self.clock.now():
+                return
+            self._sleep(0.0005)
+
     def step(self) -> float:
         """One step: pace, advance, publish, wait for its frame. Returns the new time."""
+        if self._moved and math.isinf(self.speed):
+            self._await_next_move()
         t, moving = self.next_time()
+        self._moved = moving
         if math.isfinite(self.speed):
             if self._anchor is None:
                 self._anchor = (self._wall(), self.clock.now())
@@ -136,7 +154,7 @@ class ClockDriver:
         self.clock.advance_to(t)
         self._publish(t, moving)
         self.steps += 1
-        if not self._wait_frame(t):
+        if not (moving and math.isinf(self.speed)) and not self._wait_frame(t):
             self.frames_late += 1
         if math.isfinite(self.speed) and self._wall() > due + self.frame_period / self.speed:
             # fell behind: the next step is due now, and the time lost is never caught up

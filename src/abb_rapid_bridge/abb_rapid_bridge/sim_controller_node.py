@@ -152,8 +152,9 @@ class SimControllerNode(Node):
         motion_step = declare(
             self,
             'sim_motion_step',
-            0.5,
-            "at sim_speed 'max', the longest step of simulated time while the arm moves (s)",
+            5.0,
+            "at sim_speed 'max', the longest step of simulated time while the arm moves (s; "
+            'the live view sees a moving arm once a step)',
             value_range=(0.001, 10.0),
         )
         frame_timeout = declare(
@@ -163,6 +164,14 @@ class SimControllerNode(Node):
             "wall seconds a step waits for its frame to be had (the tracker's "
             "displacement, else the camera's markers) before time goes on",
             value_range=(0.001, 10.0),
+        )
+        handoff = declare(
+            self,
+            'sim_handoff',
+            0.02,
+            "at sim_speed 'max', wall seconds a move's end waits for the next move before "
+            'simulated time goes on (back-to-back moves: no time between them)',
+            value_range=(0.0, 1.0),
         )
         faults = self._faults()
         if len(initial) != 4:
@@ -201,11 +210,11 @@ class SimControllerNode(Node):
         self.create_timer(1.0, self._publish_status)
         self.driver = None
         if self.sim_clock is not None:
-            self._start_clock(speed, 1.0 / frame_rate, motion_step, frame_timeout)
+            self._start_clock(speed, 1.0 / frame_rate, motion_step, frame_timeout, handoff)
 
     # ---- simulated time ----
 
-    def _start_clock(self, speed, frame_period, motion_step, frame_timeout):
+    def _start_clock(self, speed, frame_period, motion_step, frame_timeout, handoff):
         """/clock, the frame gates and the driver thread that steps simulated time."""
         self._clock_pub = self.create_publisher(
             Clock, '/clock', QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE)
@@ -231,6 +240,7 @@ class SimControllerNode(Node):
             arm.motion_end,
             self._publish_time,
             self._wait_frame,
+            handoff_s=handoff,
         )
         self._driver_stop = threading.Event()
         self._driver_thread = threading.Thread(

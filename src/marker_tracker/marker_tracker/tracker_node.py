@@ -37,6 +37,7 @@ from tactile_common.image_conversion import (
 )
 from tactile_common.node_support import declare, spin_node, status_message
 from tactile_common.qos import EVENT_QOS, SENSOR_QOS, STATUS_QOS
+from tactile_common.sim_time import rig_now
 
 from tactile_common import topics
 from tactile_msgs.msg import MarkerFrame, TapEvent, TapObservation
@@ -360,7 +361,9 @@ class TrackerNode(Node):
             tracked=result.tracked.tolist(),
         )
         self._pub_frame.publish(frame)
-        outcome = self._taps.on_frame(result.displacement, result.tracked, stamp, time.monotonic())
+        outcome = self._taps.on_frame(
+            result.displacement, result.tracked, stamp, rig_now(self.get_clock())
+        )
         if isinstance(outcome, TapFailure):
             self._report_failure(outcome)
         elif outcome is not None:
@@ -416,7 +419,9 @@ class TrackerNode(Node):
             )
             return
         stamp = stamp_to_s(msg.header.stamp) or self.get_clock().now().nanoseconds * 1e-9
-        self._report_failure(self._taps.on_event(msg.tap_id, msg.phase, stamp, time.monotonic()))
+        self._report_failure(
+            self._taps.on_event(msg.tap_id, msg.phase, stamp, rig_now(self.get_clock()))
+        )
 
     def _on_pose(self, msg: PoseStamped) -> None:
         self._pose = msg.pose
@@ -434,7 +439,8 @@ class TrackerNode(Node):
         return response
 
     def _on_timer(self) -> None:
-        self._report_failure(self._taps.check_timeout(time.monotonic()))
+        # the tap timeout on the rig's time (simulated under use_sim_time); fps stays wall
+        self._report_failure(self._taps.check_timeout(rig_now(self.get_clock())))
         now = time.monotonic()
         if now - self._last_status >= self._status_period:
             self._publish_status(now - self._last_status)

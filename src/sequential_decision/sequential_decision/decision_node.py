@@ -57,6 +57,7 @@ from tactile_common.readiness import (
     predictor_problem,
     tracker_problem,
 )
+from tactile_common.sim_time import rig_now
 from tactile_common.tap_targets import Pose2D, TargetLimits
 
 from tactile_common import topics
@@ -597,6 +598,9 @@ class DecisionNode(Node):
             self.timeouts,
             self.rng,
             self.ambiguity,
+            # deadlines and retry delays on the rig's time (simulated under use_sim_time);
+            # the latency figures stay wall-clock
+            clock=lambda: rig_now(self.get_clock()),
             unavailable=self.readiness.summary,
         )
 
@@ -609,7 +613,10 @@ class DecisionNode(Node):
         return Pose2D(self.plate.crest_x(stimulus) + offset, 0.0, yaw)
 
     def _tick(self) -> None:
-        if self.goal_active and time.monotonic() - self.goal_sent_at > self.timeouts.tap_timeout_s:
+        if (
+            self.goal_active
+            and rig_now(self.get_clock()) - self.goal_sent_at > self.timeouts.tap_timeout_s
+        ):
             # A goal whose result never came (the episode has timed it out): stop waiting.
             if self.goal_handle is not None:
                 self.goal_handle.cancel_goal_async()
@@ -654,7 +661,7 @@ class DecisionNode(Node):
         self.goal_seq += 1
         seq = self.goal_seq
         self.goal_active = True
-        self.goal_sent_at = time.monotonic()
+        self.goal_sent_at = rig_now(self.get_clock())
         self.goal_handle = None
         self.counts['taps'] += 1
         self.last_event = (

@@ -288,7 +288,8 @@ def latency_lines(latency: dict) -> list[str]:
             lines.append(f'{label}: no samples')
             continue
         lines.append(
-            f"{label}: median {figures['median_ms']:.2f} ms, p99 {figures['p99_ms']:.2f} ms "
+            f"{label} (wall clock): median {figures['median_ms']:.2f} ms, "
+            f"p99 {figures['p99_ms']:.2f} ms "
             f"({figures['n']} samples)"
         )
     return lines
