@@ -5,9 +5,12 @@
 # its topics exist, then reports. A bring-up that fails (a node exits, or is not
 # up within --timeout) names the node, its exit code and the end of its log, and
 # stops every node it started (SIGINT, then SIGTERM), unless --keep-partial.
+# Each node runs under a supervisor (tactile_common.supervisor) that restarts it when
+# it exits (backoff 1, 2, 4 ... s, at most 30 s; left down after 5 restarts within
+# 60 s), logging each restart to runs/<time>/restarts.log; status.sh shows them.
 #
 # usage: tactile_ws/up.sh [--sim|--real] [--params FILE] [--record] [--view] [--timeout SECONDS]
-#                         [--keep-partial]
+#                         [--keep-partial] [--no-respawn]
 #   --record        also record the graph's main topics to runs/<time>/graph.mcap
 #                   (tactip_driver record; down.sh closes the file cleanly)
 #   --view          also serve the Foxglove live view on ws://127.0.0.1:8765 (tactile_tools
@@ -17,6 +20,7 @@
 #   --speed N|max   (--sim only) simulated time: sim_controller publishes /clock at N x the
 #                   wall clock, or as fast as the graph keeps up with 'max'; every node runs
 #                   with use_sim_time (docs/sim_tactip.md "Simulated time"). Default: real time
+#   --no-respawn    do not restart a node that exits (its exit is still recorded)
 set -euo pipefail
 source "$(dirname "${BASH_SOURCE[0]}")/lib.sh"
 
@@ -27,6 +31,7 @@ RECORD=0
 VIEW=0
 KEEP_PARTIAL=0
 SPEED=''
+RESPAWN_ARGS=()
 while [ $# -gt 0 ]; do
   case "$1" in
     --sim) MODE=sim ;;
@@ -37,7 +42,8 @@ while [ $# -gt 0 ]; do
     --view) VIEW=1 ;;
     --keep-partial) KEEP_PARTIAL=1 ;;
     --speed) [ $# -ge 2 ] || { echo "up.sh: --speed needs N or max" >&2; exit 2; }; SPEED="$2"; shift ;;
-    -h|--help) sed -n '2,19p' "$0"; exit 0 ;;
+    --no-respawn) RESPAWN_ARGS=(--no-respawn) ;;
+    -h|--help) sed -n '2,23p' "$0"; exit 0 ;;
     *) echo "up.sh: unknown argument '$1' (see --help)" >&2; exit 2 ;;
   esac
   shift
@@ -53,7 +59,7 @@ if [ -n "$SPEED" ]; then
 fi
 
 if [ -L "$CURRENT_RUN" ] && compgen -G "$CURRENT_RUN/*.pid" >/dev/null; then
-  for pid_file in "$CURRENT_RUN"/*.pid; do
+  for pid_file in "$CURRENT_RUN"/*.pid "$CURRENT_RUN"/supervisors/*.pid; do
     if pid_alive "$pid_file"; then
       echo "up.sh: a graph is already running ($(readlink -f "$CURRENT_RUN")); stop it with tactile_ws/down.sh" >&2
       exit 1
@@ -82,6 +88,7 @@ give_up() {
     echo "up.sh: --keep-partial: the nodes still alive keep running; tactile_ws/down.sh stops them" >&2
     exit 1
   fi
+  stop_supervisors "$RUN"  # first, so that nothing restarts what is stopped next
   for name in "${started_names[@]}"; do pid_files+=("$RUN/$name.pid"); done
   if [ ${#pid_files[@]} -gt 0 ]; then
     echo "up.sh: stopping the ${#pid_files[@]} processes it started (--keep-partial keeps them):" >&2
@@ -106,28 +113,33 @@ while read -r name mode package executable topics node_params; do
   param_args=()
   [ "$node_params" = - ] || param_args+=(--params-file "$TACTILE_ROOT/tactile_ws/params/$node_params")
   param_args+=(--params-file "$PARAMS" "${SIM_ARGS[@]}")
-  ros2 run "$package" "$executable" --ros-args -r "__node:=$name" "${param_args[@]}" \
-    >"$RUN/$name.log" 2>&1 </dev/null &
-  echo $! >"$RUN/$name.pid"
-  echo "  $name: started ($package $executable, pid $!, log $RUN/$name.log)"
+  start_supervised "$RUN" "$name" "${RESPAWN_ARGS[@]}" -- \
+    ros2 run "$package" "$executable" --ros-args -r "__node:=$name" "${param_args[@]}" \
+    || give_up "$name did not start"
+  pid=$STARTED_PID
+  echo "  $name: started ($package $executable, pid $pid, log $RUN/$name.log)"
   started_names+=("$name")
-  watch+=("$name=$!")
+  watch+=("$name=$pid")
   wait_topics+=("$topics")
 done < <(graph_nodes)
 if [ $RECORD -eq 1 ]; then
-  ros2 run tactip_driver record -o "$RUN/graph.mcap" >"$RUN/recorder.log" 2>&1 </dev/null &
-  echo $! >"$RUN/recorder.pid"
-  echo "  recorder: started (tactip_driver record -o $RUN/graph.mcap, pid $!)"
+  # Not restarted: a new recorder would need a new file (this one stays readable to its
+  # last flush); its exit is recorded and shown like a node's.
+  start_supervised "$RUN" recorder --no-respawn -- \
+    ros2 run tactip_driver record -o "$RUN/graph.mcap" || give_up "recorder did not start"
+  pid=$STARTED_PID
+  echo "  recorder: started (tactip_driver record -o $RUN/graph.mcap, pid $pid)"
   started_names+=(recorder)
-  watch+=("recorder=$!")
+  watch+=("recorder=$pid")
 fi
 if [ $VIEW -eq 1 ]; then
-  ros2 run tactile_tools live_view --ros-args -r __node:=live_view --params-file "$PARAMS" "${SIM_ARGS[@]}" \
-    >"$RUN/live_view.log" 2>&1 </dev/null &
-  echo $! >"$RUN/live_view.pid"
-  echo "  live_view: started (tactile_tools live_view, pid $!, log $RUN/live_view.log)"
+  start_supervised "$RUN" live_view "${RESPAWN_ARGS[@]}" -- \
+    ros2 run tactile_tools live_view --ros-args -r __node:=live_view --params-file "$PARAMS" "${SIM_ARGS[@]}" \
+    || give_up "live_view did not start"
+  pid=$STARTED_PID
+  echo "  live_view: started (tactile_tools live_view, pid $pid, log $RUN/live_view.log)"
   started_names+=(live_view)
-  watch+=("live_view=$!")
+  watch+=("live_view=$pid")
 fi
 set +m
 
@@ -141,18 +153,18 @@ topics_csv="$(IFS=,; echo "${wait_topics[*]}")"
 watch_csv="$(IFS=,; echo "${watch[*]}")"
 if graph_probe_out="$(ros2 run tactile_common graph_probe wait --nodes "$nodes_csv" \
     --topics "$topics_csv" --watch "$watch_csv" --timeout "$TIMEOUT" 2>&1)"; then
+  touch "$RUN/supervisors/up"  # from now on the supervisors restart what exits
   echo "up.sh: all ${#started_names[@]} nodes are up with their topics"
   exit 0
 fi
 echo "up.sh: $graph_probe_out" >&2
 failed=()
-for name in "${started_names[@]}"; do
-  pid_alive "$RUN/$name.pid" && continue
-  pid="$(cat "$RUN/$name.pid")"
-  code=0
-  wait "$pid" 2>/dev/null || code=$?
+for entry in "${watch[@]}"; do
+  name="${entry%%=*}"
+  proc_running "${entry#*=}" && continue
   failed+=("$name")
-  echo "  $name FAILED: exited with code $code; last lines of $RUN/$name.log:" >&2
+  reason="$(python3 -m tactile_common.supervisor exit-reason --run-dir "$RUN" --name "$name")"
+  echo "  $name FAILED: $reason; last lines of $RUN/$name.log:" >&2
   tail -n 12 "$RUN/$name.log" | sed 's/^/    | /' >&2
 done
 if [ ${#failed[@]} -gt 0 ]; then
