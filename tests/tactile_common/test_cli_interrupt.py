@@ -11,6 +11,7 @@ import os
 import signal
 import subprocess
 import sys
+import time
 
 import pytest
 from isolation import domain
@@ -72,3 +73,37 @@ def test_an_interrupted_tool_exits_130_without_a_traceback(ros, tmp_path, tool, 
             process.wait()
     assert process.returncode == 130, out + err
     assert 'Traceback' not in err and said in err, err
+
+
+def test_an_interrupted_converter_exits_130_and_keeps_its_partial(tmp_path):
+    """generate_dataset (a converter without ROS): signalled once it is writing taps."""
+    out = tmp_path / 'set.h5'
+    process = subprocess.Popen(
+        [
+            sys.executable,
+            '-m',
+            'sim_tactip.generate_dataset',
+            '--stimuli',
+            '1-9',
+            '--out',
+            str(out),
+        ],
+        env=dict(os.environ, PYTHONUNBUFFERED='1', OMP_NUM_THREADS='1'),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        deadline = time.monotonic() + 120
+        while not (tmp_path / 'set.h5.partial').exists() and time.monotonic() < deadline:
+            time.sleep(0.2)
+        assert process.poll() is None, process.communicate()
+        process.send_signal(signal.SIGINT)
+        out_text, err = process.communicate(timeout=60)
+    finally:
+        if process.poll() is None:
+            process.kill()
+            process.wait()
+    assert process.returncode == 130, out_text + err
+    assert 'Traceback' not in err and 'keeps the taps written so far' in err, err
+    assert (tmp_path / 'set.h5.partial').exists() and not out.exists()

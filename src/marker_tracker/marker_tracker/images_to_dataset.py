@@ -114,7 +114,10 @@ def _parse_map(text: str) -> tuple[str, str]:
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
-        prog='images_to_dataset', description=__doc__.split('\n')[0].strip('`')
+        prog='images_to_dataset',
+        description=__doc__.split('\n')[0].strip('`'),
+        epilog='Exit code 0 when written, 2 on bad input, 130 when interrupted (Ctrl-C: the '
+        '.partial keeps the taps so far; the same command resumes).',
     )
     parser.add_argument('--images', required=True, help='folder of the tap frames')
     parser.add_argument('--labels', required=True, help='CSV table, one row per tap')

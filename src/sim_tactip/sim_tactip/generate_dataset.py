@@ -44,7 +44,10 @@ VERSION = '0.1.0'
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
-        prog='generate_dataset', description='Generate a simulated TacTip tap data set (HDF5).'
+        prog='generate_dataset',
+        description='Generate a simulated TacTip tap data set (HDF5).',
+        epilog='Exit code 0 when written, 2 on bad arguments, 130 when interrupted (Ctrl-C: the '
+        '.partial keeps the taps so far; the same command resumes).',
     )
     add_sampling_arguments(parser, taps_default=1000)
     parser.add_argument('--out', required=True, help='output file, e.g. train.h5')
