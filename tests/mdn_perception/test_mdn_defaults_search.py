@@ -43,6 +43,7 @@ def test_patience_is_steps_turned_into_epochs_of_the_data_sets_size():
     assert patience_epochs(1000, 9000, config) == 33  # 8100 rows: 31 batches an epoch
     assert patience_epochs(1000, 3700, config) == 77  # 3330 rows: 13 batches
     assert patience_epochs(10, 9000, config) == 5  # never fewer than 5 epochs
+    assert patience_epochs(1000, 300, config) == 160  # one step an epoch: at most 160
 
 
 def test_the_search_tries_each_l2_then_the_learning_rates_and_picks_the_lowest_loss():

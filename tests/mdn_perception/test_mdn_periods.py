@@ -55,11 +55,12 @@ def test_a_set_without_a_declaration_keeps_180_deg(tmp_path):
 
 
 @pytest.mark.parametrize('mode', ['linear', 'wrap'])
-def test_train_saves_the_sets_period_in_the_model_file(tmp_path, mode):
+def test_train_saves_the_sets_period_in_the_model_file(tmp_path, mode, capsys):
     data = edge_set(tmp_path / 'edge.h5', {'orientation_deg': 360.0})
     out = tmp_path / 'orientation.pt'
     argv = ['--data', str(data), '--quantity', 'orientation', '--out', str(out)]
     assert train(argv + TINY + ['--orientation-mode', mode]) == 0
+    assert ', period 360 deg,' in capsys.readouterr().out
     assert read_header(out)['period'] == 360.0 and read_period(out) == 360.0
     model = load_model(out)
     assert model.label_period == 360.0

@@ -243,6 +243,8 @@ def main(argv=None) -> int:
         size = f"{summary['epochs_run']} epochs (best {summary['best_epoch']})"
         if summary['sigma_scale'] is not None:
             size += f", sigmas x {summary['sigma_scale']:.3f} (calibrated)"
+    if summary['period'] is not None:
+        size += f", period {summary['period']:g} {unit}"
     print(
         f"{summary['kind']} {summary['quantity']}: {summary['rows']} taps, {size}, "
         f"{summary['seconds']:.1f} s, training RMS {summary['train_rms']:.3f} {unit} "

@@ -253,8 +253,12 @@ SEARCH_PATIENCE_STEPS = (1000, 2000)
 #: The share of the training taps each candidate is scored on (never the test set).
 SEARCH_VALIDATION_FRACTION = 0.2
 #: Each candidate trains for at most this many optimiser steps (bounds the search's time:
-#: about 1 min per candidate at 9000 taps on one core).
+#: about 1 min per candidate at 9000 taps on one core) and epochs (a small set's epoch is one
+#: step plus a validation pass, so steps alone do not bound it).
 SEARCH_MAX_STEPS = 3000
+SEARCH_MAX_EPOCHS = 400
+#: Patience is at most this many epochs, however few steps an epoch has.
+MAX_PATIENCE_EPOCHS = 160
 #: A longer patience is chosen only when it lowers the validation loss by more than this
 #: (standardised units: nats per tap for an MDN); otherwise the shorter one, which stops
 #: sooner, is as good.
@@ -262,10 +266,11 @@ SEARCH_PATIENCE_TOLERANCE = 0.01
 
 
 def patience_epochs(steps: int, rows: int, config: TrainConfig) -> int:
-    """Patience of ``steps`` optimiser steps as epochs for ``rows`` training taps (>= 5)."""
+    """Patience of ``steps`` optimiser steps as epochs for ``rows`` training taps, in
+    [5, MAX_PATIENCE_EPOCHS]."""
     n_train = rows - int(round(rows * config.val_fraction))
     per_epoch = max(1, n_train // config.batch_size)
-    return max(5, math.ceil(steps / per_epoch))
+    return min(MAX_PATIENCE_EPOCHS, max(5, math.ceil(steps / per_epoch)))
 
 
 def stopped_loss(val_loss, patience: int) -> tuple[float, int]:
@@ -293,13 +298,13 @@ def search_defaults(
 
     L2 (SEARCH_L2) is tried first at the base learning rate, then the other learning rates
     (SEARCH_LR) at the best L2; each candidate trains on 80 % of the taps for at most
-    SEARCH_MAX_STEPS steps, stopping on the other 20 % (SEARCH_VALIDATION_FRACTION) with the
-    longest patience, and the shorter patiences are read off its validation curve
-    (``stopped_loss``). Patiences are SEARCH_PATIENCE_STEPS in steps, as epochs of this data
-    set (``patience_epochs``). A setting not in ``searched`` keeps ``base``'s value. Returns
-    {'chosen': {setting: value}, 'tried': [one row per candidate], 'seconds', 'rows',
-    'validation_fraction', 'max_steps'}; the rows carry l2, lr, patience, epochs, best_epoch
-    and val_loss (the chosen one ``chosen``: True).
+    SEARCH_MAX_STEPS steps and SEARCH_MAX_EPOCHS epochs, stopping on the other 20 %
+    (SEARCH_VALIDATION_FRACTION) with the longest patience, and the shorter patiences are
+    read off its validation curve (``stopped_loss``). Patiences are SEARCH_PATIENCE_STEPS in
+    steps, as epochs of this data set (``patience_epochs``). A setting not in ``searched``
+    keeps ``base``'s value. Returns {'chosen': {setting: value}, 'tried': [one row per
+    candidate and patience], 'seconds', 'rows', 'validation_fraction', 'max_steps'}; the rows
+    carry l2, lr, patience, epochs, best_epoch and val_loss (the chosen one ``chosen``: True).
     """
     unknown = set(searched) - {'l2', 'lr', 'patience'}
     if unknown:
@@ -314,7 +319,8 @@ def search_defaults(
         {**base.to_dict(), 'val_fraction': SEARCH_VALIDATION_FRACTION, 'calibrate': False}
     )
     per_epoch = max(1, (rows - int(round(rows * probe.val_fraction))) // probe.batch_size)
-    epochs = min(base.epochs, max(max(patiences) + 1, SEARCH_MAX_STEPS // per_epoch))
+    epochs = max(max(patiences) + 1, SEARCH_MAX_STEPS // per_epoch)
+    epochs = min(base.epochs, SEARCH_MAX_EPOCHS, epochs)
     l2s = SEARCH_L2 if 'l2' in searched else (base.l2,)
     lrs = SEARCH_LR if 'lr' in searched else (base.lr,)
     plan = [(l2, lrs[0]) for l2 in l2s]
