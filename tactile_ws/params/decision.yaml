@@ -4,7 +4,7 @@
 # `ros2 param set /decision NAME VALUE`.
 decision:
   ros__parameters:
-    policy: paper                 # paper | fused | active
+    policy: fused                 # fused (default: benchmarks/policies.py's best) | paper | active
     quantities: [position, orientation]
     threshold.position: 1.5       # paper policy: tap entropy, nats (mm); benchmarks/policies.py
     threshold.orientation: 4.0    # nats (deg)               recommends these for demo.sh's MDNs
@@ -13,12 +13,13 @@ decision:
     fused_threshold.orientation: 4.5  # nats (deg)
     fused_threshold.curvature: 0.5
     max_taps: 6
-    retap_region_mm: 5.0          # re-taps within +/- this of the start, across the ridge
+    retap_region_mm: 8.0          # re-taps within +/- this of the start, across the ridge
     retap_region_deg: 45.0        # and +/- this of its yaw
-    trusted_range_mm: 12.0        # fused/active: re-tap where the next tap is likely within +/- this of the crest
+    trusted_range_mm: 8.0         # fused/active: re-tap where the next tap is likely within +/- this of the crest
     active_region_mm: 15.0        # active: chooses among moves within +/- this of the start, across the ridge
     flat_outcome: true            # end as 'flat' (nothing to localise, accepted, no position) ...
     flat_threshold: 0.95          # ... when P(flat surface) >= this
+    trust_risk: 0.01              # fused/active: accept only where held-out taps were wrong at most this often (the map's trust section)
     tap_timeout_s: 30.0
     prediction_timeout_s: 3.0
     retry_delay_s: 1.0

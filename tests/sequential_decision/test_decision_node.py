@@ -25,14 +25,15 @@ def test_an_episode_ends_in_one_decision_with_si_estimates(ros, rig):
     assert response.accepted and len(response.start_x) == 1
     ros.wait_for(lambda: fake.decisions, timeout=20)
     decision = fake.decisions[0]
-    assert decision.accepted and 'episode 1 (paper)' in decision.reason
+    assert decision.accepted and 'episode 1 (fused)' in decision.reason  # the default
     assert list(decision.tap_ids) == [1]
     truth = fake.plate.label(response.start_x[0], response.start_theta[0])
     estimates = {e.name: e for e in decision.estimates}
     assert estimates['position'].unit == 'm'
-    assert estimates['position'].mode == pytest.approx(truth.position_mm * 1e-3, abs=1e-5)
+    # The fused posterior's mode lies on its grid (0.1 mm, 0.25 deg): within half a step.
+    assert estimates['position'].mode == pytest.approx(truth.position_mm * 1e-3, abs=5.1e-5)
     assert estimates['orientation'].mode == pytest.approx(
-        math.radians(truth.orientation_deg), abs=1e-4
+        math.radians(truth.orientation_deg), abs=math.radians(0.126)
     )
     goal = fake.goals[0]
     assert (goal.x, goal.theta) == pytest.approx((response.start_x[0], response.start_theta[0]))
@@ -53,10 +54,13 @@ def test_aliased_taps_are_retapped_inside_the_block_then_given_up(ros, rig):
     decision = fake.decisions[0]
     assert not decision.accepted and 'gave up after 3 tap(s)' in decision.reason
     assert len(fake.goals) == 3 and list(decision.tap_ids) == [1, 2, 3]
+    from sequential_decision.policies import PolicySettings
+
     start_x = response.start_x[0]
+    region = PolicySettings().region_mm * 1e-3  # the default re-tap region
     low, high = fake.plate.block(fake.plate.stimulus_at(start_x))
     for goal in fake.goals:
-        assert low <= goal.x <= high and abs(goal.x - start_x) <= 0.005 + 1e-9
+        assert low <= goal.x <= high and abs(goal.x - start_x) <= region + 1e-9
         assert abs(goal.theta) <= math.pi / 2
 
 
@@ -74,12 +78,12 @@ def test_parameters_take_effect_at_once_and_bad_ones_are_refused(ros, rig):
     refused = node.set_parameters([Parameter('flat_threshold', value=0.2)])[0]
     assert not refused.successful and 'flat_threshold' in refused.reason
     assert node.get_parameter('flat_threshold').value == PolicySettings().flat_threshold
-    assert node.get_parameter('policy').value == 'paper'  # what is in force
-    assert node.set_parameters([Parameter('policy', value='fused')])[0].successful
+    assert node.get_parameter('policy').value == 'fused'  # what is in force: the default
+    assert node.set_parameters([Parameter('policy', value='paper')])[0].successful
     fake.mode = 'aliased'
     start(ros, fake)
     ros.wait_for(lambda: fake.decisions, timeout=20)
-    assert 'episode 1 (fused): gave up after 1 tap(s)' in fake.decisions[0].reason
+    assert 'episode 1 (paper): gave up after 1 tap(s)' in fake.decisions[0].reason
 
 
 def test_a_failing_bridge_and_a_silent_predictor_end_in_stated_give_ups(ros, rig):
@@ -141,7 +145,7 @@ def test_every_decision_parameter_is_live_or_read_only(ros):
     )
     settings = lambda: node.settings  # noqa: E731
     live = {
-        'policy': ('fused', lambda: settings().policy),
+        'policy': ('paper', lambda: settings().policy),
         'quantities': (['position'], lambda: list(settings().quantities)),
         'max_taps': (3, lambda: settings().max_taps),
         'retap_region_mm': (2.0, lambda: settings().region_mm),
@@ -150,6 +154,7 @@ def test_every_decision_parameter_is_live_or_read_only(ros):
         'active_region_mm': (8.0, lambda: settings().active_region_mm),
         'flat_outcome': (False, lambda: settings().flat_outcome),
         'flat_threshold': (0.9, lambda: settings().flat_threshold),
+        'trust_risk': (0.05, lambda: settings().trust_risk),
         'tap_timeout_s': (12.0, lambda: node.timeouts.tap_timeout_s),
         'prediction_timeout_s': (2.0, lambda: node.timeouts.prediction_timeout_s),
         'retry_delay_s': (0.5, lambda: node.timeouts.retry_delay_s),

@@ -22,6 +22,8 @@ import numpy as np
 from mdn_perception.mixture import Mixture
 from tactile_common.atomic_file import write_atomically
 
+from .trust import TrustCalibration
+
 FORMAT = 'tactile-ambiguity-map/2'
 #: Quantities the map holds, with the step (paper units) and reach of its offset grid.
 OFFSET_GRIDS = {'position': (0.5, 90.0), 'orientation': (1.0, None)}
@@ -50,6 +52,8 @@ class AmbiguityMap:
     position_edges: np.ndarray  # (P + 1,) mm
     #: quantity -> (weights, means, sigmas), each (C, P, R, K); means relative to the truth
     mixtures: dict
+    #: How far a first tap can be trusted, from held-out taps (``trust``); None: not measured.
+    trust: TrustCalibration | None = None
     _tables: dict = field(default_factory=dict, repr=False, compare=False)
 
     def __post_init__(self):
@@ -155,7 +159,9 @@ class AmbiguityMap:
     # -- file ------------------------------------------------------------------------------
 
     def to_json(self) -> dict:
+        trust = {} if self.trust is None else {'trust': self.trust.to_json()}
         return {
+            **trust,
             'format': FORMAT,
             'lroc_levels': self.lroc_levels.tolist(),
             'position_edges_mm': self.position_edges.tolist(),
@@ -193,6 +199,7 @@ class AmbiguityMap:
                 )
                 for name, values in data['mixtures'].items()
             }
+            trust = TrustCalibration.from_json(data['trust']) if 'trust' in data else None
         except (KeyError, TypeError, ValueError) as error:
             raise AmbiguityMapError(f'{path} is malformed: {error}') from error
         shape = (len(levels), len(edges) - 1)
@@ -206,4 +213,4 @@ class AmbiguityMap:
                 raise AmbiguityMapError(f'{path}: {name} holds invalid mixtures')
         if not mixtures:
             raise AmbiguityMapError(f'{path}: no quantity in the map')
-        return cls(levels, edges, mixtures)
+        return cls(levels, edges, mixtures, trust)

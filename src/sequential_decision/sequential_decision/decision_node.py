@@ -87,6 +87,7 @@ POLICY_PARAMS = (
     'active_region_mm',
     'flat_outcome',
     'flat_threshold',
+    'trust_risk',
     *(f'threshold.{q}' for q in QUANTITIES),
     *(f'fused_threshold.{q}' for q in QUANTITIES),
 )
@@ -436,6 +437,12 @@ class DecisionNode(Node):
                 d.flat_threshold,
                 'probability of a flat surface (0.5 to 1) that ends an episode as flat',
             ),
+            'trust_risk': self._live(
+                'trust_risk',
+                d.trust_risk,
+                "fused/active, with the map's trust calibration: accept only at entropies whose "
+                "held-out taps in the estimate's region were wrong at most this often (1: off)",
+            ),
         }
         paper = default_thresholds()
         for q in QUANTITIES:
@@ -465,6 +472,7 @@ class DecisionNode(Node):
             active_region_mm=float(values['active_region_mm']),
             flat_outcome=bool(values['flat_outcome']),
             flat_threshold=float(values['flat_threshold']),
+            trust_risk=float(values['trust_risk']),
         )
 
     def _check_active(self, settings: PolicySettings) -> None:

@@ -175,6 +175,32 @@ def grid_mixture(
     return Mixture([weights[used]], [means[used]], [np.sqrt(variances[used])], period=period)
 
 
+def floored(log_pdf: np.ndarray, span: float) -> np.ndarray:
+    """log of a density with the uniform floor of weight ``OUTLIER_WEIGHT`` over ``span``."""
+    return np.logaddexp(np.log1p(-OUTLIER_WEIGHT) + log_pdf, np.log(OUTLIER_WEIGHT / span))
+
+
+def single_tap_summaries(name: str, mixture: Mixture, chunk: int = 256) -> tuple:
+    """Each row's posterior after one tap, as the fused policy sees it: (modes, entropies),
+    the grid mode and exact differential entropy (nats) of ``QuantityPosterior`` with that
+    tap alone, for many taps at once (the trust calibration's held-out taps)."""
+    grid = GRIDS[name]
+    points = grid.points
+    span = grid.period if grid.period is not None else grid.hi - grid.lo
+    mixture = on_episode_circle(name, mixture)
+    modes, entropies = [], []
+    for start in range(0, len(mixture), chunk):
+        log_density = floored(mixture[start : start + chunk].log_pdf(points), span)
+        log_density -= log_density.max(axis=1, keepdims=True)
+        p = np.exp(log_density)
+        norm = p.sum(axis=1, keepdims=True)
+        # -sum p log p of the normalised mass, from the log density without a log of zero.
+        entropy = np.log(norm[:, 0]) - np.sum(p * log_density, axis=1) / norm[:, 0]
+        modes.append(points[np.argmax(p, axis=1)])
+        entropies.append(entropy + np.log(grid.step))
+    return np.concatenate(modes), np.concatenate(entropies)
+
+
 class QuantityPosterior:
     """The product of the taps' likelihoods of one quantity on its grid (log domain)."""
 
@@ -201,10 +227,7 @@ class QuantityPosterior:
             raise ValueError(
                 f'{self.name} mixture has period {mixture.period}, expected {self.period}'
             )
-        log_pdf = mixture.log_pdf(self.points + shift)[0]
-        return np.logaddexp(
-            np.log1p(-OUTLIER_WEIGHT) + log_pdf, np.log(OUTLIER_WEIGHT / self.span)
-        )
+        return floored(mixture.log_pdf(self.points + shift), self.span)[0]
 
     def add(self, mixture: Mixture, shift: float = 0.0) -> None:
         """Multiply in one tap whose label is the episode-frame value plus ``shift``."""

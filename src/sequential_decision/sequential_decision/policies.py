@@ -77,24 +77,27 @@ def default_thresholds() -> dict:
 class PolicySettings:
     """What the decision needs to know; every field is a live parameter of the node."""
 
-    policy: str = 'paper'
+    policy: str = 'fused'
     quantities: tuple = ('position', 'orientation')
     thresholds: dict = field(default_factory=default_thresholds)
     fused_thresholds: dict = field(
         default_factory=lambda: {q: v + HUBER_GAP for q, v in default_thresholds().items()}
     )
     max_taps: int = 6
-    region_mm: float = 5.0
+    region_mm: float = 8.0
     region_deg: float = 45.0
     #: fused/active: re-tap only where the next tap's position is, more likely than not,
     #: within +/- this of the crest (inside the models' training range, where they are
     #: unbiased), by the current posterior.
-    trusted_range_mm: float = 12.0
+    trusted_range_mm: float = 8.0
     #: active: the moves across the ridge it chooses among (mm from the start, +/-).
     active_region_mm: float = 5.0
     #: End with 'flat' (nothing to localise) when P(flat surface) >= flat_threshold.
     flat_outcome: bool = True
     flat_threshold: float = 0.95
+    #: fused/active with a trust calibration in the map: accept only under thresholds at
+    #: which held-out taps in the estimate's region were wrong at most this often (1: off).
+    trust_risk: float = 0.01
 
     def validate(self) -> None:
         """Raise ValueError naming the bad field."""
@@ -122,6 +125,8 @@ class PolicySettings:
             raise ValueError('active_region_mm must be non-negative')
         if not 0.5 <= self.flat_threshold <= 1.0:
             raise ValueError(f'flat_threshold must be in [0.5, 1], got {self.flat_threshold}')
+        if not 0.0 <= self.trust_risk <= 1.0:
+            raise ValueError(f'trust_risk must be in [0, 1], got {self.trust_risk}')
 
     def region(self) -> tuple:
         """The half-widths (mm, deg) of the moves the policy may choose or draw from."""
@@ -364,6 +369,12 @@ def decide(
         fusion = fuse(taps)
         estimates, thresholds = fusion.estimates(full=False), settings.fused_thresholds
     n = len(taps)
+    trust_text = ''
+    trust = getattr(ambiguity, 'trust', None)
+    if fusion is not None and trust is not None and settings.trust_risk < 1:
+        thresholds, trust_text = trust.trusted_thresholds(
+            thresholds, estimates, settings.trust_risk
+        )
 
     def final(action: str, reason: str, names=None) -> Verdict:
         full = estimates if fusion is None else fusion.estimates()
@@ -372,8 +383,11 @@ def decide(
 
     if all(estimates[q].entropy <= thresholds[q] for q in quantities):
         text = _entropy_text(estimates, quantities, thresholds, 'all')
-        return final('accept', f'accepted after {n} tap(s): {text}')
+        trusted = f' ({trust_text})' if trust_text else ''
+        return final('accept', f'accepted after {n} tap(s): {text}{trusted}')
     why = _entropy_text(estimates, quantities, thresholds, 'over')
+    if trust_text:
+        why = f'{why} ({trust_text})'
     flat = flat_probability(taps, fusion) if settings.flat_outcome else None
     if flat is not None and flat >= settings.flat_threshold:
         return final(
