@@ -99,3 +99,62 @@ def test_a_fault_longer_than_fault_wait_gives_up_the_episodes_once_with_the_reas
     start(ros, fake)
     ros.wait_for(lambda: len(fake.decisions) == 4, timeout=30)
     assert fake.decisions[3].accepted
+
+
+def test_the_episodes_cli_says_when_the_decision_node_dies_mid_run(ros, tmp_path):
+    """The decision node (a process) is stopped while its episode waits on a bridge that never
+    answers: the CLI says it died, names the undecided episodes and exits 1."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    from decision_support import SCENE, FakeRig
+    from tactile_common.plate import Plate
+
+    fake = FakeRig(ros, Plate.load(SCENE))
+    fake.mode = 'hang'
+    env = dict(os.environ, PYTHONUNBUFFERED='1')
+    root = Path(__file__).resolve().parents[2]
+    decision = subprocess.Popen(
+        [
+            str(root / 'install/sequential_decision/lib/sequential_decision/decision_node'),
+            '--ros-args',
+            '-r',
+            '__node:=decision',
+            '-p',
+            f'scene:={SCENE}',
+        ],
+        env=env,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    cli = subprocess.Popen(
+        [
+            sys.executable,
+            '-m',
+            'sequential_decision.episodes_cli',
+            '--count',
+            '3',
+            '--status-silence',
+            '3',
+        ],
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
+    try:
+        ros.wait_for(lambda: fake.hung, timeout=60)  # the first episode's goal is out
+        decision.send_signal(signal.SIGINT)
+        decision.wait(timeout=30)
+        out, _ = cli.communicate(timeout=60)
+    finally:
+        for process in (cli, decision):
+            if process.poll() is None:
+                process.terminate()
+                process.wait(timeout=10)
+    assert cli.returncode == 1, out
+    assert 'the decision node /decision died mid-run' in out, out
+    assert 'episodes 1 to 3 were not decided' in out and 'Traceback' not in out, out
