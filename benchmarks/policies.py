@@ -16,8 +16,12 @@ the 0.5 nat Huber gap), which traces its curve of accepted RMS error
 flat calls and the share of episodes ending in a correct answer (within 1 mm
 and 5 deg, or a flat stimulus called flat). Policies: ``paper`` (the paper's
 rule, no flat outcome: the baseline), ``paper+flat``, ``fused``,
-``fused+flat``, ``active+flat`` and ``active+flat 15mm`` (free to re-centre;
-both need the models' ambiguity map).
+``fused+flat``, ``active+flat`` (these as before the trust calibration: re-taps
++/-5 mm, trusted range 12 mm), ``fused+trust`` and ``active+trust`` (trust
+calibrated on a fresh simulated held-out set, ``--calibration-seed``, re-taps
++/-8 mm towards the crest: the node's defaults), and once per seed the node's
+default setting as it is (``PolicySettings()``, its own thresholds). The active
+policies and the calibration need the models' ambiguity map.
 
 Compared, per seed: at the paper policy's accepted accuracy, the fewest taps
 per episode each policy needs; at the paper policy's taps per episode, the
@@ -54,6 +58,7 @@ for _package in ('mdn_perception', 'sequential_decision', 'sim_tactip', 'tactile
 
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
+from mdn_perception.data import FLAT_STIMULUS  # noqa: E402
 from mdn_perception.evaluation import rejection_curve, rejection_for_target  # noqa: E402
 from mdn_perception.mixture import difference  # noqa: E402
 from sequential_decision.ambiguity import AmbiguityMap, AmbiguityMapError  # noqa: E402
@@ -67,6 +72,7 @@ from sequential_decision.episode_metrics import (  # noqa: E402
 )
 from sequential_decision.fusion import on_episode_circle  # noqa: E402
 from sequential_decision.policies import HUBER_GAP, PolicySettings  # noqa: E402
+from sequential_decision.trust import TrustCalibration  # noqa: E402
 from sim_tactip.sim import MAX_POSITION_MM, TacTipSim  # noqa: E402
 from tactile_common.plate import N_STIMULI, Plate  # noqa: E402
 from tactile_common.tap_targets import Pose2D, TargetLimits  # noqa: E402
@@ -79,16 +85,27 @@ QUANTITIES = ('position', 'orientation')
 THRESHOLDS = np.round(np.arange(-3.0, 5.01, 0.25), 2)
 #: Offsets (nats) added to the recommended thresholds: each policy's curve.
 OFFSETS = (-1.5, -1.0, -0.75, -0.5, -0.25, 0.0, 0.25, 0.5)
-#: name -> the PolicySettings fields that make it (besides the thresholds).
+#: The rules before the trust calibration: re-taps +/-5 mm, trusted range 12 mm, no trust.
+UNCALIBRATED = {'region_mm': 5.0, 'trusted_range_mm': 12.0, 'trust_risk': 1.0}
+#: name -> the PolicySettings fields that make it (besides the thresholds); the rest are the
+#: node's defaults (PolicySettings()).
 POLICY_RUNS = {
-    'paper': {'policy': 'paper', 'flat_outcome': False},
-    'paper+flat': {'policy': 'paper', 'flat_outcome': True},
-    'fused': {'policy': 'fused', 'flat_outcome': False},
-    'fused+flat': {'policy': 'fused', 'flat_outcome': True},
-    'active+flat': {'policy': 'active', 'flat_outcome': True},
-    # Free to re-centre: moves up to 15 mm, e.g. back onto the crest estimate.
-    'active+flat 15mm': {'policy': 'active', 'flat_outcome': True, 'active_region_mm': 15.0},
+    'paper': {'policy': 'paper', 'flat_outcome': False, **UNCALIBRATED},
+    'paper+flat': {'policy': 'paper', 'flat_outcome': True, **UNCALIBRATED},
+    'fused': {'policy': 'fused', 'flat_outcome': False, **UNCALIBRATED},
+    'fused+flat': {'policy': 'fused', 'flat_outcome': True, **UNCALIBRATED},
+    # The node's default: trust calibrated on held-out taps, re-taps +/-8 mm towards the crest.
+    'fused+trust': {'policy': 'fused'},
+    'active+flat': {'policy': 'active', 'flat_outcome': True, **UNCALIBRATED},
+    'active+trust': {'policy': 'active', 'active_region_mm': 8.0},
 }
+#: The issue's wrong-answer goal for the best setting (besides >= 30 % fewer taps than paper
+#: at no worse accepted RMS).
+GOAL_WRONG, GOAL_GIVE_UP = 0.01, 0.05
+#: The held-out calibration taps span the training range (demo.sh: +/-20 mm).
+CALIBRATION_RANGE_MM = MAX_POSITION_MM
+#: The node's defaults (PolicySettings(), its thresholds too), run once per seed.
+DEFAULT_RUN = 'node default'
 WORKSPACE = (-0.33, 0.33, -0.10, 0.10)
 YAW = (-np.pi / 2, np.pi / 2)
 RMS_KEYS = {'position': 'position_rms_mm', 'orientation': 'orientation_rms_deg'}
@@ -249,6 +266,26 @@ def paper_curve(rig: SimulatedRig, taps_per_stimulus: int, seed: int) -> dict:
     return {q: (np.concatenate(errors[q]), np.concatenate(entropies[q])) for q in QUANTITIES}
 
 
+def held_out_calibration(models, plate: Plate, taps_per_stimulus: int, seed: int):
+    """The trust calibration on a fresh simulated set (its own seed: neither the training
+    set's, the episodes' nor the curve's), over the training range (+/-20 mm, +/-90 deg)."""
+    sim = TacTipSim(seed=seed)
+    rng = np.random.default_rng(seed)
+    rows = {'x': [], 'position': [], 'orientation': [], 'flat': []}
+    for stimulus in range(1, N_STIMULI + 1):
+        position = rng.uniform(-CALIBRATION_RANGE_MM, CALIBRATION_RANGE_MM, taps_per_stimulus)
+        orientation = rng.uniform(-90.0, 90.0, taps_per_stimulus)
+        x, _ = sim.tap_batch(stimulus, position, orientation, depth_mm=4.0)
+        rows['x'].append(x)
+        rows['position'].append(position)
+        rows['orientation'].append(orientation)
+        rows['flat'].append(np.full(taps_per_stimulus, stimulus == FLAT_STIMULUS))
+    sim.close()
+    data = {k: np.concatenate(v) for k, v in rows.items()}
+    levels = np.array(sorted(plate.lroc(k) for k in range(1, N_STIMULI + 1)))
+    return TrustCalibration.from_models(models, data.pop('x').astype(np.float32), levels, data)
+
+
 def recommended(error, entropy, goal) -> float:
     """The loosest threshold meeting the goal; else the most accurate rejecting <= 50 %."""
     target = rejection_for_target(error, entropy, goal)
@@ -292,6 +329,20 @@ def saving(candidate: dict | None, reference: dict | None) -> float | None:
     return round(1.0 - candidate['taps_per_episode'] / reference['taps_per_episode'], 3)
 
 
+def meets_goal(row: dict | None, paper: dict) -> bool:
+    """The issue's goal: >= 30 % fewer taps than paper at no worse accepted RMS, <= 1 % of
+    the localised decisions wrong, <= 5 % give-ups, no ridge called flat."""
+    return bool(
+        row
+        and no_worse(row, paper)
+        and saving(row, paper) >= 0.30
+        and row['wrong_accepted'] is not None
+        and row['wrong_accepted'] <= GOAL_WRONG
+        and row['give_up_rate'] <= GOAL_GIVE_UP
+        and row['ridges_called_flat'] == 0
+    )
+
+
 def settings_for(name: str, thresholds: dict, offset: float) -> PolicySettings:
     return PolicySettings(
         thresholds={q: v + offset for q, v in thresholds.items()},
@@ -327,6 +378,8 @@ def run_seed(models, plate, ambiguity, thresholds, episodes: int, seed: int, nam
             }
             for offset in OFFSETS
         ]
+    default = run_policy(rig, starts, PolicySettings(), ambiguity, seed, f'seed {seed} default')
+    sweeps[DEFAULT_RUN] = [{'threshold_offset': 0.0, **default}]
     rig.close()
     return sweeps
 
@@ -338,19 +391,35 @@ def compare(sweeps: dict) -> dict:
     at_taps = {
         name: most_accurate(rows, paper['taps_per_episode']) for name, rows in sweeps.items()
     }
+    meeting = [
+        (name, row)
+        for name, rows in sweeps.items()
+        for row in rows
+        if name != 'paper' and meets_goal(row, paper)
+    ]
+    best = min(meeting, key=lambda pair: pair[1]['taps_per_episode'], default=(None, None))
     result = {
         'paper': reported(paper),
+        'meeting_goal': [(name, row['threshold_offset']) for name, row in meeting],
+        'best_meeting_goal': {'name': best[0], **(reported(best[1]) or {})},
+        'node_default': reported(sweeps[DEFAULT_RUN][0]),
+        'node_default_meets_goal': meets_goal(sweeps[DEFAULT_RUN][0], paper),
         'at_paper_error': {name: reported(row) for name, row in at_error.items()},
         'at_paper_error_fewer_taps_than_paper': {
             name: saving(row, paper) for name, row in at_error.items()
         },
         'at_paper_taps': {name: reported(row) for name, row in at_taps.items()},
     }
-    if 'active+flat' in sweeps and 'fused+flat' in sweeps:
-        # At equal error: for each fused+flat setting, the active setting no worse than it.
+    for active_name, fused_name, key in (
+        ('active+flat', 'fused+flat', 'active_vs_fused'),
+        ('active+trust', 'fused+trust', 'active_vs_fused_trust'),
+    ):
+        if active_name not in sweeps or fused_name not in sweeps:
+            continue
+        # At equal error: for each fused setting, the active setting no worse than it.
         pairs = []
-        for fused in sweeps['fused+flat']:
-            active = fewest_taps(sweeps['active+flat'], fused)
+        for fused in sweeps[fused_name]:
+            active = fewest_taps(sweeps[active_name], fused)
             pairs.append(
                 {
                     'fused_offset': fused['threshold_offset'],
@@ -358,10 +427,8 @@ def compare(sweeps: dict) -> dict:
                     'fewer_taps': saving(active, fused),
                 }
             )
-        result['active_vs_fused_at_equal_error'] = pairs
-        result['active_vs_fused_at_paper_error'] = saving(
-            at_error['active+flat'], at_error['fused+flat']
-        )
+        result[f'{key}_at_equal_error'] = pairs
+        result[f'{key}_at_paper_error'] = saving(at_error[active_name], at_error[fused_name])
     return result
 
 
@@ -388,7 +455,7 @@ def plot(path: Path, per_seed: dict, paper_refs: dict) -> None:
                     style,
                     marker='o',
                     ms=3,
-                    color=colours[name],
+                    color=colours.get(name, 'k'),
                     label=f'{name} (seed {seed})',
                 )
         for axis, key in zip(axes, RMS_KEYS.values(), strict=True):
@@ -492,6 +559,12 @@ def main(argv=None) -> int:
         help='which to run (paper, the baseline, always runs)',
     )
     parser.add_argument('--live', type=int, default=0, help='episodes through the live graph')
+    parser.add_argument(
+        '--calibration-seed', type=int, default=7, help='seed of the held-out calibration set'
+    )
+    parser.add_argument(
+        '--calibration-taps', type=int, default=1000, help='held-out taps per stimulus'
+    )
     args = parser.parse_args(argv)
     models_dir = Path(args.models).resolve()
     models = load_models(models_dir)
@@ -516,6 +589,14 @@ def main(argv=None) -> int:
     except AmbiguityMapError as error:
         print(f'  ({error}; the active policy is not run)')
         ambiguity = None
+    if ambiguity is not None:
+        ambiguity.trust = held_out_calibration(
+            models, plate, args.calibration_taps, args.calibration_seed
+        )
+        print(
+            f'== trust calibrated on {ambiguity.trust.n_taps} fresh simulated taps '
+            f'(seed {args.calibration_seed}, +/-{CALIBRATION_RANGE_MM:g} mm)'
+        )
     thresholds = {**chosen, 'curvature': 0.0}
     names = ['paper', *(n for n in args.policies if n != 'paper')]
     seeds = list(range(args.seed, args.seed + args.seeds))
@@ -558,10 +639,16 @@ def main(argv=None) -> int:
         print(f'== seed {seed}: at the paper policy\'s taps per episode, the lowest error')
         for name, row in result['at_paper_taps'].items():
             print(f'  {name}: {row}')
-        if 'active_vs_fused_at_equal_error' in result:
-            print(f'== seed {seed}: active+flat against fused+flat at equal error')
-            for pair in result['active_vs_fused_at_equal_error']:
-                print(f'  {pair}')
+        for key in ('active_vs_fused', 'active_vs_fused_trust'):
+            if f'{key}_at_equal_error' in result:
+                print(f'== seed {seed}: {key} at equal error (fewer taps)')
+                for pair in result[f'{key}_at_equal_error']:
+                    print(f'  {pair}')
+        print(f"== seed {seed}: the node's default setting: {result['node_default']}")
+        print(
+            f"   meets the goal: {result['node_default_meets_goal']}; best setting meeting it: "
+            f"{result['best_meeting_goal']}"
+        )
         best = {
             name: row for name, row in result['at_paper_error'].items() if row and name != 'paper'
         }
@@ -581,6 +668,12 @@ def main(argv=None) -> int:
                 default=None,
             ),
             'active_vs_fused_at_paper_error': result.get('active_vs_fused_at_paper_error'),
+            'active_vs_fused_trust_at_paper_error': result.get(
+                'active_vs_fused_trust_at_paper_error'
+            ),
+            'best_meeting_goal': result['best_meeting_goal'],
+            'node_default': result['node_default'],
+            'node_default_meets_goal': result['node_default_meets_goal'],
         }
     print('\n== goals')
     for seed, figures in goals.items():
