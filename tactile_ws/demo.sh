@@ -8,14 +8,14 @@
 # a summary (errors against the ground truth, taps per decision, rejection
 # and give-up rates, latencies); stop the graph (or keep it with --keep).
 #
-# usage: tactile_ws/demo.sh [--policy paper|fused|active] [--episodes N] [--retrain]
+# usage: tactile_ws/demo.sh [--policy fused|paper|active] [--episodes N] [--retrain]
 #                           [--keep] [--params FILE]
 #   models: $TACTILE_MODELS_DIR (default models/), data set: $TACTILE_DATA_DIR (default data/)
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 KEEP=0
 RETRAIN=0
-POLICY=paper
+POLICY=fused  # the node's default: benchmarks/policies.py's best setting (docs/benchmarks.md)
 EPISODES=3
 PARAMS="$ROOT/tactile_ws/params/graph.yaml"
 MODELS="${TACTILE_MODELS_DIR:-$ROOT/models}"
@@ -81,9 +81,20 @@ train_models() {
     ros2 run mdn_perception train --data "$LOOP_DATA" --quantity "$quantity" \
       --out "$MODELS/$quantity.pt" "${limits[@]}"
   done
-  echo "== where the models find taps ambiguous (the active policy's map)"
+  make_map
+}
+# The map of where the models find taps ambiguous (the active policy's), with the trust in
+# their entropy calibrated on taps they have not seen (a fresh simulated set, seed 2).
+HELD_OUT="$DATA/loop_held_out.h5"
+make_map() {
+  if [ ! -f "$HELD_OUT" ]; then
+    echo "== simulating 9000 held-out taps (seed 2) to calibrate the trust in the models"
+    ros2 run sim_tactip generate_dataset --stimuli 1-9 --taps-per-stimulus 1000 --seed 2 \
+      --position-range-mm 20 --out "$HELD_OUT" --quiet
+  fi
+  echo "== where the models find taps ambiguous, and how far their entropy can be trusted"
   ros2 run sequential_decision ambiguity_map --models "$MODELS" --data "$LOOP_DATA" \
-    --out "$MODELS/ambiguity.json"
+    --held-out "$HELD_OUT" --out "$MODELS/ambiguity.json"
 }
 
 if [ $RETRAIN -eq 1 ] || [ ! -f "$MODELS/position.pt" ] || [ ! -f "$MODELS/orientation.pt" ] \
@@ -91,6 +102,7 @@ if [ $RETRAIN -eq 1 ] || [ ! -f "$MODELS/position.pt" ] || [ ! -f "$MODELS/orien
   train_models
 else
   echo "== trained models found in $MODELS (tactile_ws/demo.sh --retrain trains them again)"
+  grep -q '"trust"' "$MODELS/ambiguity.json" || make_map  # a map from before the calibration
 fi
 
 RUN_PARAMS="$(mktemp "${TMPDIR:-/tmp}/demo-params.XXXXXX.yaml")"
