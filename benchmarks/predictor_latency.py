@@ -9,11 +9,14 @@ unchanged (on its own topic, so neither process sees the other's taps), i.e. the
 transport round trip alone. Taps go to the predictor and the echo in turn (one
 each, alternately), so both see the same machine load. Printed: the hop as a
 ratio to the echo's median and p99, and the node's own work per tap (median of
-its ``predict_ms``, from the TapObservation callback's start to the publish).
+its ``predict_ms``, from the TapObservation callback's start to the publish returning),
+with the same span's thread CPU time (``predict_cpu_ms``: the work without the time the
+process waited for a core) and the publish call alone (``publish_ms``).
 Then, in this process with the same models and taps as far apart: the node's path
-(``PredictorCore.estimates``: stacked pass, grouped summaries) against the per-model
-path it replaced (each model's ``predict``, then ``to_si``), median per tap.
-Goals (issue 19): hop <= 1.3x the echo's median, p99 <= 1.5x the echo's p99,
+(``PredictorCore.estimates``: for one tap of linear MDNs, ``TapKernel``) against the
+per-model path (each model's ``predict``, then ``to_si``), median per tap, and the node's
+path back to back (caches warm). The machine's load average is printed beside them.
+Goals (issue 24): hop <= 1.3x the echo's median, p99 <= 1.5x the echo's p99,
 the node's own work <= 0.5 ms median. Taps are random displacements clipped to
 the range the models accept (so trained models with a stored input spread
 answer them).
@@ -123,8 +126,8 @@ def measure(node, executor, legs, ids: range, label: str, gap_s: float, bounds):
 
 def in_process_work(models: str, bounds, taps: int, gap_s: float) -> dict:
     """Median ms per tap in this process, taps ``gap_s`` apart (caches as cold as the node's):
-    the node's path (core.estimates: stacked pass, grouped summaries) against the per-model
-    path it replaced (each model's predict, then to_si), alternately on the same taps."""
+    the node's path (core.estimates) against the per-model path (each model's predict, then
+    to_si), alternately on the same taps; and the node's path back to back ('warm')."""
     import numpy as np
     from mdn_perception.predictor_core import PredictorCore, to_si
     from threadpoolctl import threadpool_limits
@@ -134,17 +137,24 @@ def in_process_work(models: str, bounds, taps: int, gap_s: float) -> dict:
     core = PredictorCore.from_paths(models)
     rng = np.random.default_rng(1)
     paths = {
-        'stacked': core.estimates,
+        'node_path': core.estimates,
         'per_model': lambda x: [to_si(m, name) for name, m in core.predict(x).items()],
     }
     times = {name: [] for name in paths}
-    for _ in tqdm(range(taps), desc='in-process', leave=False):
-        tap = np.clip(rng.normal(scale=2.0, size=254), *bounds).astype(np.float32)
+    taps = [
+        np.clip(rng.normal(scale=2.0, size=254), *bounds).astype(np.float32) for _ in range(taps)
+    ]
+    for tap in tqdm(taps, desc='in-process', leave=False):
         for name, path in paths.items():
             started = time.perf_counter()
             path(tap)
             times[name].append(time.perf_counter() - started)
             time.sleep(gap_s)
+    times['warm'] = []
+    for tap in taps:
+        started = time.perf_counter()
+        core.estimates(tap)
+        times['warm'].append(time.perf_counter() - started)
     return {name: percentile_ms(values, 50) for name, values in times.items()}
 
 
@@ -220,6 +230,7 @@ def main() -> int:
         while time.monotonic() < end:
             executor.spin_once(timeout_sec=0.1)
         values = {kv.key: kv.value for kv in status[-1].values}
+        load_during = os.getloadavg()[0]
         work = in_process_work(models, bounds, min(args.taps, 300), gap)
     finally:
         executor.shutdown()
@@ -235,10 +246,14 @@ def main() -> int:
         'echo_p99_ms': percentile_ms(echo_times, 99),
         'echo_answered': len(echo_times),
         'node_predict_ms_median': float(values.get('predict_ms_median', 'nan')),
+        'node_predict_cpu_ms_median': float(values.get('predict_cpu_ms_median', 'nan')),
+        'node_publish_ms_median': float(values.get('publish_ms_median', 'nan')),
         'taps': args.taps,
         'models': values.get('models', ''),
-        'in_process_stacked_ms_median': work['stacked'],
+        'load_average_1min': round(load_during, 1),
+        'in_process_node_path_ms_median': work['node_path'],
         'in_process_per_model_ms_median': work['per_model'],
+        'in_process_warm_ms_median': work['warm'],
         'goal_over_echo_median': GOAL_OVER_ECHO_MEDIAN,
         'goal_over_echo_p99': GOAL_OVER_ECHO_P99,
         'goal_node_ms_median': GOAL_NODE_MS,
@@ -251,6 +266,7 @@ def main() -> int:
             figures['predictor_p99_ms'] / figures['echo_p99_ms'], 2
         )
     print(f'models: {figures["models"]}; {args.taps} taps at most {args.rate:g}/s, one at a time')
+    print(f'load average (1 min) at the end of the taps: {figures["load_average_1min"]}')
     print(
         f'predictor: median {figures["predictor_median_ms"]} ms, p99 {figures["predictor_p99_ms"]}'
         f' ms ({len(predictor_times)}/{args.taps} answered)'
@@ -267,11 +283,14 @@ def main() -> int:
         )
     print(
         f'node\'s own work per tap (check, models, summaries, message, publish): '
-        f'{figures["node_predict_ms_median"]} ms median (goal <= {GOAL_NODE_MS} ms)'
+        f'{figures["node_predict_ms_median"]} ms median (goal <= {GOAL_NODE_MS} ms); its '
+        f'thread\'s CPU time {figures["node_predict_cpu_ms_median"]} ms; the publish call '
+        f'alone {figures["node_publish_ms_median"]} ms'
     )
     print(
-        f'in this process, {GAP_NOTE}: stacked path {work["stacked"]} ms median, per-model '
-        f'path {work["per_model"]} ms ({work["per_model"] / work["stacked"]:.2f}x)'
+        f'in this process, {GAP_NOTE}: node\'s path {work["node_path"]} ms median, per-model '
+        f'path {work["per_model"]} ms ({work["per_model"] / work["node_path"]:.2f}x); node\'s '
+        f'path back to back (warm) {work["warm"]} ms'
     )
     print(json.dumps(figures))
     return 0

@@ -1,15 +1,17 @@
-"""The one-tap kernel: torch's numbers, the general path's numbers, the same refusals."""
+"""The one-tap kernel: torch's numbers, the general path's, its refusals, through the node."""
 
 import numpy as np
 import pytest
 import torch
+from isolation import domain
 from mdn_perception.data import QUANTITIES
 from mdn_perception.mixture import Mixture
+from mdn_perception.model_file import save_model
 from mdn_perception.neural import mdn_components
 from mdn_perception.predictor_core import PredictorCore, TapHandler, to_si
 from mdn_perception.tap_kernel import SUMMARIES, TapKernel, takes
 from mdn_perception.training import TrainConfig, train_model
-from predictor_support import N_VALUES, broken
+from predictor_support import N_VALUES, Harness, broken
 
 K = 3
 
@@ -131,3 +133,36 @@ def test_refusals_after_the_kernel_keep_their_reasons(linear):
     assert len(handler.handle(1, x).estimates) == 3
     assert handler.handle(2, np.full(N_VALUES, np.nan, np.float32)).estimates is None
     assert handler.health.snapshot()['rejected.not_finite'] == '1'
+
+
+def test_the_node_publishes_the_kernels_answers_tap_after_tap(ros, linear, tmp_path, monkeypatch):
+    """Through the node (one TactilePrediction refilled per tap): each tap's own numbers, and
+    the timing figures on ~/status."""
+    monkeypatch.setenv('ROS_DOMAIN_ID', str(domain(47)))
+    for model in three(linear):
+        save_model(model, tmp_path / f'{model.quantity}.pt')
+    harness = Harness(ros, models=str(tmp_path))
+    core = PredictorCore.from_paths(str(tmp_path))
+    x = linear['x']
+    for tap_id in (1, 2, 3):
+        harness.tap(tap_id, x[tap_id])
+    ros.wait_for(lambda: len(harness.predictions) == 3)
+    values = harness.wait_status(lambda v: v.get('accepted.taps') == '3')
+    assert [p.tap_id for p in harness.predictions] == [1, 2, 3]
+    for prediction in harness.predictions:
+        expected = core.estimates(x[prediction.tap_id])[0]
+        for message, estimate in zip(prediction.estimates, expected, strict=True):
+            assert (message.name, message.unit) == (estimate.name, estimate.unit)
+            for field in SUMMARIES:
+                assert getattr(message, field) == pytest.approx(getattr(estimate, field), 1e-12)
+            for field in ('weights', 'means', 'sigmas'):
+                np.testing.assert_allclose(
+                    getattr(message.mixture, field), getattr(estimate, field), rtol=1e-12
+                )
+    for key in (
+        'predict_ms_median',
+        'predict_ms_max',
+        'predict_cpu_ms_median',
+        'publish_ms_median',
+    ):
+        assert float(values[key]) > 0

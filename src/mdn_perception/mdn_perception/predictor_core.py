@@ -13,7 +13,7 @@ included: the entropy of the density in SI units is the one in paper units plus
 log(scale).
 
 One tap (the node's case) of linear MDNs sharing K goes through ``TapKernel``: the
-whole answer in preallocated buffers, about 60 numpy calls, what a tap arriving to cold
+whole answer in preallocated buffers, about 70 numpy calls, what a tap arriving to cold
 caches costs least. Otherwise, for a few taps, the neural models run as one stacked pass
 (``StackedForward``) and the quantities that share a period are summarised as one
 ``Mixture`` of several rows; ``predict`` and ``to_si`` are the per-model path both

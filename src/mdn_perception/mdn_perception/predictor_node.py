@@ -178,18 +178,20 @@ class PredictorNode(Node):
         self._logged_error = error
 
     def _on_tap(self, msg: TapObservation) -> None:
-        started = time.perf_counter()
+        started, started_cpu = time.perf_counter(), time.thread_time()
         handler = self._handler
         try:
             displacement = np.frombuffer(msg.displacement, dtype=np.float32)
             outcome = handler.handle(msg.tap_id, displacement, msg.n_markers)
             if outcome.estimates is not None:
-                self._pub.publish(
-                    self._prediction.fill(
-                        msg.header, msg.tap_id, handler.core.model_id, outcome.estimates
-                    )
+                prediction = self._prediction.fill(
+                    msg.header, msg.tap_id, handler.core.model_id, outcome.estimates
                 )
-                self._latency.append(time.perf_counter() - started)
+                publishing = time.perf_counter()
+                self._pub.publish(prediction)
+                done = time.perf_counter()
+                cpu = time.thread_time() - started_cpu
+                self._latency.append((done - started, cpu, done - publishing))
         except Exception as error:  # never let one message stop the node
             outcome = handler.internal_error(error)
         if outcome.log:
@@ -197,10 +199,16 @@ class PredictorNode(Node):
             (log.error if outcome.error else log.warning)(outcome.log)
 
     def _publish_status(self) -> None:
-        latency_ms = np.array(self._latency) * 1e3
         level, text, values = self._handler.status(self._source)
-        values['predict_ms_median'] = f'{np.median(latency_ms):.3f}' if len(latency_ms) else 'nan'
-        values['predict_ms_max'] = f'{latency_ms.max():.3f}' if len(latency_ms) else 'nan'
+        latency_ms = np.array(self._latency).reshape(-1, 3) * 1e3
+        wall, cpu, publish = latency_ms.T
+        for key, times, figure in (
+            ('predict_ms_median', wall, np.median),
+            ('predict_ms_max', wall, np.max),
+            ('predict_cpu_ms_median', cpu, np.median),
+            ('publish_ms_median', publish, np.median),
+        ):
+            values[key] = f'{figure(times):.3f}' if len(times) else 'nan'
         self._pub_status.publish(status_message(self.get_name(), level, text, values))
 
 

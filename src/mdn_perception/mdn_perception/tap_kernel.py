@@ -4,7 +4,7 @@ ROS-free, torch-free at call time. A tap arriving every 20 ms or more finds the
 process's caches cold: each distinct numpy call and each temporary costs several
 microseconds more than when warm, so the predictor's per-tap work is bounded by how many
 calls it makes and how much memory it touches, not by the arithmetic. ``TapKernel``
-does the whole answer in about 60 numpy calls writing into preallocated arrays:
+does the whole answer in about 70 numpy calls writing into preallocated arrays:
 
 - the folded float32 networks (``NeuralModel.folded``: batchnorm and the input
   standardisation in the dense layers) with the first layers of all models side by side
@@ -32,6 +32,8 @@ from .neural import MDNModel
 from .trained import ABSURD_OUTPUT_SCALES
 
 _LOG_SQRT_2PI = 0.5 * np.log(2.0 * np.pi)
+# The ufuncs' own reductions: np.sum, np.max and ndarray.all add Python wrappers per call.
+_SUM, _MAX, _ALL = np.add.reduce, np.maximum.reduce, np.logical_and.reduce
 #: Columns after the 3K weights, means and sigmas: the four summaries.
 SUMMARIES = ('mode', 'mean', 'std', 'entropy')
 
@@ -146,6 +148,8 @@ class TapKernel:
         self._mean_starts = np.arange(q) * block.shape[1] + k
         self._flat = block.reshape(-1)
         self._far, self._sound = np.empty((q, 2)), np.empty((q, 2), bool)
+        self._finite, self._finite_z = np.empty(block.shape, bool), np.empty(self.z.shape, bool)
+        self._heads = block[:, : 3 * k]
 
     def __call__(self, x: np.ndarray) -> np.ndarray | None:
         """The (Q, 3K + 4) block for one float32 tap ``x`` (L,): weights | means | sigmas |
@@ -161,42 +165,41 @@ class TapKernel:
             _elu(self.hidden[depth], self._scratch[depth])
         for inputs, weight, outputs in self.heads:
             np.matmul(inputs, weight, out=outputs)
-        if not np.isfinite(self.z).all():
+        if not _ALL(np.isfinite(self.z, out=self._finite_z), axis=None):
             return None
         self._summarise()
         return self.block
 
     def _summarise(self) -> None:
         """Weights, sigmas and the four summaries of all rows from the heads in ``z``."""
-        k = self.k
         w, m, s, summary = self.weights, self.means, self.sigmas, self.summary
         log_w, log_s, a, b = self._log_weights, self._log_sigmas, self._a, self._b
         column, total = self._column, self._total
-        np.copyto(self.block[:, : 3 * k], self.z)  # logits | means | sigma pre-activations
+        self._heads[...] = self.z  # logits | means | sigma pre-activations
         np.add(m, self.centres, out=m)
         np.logaddexp(0.0, s, out=s)  # softplus, then + floor, times the SI scale
         np.multiply(s, self.sigma_scale, out=s)
         np.add(s, self.sigma_floor, out=s)
         np.log(s, out=log_s)
-        np.max(w, axis=1, keepdims=True, out=column)  # log-softmax and softmax
+        _MAX(w, axis=1, keepdims=True, out=column)  # log-softmax and softmax
         np.subtract(w, column, out=log_w)
         np.exp(log_w, out=w)
-        np.sum(w, axis=1, keepdims=True, out=total)
+        _SUM(w, axis=1, keepdims=True, out=total)
         np.divide(w, total, out=w)
         np.log(total, out=total)
         np.subtract(log_w, total, out=log_w)
         np.subtract(log_w, log_s, out=a)  # log(a_i / s_i): the mode's component
-        np.argmax(a, axis=1, out=self._best)
+        a.argmax(axis=1, out=self._best)
         np.add(self._best, self._mean_starts, out=self._best)
-        np.take(self._flat, self._best, out=summary[:, 0])
+        self._flat.take(self._best, out=summary[:, 0], mode='clip')
         np.multiply(w, m, out=b)  # mean
-        np.sum(b, axis=1, out=summary[:, 1])
+        _SUM(b, axis=1, out=summary[:, 1])
         np.subtract(m, summary[:, 1:2], out=b)  # variance: within + between components
         np.square(b, out=b)
         np.square(s, out=log_s)  # free now: ``a`` holds log(a_i / s_i)
         np.add(b, log_s, out=b)
         np.multiply(b, w, out=b)
-        np.sum(b, axis=1, out=summary[:, 2])
+        _SUM(b, axis=1, out=summary[:, 2])
         np.sqrt(summary[:, 2], out=summary[:, 2])
         # Entropy: -sum_i a_i log sum_j a_j N(m_i; m_j, s_j), log-sum-exp over j.
         pairs, peak = self._pairs, self._pair_peak
@@ -206,22 +209,22 @@ class TapKernel:
         np.multiply(pairs, -0.5, out=pairs)
         np.subtract(a, _LOG_SQRT_2PI, out=a)  # log a_j - log s_j - log sqrt(2 pi)
         np.add(pairs, a[:, None, :], out=pairs)
-        np.max(pairs, axis=2, keepdims=True, out=peak)
+        _MAX(pairs, axis=2, keepdims=True, out=peak)
         np.subtract(pairs, peak, out=pairs)
         np.exp(pairs, out=pairs)
-        np.sum(pairs, axis=2, out=b)
+        _SUM(pairs, axis=2, out=b)
         np.log(b, out=b)
         np.add(b, peak[:, :, 0], out=b)
         np.multiply(b, w, out=b)
-        np.sum(b, axis=1, out=summary[:, 3])
+        _SUM(b, axis=1, out=summary[:, 3])
         np.negative(summary[:, 3], out=summary[:, 3])
 
     def sound(self) -> bool:
         """Whether the last block is finite and its modes and means are not absurd (within
         ABSURD_OUTPUT_SCALES training stds of the training mean); if not, or if the call
         gave None, the general path says which check fails."""
-        if not np.isfinite(self.block).all():
+        if not _ALL(np.isfinite(self.block, out=self._finite), axis=None):
             return False
         np.subtract(self.summary[:, :2], self.centres, out=self._far)
         np.abs(self._far, out=self._far)
-        return bool(np.less_equal(self._far, self.limits, out=self._sound).all())
+        return bool(_ALL(np.less_equal(self._far, self.limits, out=self._sound), axis=None))
