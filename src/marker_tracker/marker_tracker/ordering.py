@@ -391,7 +391,7 @@ def lattice_count(points: np.ndarray, start_angle_deg: float = 0.0) -> tuple[int
     points = np.asarray(points, dtype=np.float64)
     if len(points) < HEX_COUNTS[0]:
         return 0, f'{len(points)} blobs, fewer than the {HEX_COUNTS[0]} of the smallest lattice'
-    rings = rings_for(len(points))
+    rings = min(rings_for(len(points)), rings_for(HEX_COUNTS[-1]) + 1)  # noise: no more
     nearest = np.argsort(np.hypot(*(points - np.median(points, axis=0)).T))
     best = (-1, np.zeros(rings + 1, np.int64))
     for centre in nearest[:7]:
@@ -403,7 +403,7 @@ def lattice_count(points: np.ndarray, start_angle_deg: float = 0.0) -> tuple[int
         k = int(np.argmin(full)) - 1 if not full.all() else rings
         if k > best[0]:
             best = (k, counts)
-        if k == rings:  # as many rings as the points can fill
+        if k == rings or k < 2:  # all the points can fill; or no lattice round the middle
             break
     k, counts = best
     if k < 3:

@@ -57,6 +57,11 @@ _BINARY_THRESHOLDS = (32.0, 64.0, 96.0, 128.0)
 _ALIEN = 2.2
 
 
+#: More pin-like blobs than this many times the pins of the largest lattice sought: noise,
+#: not worth growing a lattice on.
+_CROWD = 3
+
+
 class SuggestError(ValueError):
     """No configuration gives a pin lattice in this frame."""
 
@@ -193,7 +198,10 @@ def suggest_detector(
             'merged with glare or the housing rim)?'
         )
     votes = Counter(c.n_markers for c in candidates)
-    count = markers or max(votes, key=lambda n: (votes[n], n))
+    # The largest accepted lattice: a threshold that loses a faint or clipped rim pin gives a
+    # lattice one ring short, and no blobs beyond the rim can fake a further full ring that
+    # the lattice check accepts.
+    count = markers or max(votes)
     pool = [c for c in candidates if c.n_markers == count]
     exact = [c for c in pool if c.found == count]
     pool = exact or sorted(pool, key=lambda c: abs(c.found - count))[:1]
@@ -231,6 +239,9 @@ def _sweep(image, binary, invert, thresholds, markers, start_angle_deg) -> dict:
         keep = pin_like(points, areas)
         result['dropped'] = max(result['dropped'], int((~keep).sum()))
         pins, pin_areas = points[keep], areas[keep]
+        if len(pins) > _CROWD * (markers or HEX_COUNTS[-1]):
+            result['reasons'].append(f'threshold {threshold:g}: {len(pins)} blobs, no lattice')
+            continue
         n = markers
         if n is None:
             n, text = lattice_count(pins, start_angle_deg)

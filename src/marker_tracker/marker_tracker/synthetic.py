@@ -222,6 +222,13 @@ def sensor_frame(
     rim_pin: str | None = None,
     noise_rng: np.random.Generator | None = None,
     angle: float | None = None,
+    *,
+    spread: float | None = None,
+    size: tuple[int, int] | None = None,
+    pin_growth: float | None = None,
+    arcs: int | None = None,
+    border_blobs: bool = False,
+    tap: float = 0.0,
 ) -> tuple[np.ndarray, np.ndarray]:
     """A frame of a real TacTip as a lab records it, with seeded variation; (image, true pins).
 
@@ -241,6 +248,16 @@ def sensor_frame(
     housing arc (that pin is then no compact blob: one fewer pin is found). ``rng`` draws
     the sensor and the scene, ``noise_rng`` (default: seeded from ``rng``) the pixel noise,
     so frames of one sensor at rest differ by their noise only.
+
+    Keywords (defaults keep the frames above): ``spread`` > 1 draws the other kind of dome,
+    whose camera sees the pins spread towards the rim (the flat lattice's radius r mapped
+    to r (1 + (spread - 1) u^2), u = r / the outer ring's: the rim's tangential spacing
+    ``spread`` x the centre's, its radial 1 + 3 (spread - 1) x) instead of squeezed;
+    ``size`` (height, width) the frame; ``pin_growth`` the pins' area at the outer ring over
+    the centre's (pins sized from the spacing: 3.5 on the issue-22 sensor, < 1 shrinking);
+    ``arcs`` the number of housing arcs (binary frames); ``border_blobs`` two compact blobs
+    outside the housing near the border (one in a corner, a small one at the left edge);
+    ``tap`` pins displaced by a contact, up to that many centre spacings (a tap frame).
     """
     if kind not in SENSOR_KINDS:
         raise ValueError(f'kind must be one of {SENSOR_KINDS}, got {kind!r}')
@@ -248,26 +265,60 @@ def sensor_frame(
     seed = int(rng.integers(2**32))
     noise_rng = noise_rng if noise_rng is not None else np.random.default_rng(seed)
     binary = kind == 'binary'
-    height, width = (256, 256) if binary else (480, 640)
+    height, width = size if size is not None else (256, 256) if binary else (480, 640)
+    scale = min(height, width) / (256.0 if binary else 480.0)  # of the default frame
     outer_px = rng.uniform(0.36, 0.41) * min(height, width)  # outer ring radius in the image
     drawn = rng.uniform(0.7, _SQUEEZE_LIMIT[binary] if n_markers > 200 else 1.4)
     angle = drawn if angle is None else angle  # the outer ring's angle on the dome, rad
-    dome = outer_px / np.sin(angle)
-    spacing = dome * angle / rings_for(n_markers)
+    rings = rings_for(n_markers)
     centre = np.array([width, height]) / 2.0 + rng.uniform(-0.04, 0.04, 2) * min(height, width)
-    jitter = rng.normal(0.0, 0.03 * spacing, (n_markers, 2))
-    truth = dome_positions(n_markers, centre, spacing, dome, rng.uniform(0.0, 60.0), jitter)
+    if spread is None:
+        dome = outer_px / np.sin(angle)
+        spacing = dome * angle / rings
+        jitter = rng.normal(0.0, 0.03 * spacing, (n_markers, 2))
+        truth = dome_positions(n_markers, centre, spacing, dome, rng.uniform(0.0, 60.0), jitter)
+        rim_radial = spacing * np.cos(angle)
+    else:
+        spacing = outer_px / (rings * spread)
+        flat = dome_positions(  # a dome of 1e9 px: the flat lattice, rotated and jittered
+            n_markers,
+            (0.0, 0.0),
+            spacing,
+            1e9,
+            rng.uniform(0.0, 60.0),
+            rng.normal(0.0, 0.03 * spacing, (n_markers, 2)),
+        )
+        u = np.hypot(*flat.T) / (rings * spacing)
+        truth = centre + flat * (1.0 + (spread - 1.0) * u**2)[:, None]
+        rim_radial = spacing * (1.0 + 3.0 * (spread - 1.0))
     tilt_axis = rng.uniform(0.0, np.pi)
     axis = np.array([np.cos(tilt_axis), np.sin(tilt_axis)])
     rel = truth - centre
     truth = centre + rel - (1.0 - rng.uniform(0.94, 1.0)) * (rel @ axis)[:, None] * axis
     rho = np.hypot(*(truth - centre).T) / outer_px  # 0 at the centre, 1 at the outer ring
-    size = rng.uniform(1.6, 2.1) if binary else rng.uniform(0.16, 0.22) * spacing
-    radius = size * (1.0 - (0.2 if binary else 0.3) * rho**2) * rng.uniform(0.92, 1.08, n_markers)
-    radius = np.minimum(radius, 0.3 * cKDTree(truth).query(truth, k=2)[0][:, 1])
+    if pin_growth is None:
+        pin = rng.uniform(1.6, 2.1) if binary else rng.uniform(0.16, 0.22) * spacing
+        law = 1.0 - (0.2 if binary else 0.3) * rho**2
+    else:  # sized from the spacing, any frame size; area pin_growth x at the outer ring
+        pin = max(1.3, rng.uniform(0.17, 0.25) * spacing)
+        law = np.sqrt(np.maximum(1.0 + (pin_growth - 1.0) * rho**2, 0.05))
+    radius = pin * law * rng.uniform(0.92, 1.08, n_markers)
+    nearest = cKDTree(truth).query(truth, k=2)[0][:, 1]
+    if pin_growth is None:
+        radius = np.minimum(radius, 0.3 * nearest)
+    else:  # 1.2 px (thresholded) or 1.6 px (camera, blurred) at least, at any frame size;
+        # clear of the nearest neighbour by half its distance
+        radius = np.minimum(np.maximum(radius, 1.2 if binary else 1.6), 0.27 * nearest)
+    if tap > 0.0:  # a contact pushes the pins out from where it presses
+        press = centre + rng.uniform(-0.4, 0.4, 2) * outer_px
+        width_px = rng.uniform(1.5, 3.0) * spacing
+        away = truth - press
+        push = np.exp(0.5 - (away**2).sum(axis=1) / (2.0 * width_px**2)) / width_px
+        truth = truth + tap * spacing * push[:, None] * away
     # The housing holds the tip's edge a little beyond the outer ring (the radial spacing
     # there, but not closer than on a dome squeezed to 1.1 rad, where pins stay clear of it).
-    rim_gap = spacing * max(np.cos(angle), np.cos(1.1))
+    # (Pins sized by ``pin_growth`` may be large at the rim: the edge 0.7 spacings out at least.)
+    rim_gap = max(rim_radial, spacing * (np.cos(1.1) if pin_growth is None else 0.7))
     tip = outer_px + 0.9 * rim_gap  # the tip's edge, beyond the outer ring
     yy, xx = np.mgrid[0:height, 0:width].astype(np.float32)
     r = np.hypot(xx - centre[0], yy - centre[1]) / tip
@@ -286,7 +337,8 @@ def sensor_frame(
         off = np.abs((direction - towards + 180.0) % 360.0 - 180.0)
         band = np.exp(-(((r - 1.0) * tip / 4.0) ** 2)) * (off < rng.uniform(20.0, 45.0))
         background = cv2.GaussianBlur(background + 200.0 * band.astype(np.float32), (0, 0), 2.0)
-    amplitude = 180.0 - (0.0 if binary else 100.0) * rho**2
+    fade = 0.0 if binary else 100.0 if pin_growth is None else 70.0  # dimmer at the rim
+    amplitude = 180.0 - fade * rho**2
     grey = render(
         truth,
         (height, width),
@@ -299,17 +351,17 @@ def sensor_frame(
     )
     rim = _outer_ring(n_markers)
     if rim_pin == 'clipped':
-        pin = truth[rng.choice(rim)]
-        outward = (pin - centre) / np.hypot(*(pin - centre))
-        depth = ((xx - pin[0]) * outward[0] + (yy - pin[1]) * outward[1]) / size
+        spot = truth[rng.choice(rim)]
+        outward = (spot - centre) / np.hypot(*(spot - centre))
+        depth = ((xx - spot[0]) * outward[0] + (yy - spot[1]) * outward[1]) / pin
         hidden = depth > 1.0 - 2.0 * rng.uniform(0.3, 0.5)
-        near = np.hypot(xx - pin[0], yy - pin[1]) < 2.0 * size
+        near = np.hypot(xx - spot[0], yy - spot[1]) < 2.0 * pin
         grey[hidden & near] = np.uint8(30 if binary else 6)
     if binary:
         image = np.where(grey > 90, 255, 0).astype(np.uint8)
         arc_radius = outer_px + rng.uniform(1.0, 1.5) * rim_gap
         arc_radius = min(arc_radius, 0.49 * min(height, width))
-        for start in rng.uniform(0.0, 360.0, rng.integers(2, 5)):
+        for start in rng.uniform(0.0, 360.0, rng.integers(2, 5) if arcs is None else arcs):
             cv2.ellipse(
                 image,
                 (int(round(centre[0])), int(round(centre[1]))),
@@ -318,7 +370,7 @@ def sensor_frame(
                 start,
                 start + rng.uniform(20.0, 120.0),
                 255,
-                int(rng.integers(2, 4)),
+                max(1, int(round(rng.integers(2, 4) * scale))),
             )
         fragments = rim_spots(centre, arc_radius, int(rng.integers(0, 4)), rng.uniform(0, 6.3))
         for x, y in fragments:
@@ -346,6 +398,11 @@ def sensor_frame(
         image = render(spots, grey.shape, 4.0, 160.0, grey.astype(np.float32), 0.0, 0.0)
         if rim_pin == 'merged':
             raise ValueError("rim_pin='merged' is drawn on binary frames only")
+    if border_blobs:  # outside the housing: one in a corner, a small one at the left edge
+        corner = (rng.uniform(0.02, 0.05) * width, rng.uniform(0.02, 0.05) * height)
+        edge = (rng.uniform(0.003, 0.01) * width, rng.uniform(0.3, 0.7) * height)
+        for (x, y), r in ((corner, 5.8 * scale), (edge, 1.7 * max(scale, 1.0))):
+            cv2.circle(image, (int(round(x)), int(round(y))), int(round(r)), 255, -1)
     if dark_pins:
         image = 255 - image
     if kind == 'colour':
@@ -411,3 +468,61 @@ def negative_frame(
     radius = (0.17 if binary else 0.2) * spacing
     image = render(points + centre, size, radius, 180.0, 30.0, 0.7, 2.0, rng=rng)
     return np.where(image > 105, 255, 0).astype(np.uint8) if binary else image
+
+
+#: Frame sizes (height, width) ``varied_sensor_frame`` draws: 128x128 to 640x480.
+FRAME_SIZES = ((128, 128), (192, 192), (256, 256), (240, 320), (360, 480), (480, 640))
+
+#: The closest two pins may sit (px) in a frame ``varied_sensor_frame`` draws, thresholded
+#: (True) or a camera's (False, blurred more): a profile stronger than the frame resolves is
+#: weakened to it (331 pins at 128x128 thresholded are nearly flat, as the issue-22 sets), and
+#: a camera frame too small for even a flat lattice is drawn larger.
+MIN_SPACING_PX = {True: 4.4, False: 6.5}
+
+
+def varied_sensor_frame(
+    rng: np.random.Generator, n_markers: int | None = None, tap: bool = False
+) -> tuple[np.ndarray, np.ndarray, dict]:
+    """A ``sensor_frame`` with everything drawn from ``rng``: pin count (127 or 331), kind,
+    frame size (``FRAME_SIZES``), profile direction (squeezed: outer ring 0.7-1.4 rad; or
+    spread 1.2-2.0x) and strength (weakened where the frame cannot resolve it, see
+    ``MIN_SPACING_PX``), pin size law (area at the rim 0.5-4x the centre's), polarity,
+    housing arcs, border blobs, a clipped rim pin, and with ``tap`` a contact displacing the
+    pins by 0.1-0.3 spacings; (image, true pins, what was drawn)."""
+    n = int(rng.choice((127, 331))) if n_markers is None else n_markers
+    kind = str(rng.choice(SENSOR_KINDS))
+    rings = rings_for(n)
+    least = MIN_SPACING_PX[kind == 'binary']
+    sizes = [s for s in FRAME_SIZES if 0.36 * min(s) / rings >= least]
+    size = sizes[int(rng.integers(len(sizes)))]
+    outer = 0.36 * min(size)  # the smallest outer ring sensor_frame draws
+    draw = {'n': n, 'kind': kind, 'size': size, 'dark': bool(rng.random() < 0.5)}
+    if rng.random() < 0.5:
+        # Squeezed: the rim's radial spacing outer / rings * angle / tan(angle) >= the limit.
+        angles = np.linspace(0.2, 1.4, 25)
+        radial = outer * angles / np.tan(angles) / rings
+        top = angles[radial >= least].max()
+        draw['angle'], draw['spread'] = float(rng.uniform(min(0.7, top), top)), None
+    else:
+        top = max(1.0, min(2.0, outer / (rings * least)))  # the centre's spacing
+        draw['angle'], draw['spread'] = None, float(rng.uniform(min(1.2, top), top))
+    draw['pin_growth'] = float(rng.uniform(0.5, 4.0))
+    draw['arcs'] = int(rng.integers(2, 7))
+    draw['border_blobs'] = bool(rng.random() < 0.7)
+    draw['rim_pin'] = 'clipped' if rng.random() < 0.25 else None
+    draw['tap'] = float(rng.uniform(0.1, 0.3)) if tap else 0.0
+    image, truth = sensor_frame(
+        n,
+        kind,
+        rng,
+        draw['dark'],
+        draw['rim_pin'],
+        angle=draw['angle'],
+        spread=draw['spread'],
+        size=size,
+        pin_growth=draw['pin_growth'],
+        arcs=draw['arcs'],
+        border_blobs=draw['border_blobs'],
+        tap=draw['tap'],
+    )
+    return image, truth, draw
