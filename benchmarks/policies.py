@@ -151,7 +151,9 @@ class SimulatedRig:
                 [labels[i].orientation_deg for i in rows],
                 depth_mm=4.0,
             )
-        predicted = {q: on_episode_circle(q, m.predict(x)) for q, m in self.models.items()}
+        predicted = {
+            q: on_episode_circle(q, m.predict(x), m.label_period) for q, m in self.models.items()
+        }
         self.first_taps = {
             start: {q: m[i] for q, m in predicted.items()} for i, start in enumerate(starts)
         }
@@ -171,7 +173,9 @@ class SimulatedRig:
 
     def predict(self, displacement: np.ndarray) -> dict:
         x = np.asarray(displacement, dtype=np.float32)[None, :]
-        return {q: on_episode_circle(q, m.predict(x)) for q, m in self.models.items()}
+        return {
+            q: on_episode_circle(q, m.predict(x), m.label_period) for q, m in self.models.items()
+        }
 
     def tap(self, send: SendTap, start: Pose2D) -> dict:
         if send.move == (0.0, 0.0) and start in self.first_taps:
@@ -260,7 +264,7 @@ def paper_curve(rig: SimulatedRig, taps_per_stimulus: int, seed: int) -> dict:
         orientation = rng.uniform(-90.0, 90.0, taps_per_stimulus)
         x, _ = rig.sim.tap_batch(stimulus, position, orientation, depth_mm=4.0)
         for q, truth in (('position', position), ('orientation', orientation)):
-            mixture = on_episode_circle(q, rig.models[q].predict(x))
+            mixture = on_episode_circle(q, rig.models[q].predict(x), rig.models[q].label_period)
             errors[q].append(difference(mixture.mode(), truth, mixture.period))
             entropies[q].append(mixture.entropy())
     return {q: (np.concatenate(errors[q]), np.concatenate(entropies[q])) for q in QUANTITIES}
@@ -355,7 +359,7 @@ def reported(row: dict | None) -> dict | None:
     return None if row is None else {key: row[key] for key in REPORTED}
 
 
-def run_seed(models, plate, ambiguity, thresholds, episodes: int, seed: int, names) -> dict:
+def run_seed(models, plate, ambiguity, thresholds, episodes, seed, names, offsets) -> dict:
     """The named policies' sweeps on one seed's episodes: name -> list of rows."""
     rig = SimulatedRig(models, plate, seed=seed + 100)
     starts = episode_starts(plate, episodes, seed)
@@ -376,7 +380,7 @@ def run_seed(models, plate, ambiguity, thresholds, episodes: int, seed: int, nam
                     f'seed {seed} {name} {offset:+.2f}',
                 ),
             }
-            for offset in OFFSETS
+            for offset in offsets
         ]
     default = run_policy(rig, starts, PolicySettings(), ambiguity, seed, f'seed {seed} default')
     sweeps[DEFAULT_RUN] = [{'threshold_offset': 0.0, **default}]
@@ -563,6 +567,16 @@ def main(argv=None) -> int:
         '--calibration-seed', type=int, default=7, help='seed of the held-out calibration set'
     )
     parser.add_argument(
+        '--curve-seed', type=int, help="the paper curve's test set (default: --seed + 200)"
+    )
+    parser.add_argument(
+        '--offsets',
+        type=float,
+        nargs='+',
+        default=OFFSETS,
+        help='threshold offsets (nats) each policy runs at; 0 is always run',
+    )
+    parser.add_argument(
         '--calibration-taps', type=int, default=1000, help='held-out taps per stimulus'
     )
     args = parser.parse_args(argv)
@@ -574,8 +588,9 @@ def main(argv=None) -> int:
         return 1
     plate = Plate.load()
     started = time.monotonic()
-    rig = SimulatedRig(models, plate, seed=args.seed + 200)
-    single = paper_curve(rig, args.curve_taps, seed=args.seed + 200)
+    curve_seed = args.seed + 200 if args.curve_seed is None else args.curve_seed
+    rig = SimulatedRig(models, plate, seed=curve_seed)
+    single = paper_curve(rig, args.curve_taps, seed=curve_seed)
     rig.close()
     chosen = {q: recommended(*single[q], GOALS[q]) for q in QUANTITIES}
     curves = {q: rejection_curve(*single[q], THRESHOLDS) for q in QUANTITIES}
@@ -600,8 +615,9 @@ def main(argv=None) -> int:
     thresholds = {**chosen, 'curvature': 0.0}
     names = ['paper', *(n for n in args.policies if n != 'paper')]
     seeds = list(range(args.seed, args.seed + args.seeds))
+    offsets = sorted({0.0, *args.offsets})
     per_seed = {
-        seed: run_seed(models, plate, ambiguity, thresholds, args.episodes, seed, names)
+        seed: run_seed(models, plate, ambiguity, thresholds, args.episodes, seed, names, offsets)
         for seed in seeds
     }
     elapsed = time.monotonic() - started

@@ -22,12 +22,12 @@ import numpy as np
 from mdn_perception.mixture import Mixture
 from tactile_common.atomic_file import write_atomically
 
+from .fusion import loop_period, on_episode_circle
 from .trust import TrustCalibration
 
 FORMAT = 'tactile-ambiguity-map/2'
 #: Quantities the map holds, with the step (paper units) and reach of its offset grid.
 OFFSET_GRIDS = {'position': (0.5, 90.0), 'orientation': (1.0, None)}
-PERIODS = {'position': None, 'orientation': 180.0}
 #: Taps kept per (stimulus, position bin): the spread of the models' outputs there.
 PER_BIN = 4
 
@@ -36,11 +36,10 @@ class AmbiguityMapError(Exception):
     """An ambiguity-map file is missing, corrupt or of another format."""
 
 
-def offsets(quantity: str) -> np.ndarray:
+def offsets(quantity: str, period: float | None) -> np.ndarray:
     """The offset grid (value - truth) a quantity's likelihoods are tabulated on."""
     step, reach = OFFSET_GRIDS[quantity]
     if reach is None:  # the circle: [-period / 2, period / 2)
-        period = PERIODS[quantity]
         return -period / 2 + step * np.arange(int(round(period / step)))
     n = int(round(reach / step))
     return step * np.arange(-n, n + 1)
@@ -54,6 +53,8 @@ class AmbiguityMap:
     mixtures: dict
     #: How far a first tap can be trusted, from held-out taps (``trust``); None: not measured.
     trust: TrustCalibration | None = None
+    #: quantity -> the label period of the models the map was made from (paper units).
+    periods: dict = field(default_factory=lambda: {q: loop_period(q) for q in OFFSET_GRIDS})
     _tables: dict = field(default_factory=dict, repr=False, compare=False)
 
     def __post_init__(self):
@@ -96,20 +97,21 @@ class AmbiguityMap:
             known = np.array(sorted(filled))
             for b in range(len(edges) - 1):
                 chosen[c, b] = filled[int(known[np.argmin(np.abs(known - b))])]
-        table = {}
+        table, periods = {}, {}
         for name, mixture in mixtures.items():
             if name not in OFFSET_GRIDS:
                 continue
+            period = periods[name] = loop_period(name, mixture.period)
             relative = mixture.means - truths[name][:, None]
-            if PERIODS[name] is not None:
-                relative = (relative + PERIODS[name] / 2) % PERIODS[name] - PERIODS[name] / 2
+            if period is not None:
+                relative = (relative + period / 2) % period - period / 2
             table[name] = tuple(
                 np.asarray(values)[chosen]
                 for values in (mixture.weights, relative, mixture.sigmas)
             )
         if not table:
             raise ValueError(f'the map needs a model of one of {tuple(OFFSET_GRIDS)}')
-        return cls(levels, edges, table)
+        return cls(levels, edges, table, periods=periods)
 
     @classmethod
     def from_models(
@@ -120,8 +122,12 @@ class AmbiguityMap:
         mixtures = {}
         for name, model in models.items():
             if name in OFFSET_GRIDS:
-                mixtures[name] = Mixture.concatenate(
-                    model.predict(x[i : i + chunk]) for i in range(0, len(x), chunk)
+                mixtures[name] = on_episode_circle(
+                    name,
+                    Mixture.concatenate(
+                        model.predict(x[i : i + chunk]) for i in range(0, len(x), chunk)
+                    ),
+                    model.label_period,
                 )
         return cls.from_predictions(position_mm, lroc, orientation_deg, mixtures)
 
@@ -150,9 +156,9 @@ class AmbiguityMap:
                 weights.reshape(-1, k),
                 means.reshape(-1, k),
                 sigmas.reshape(-1, k),
-                period=PERIODS[quantity],
+                period=self.periods[quantity],
             )
-            grid = offsets(quantity)
+            grid = offsets(quantity, self.periods[quantity])
             self._tables[quantity] = mixture.log_pdf(grid).reshape(*shape, len(grid))
         return self._tables[quantity]
 
@@ -165,6 +171,7 @@ class AmbiguityMap:
             'format': FORMAT,
             'lroc_levels': self.lroc_levels.tolist(),
             'position_edges_mm': self.position_edges.tolist(),
+            'periods': self.periods,
             'mixtures': {
                 name: dict(
                     zip(('weights', 'means', 'sigmas'), (v.tolist() for v in values), strict=True)
@@ -200,6 +207,8 @@ class AmbiguityMap:
                 for name, values in data['mixtures'].items()
             }
             trust = TrustCalibration.from_json(data['trust']) if 'trust' in data else None
+            # A map from before the periods were recorded: the defaults (orientation 180 deg).
+            periods = {q: loop_period(q, data.get('periods', {}).get(q)) for q in mixtures}
         except (KeyError, TypeError, ValueError) as error:
             raise AmbiguityMapError(f'{path} is malformed: {error}') from error
         shape = (len(levels), len(edges) - 1)
@@ -213,4 +222,4 @@ class AmbiguityMap:
                 raise AmbiguityMapError(f'{path}: {name} holds invalid mixtures')
         if not mixtures:
             raise AmbiguityMapError(f'{path}: no quantity in the map')
-        return cls(levels, edges, mixtures, trust)
+        return cls(levels, edges, mixtures, trust, periods)

@@ -741,7 +741,9 @@ class DecisionNode(Node):
     def _on_prediction(self, message: TactilePrediction) -> None:
         tap_id = int(message.tap_id)
         try:
-            mixtures = prediction_mixtures(message.estimates, self.settings.quantities)
+            # Each quantity's period: the models' (recorded in the map), else the default.
+            periods = self.ambiguity.periods if self.ambiguity else None
+            mixtures = prediction_mixtures(message.estimates, self.settings.quantities, periods)
         except PredictionRefused as refused:
             self._refuse(tap_id, refused.reason, str(refused))
             return

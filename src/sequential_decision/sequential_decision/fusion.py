@@ -21,13 +21,15 @@ from dataclasses import dataclass
 
 import numpy as np
 from mdn_perception.data import QUANTITIES as SPECS
+from mdn_perception.data import default_period
 from mdn_perception.mixture import Mixture, wrap
 from scipy.optimize import nnls
 
 QUANTITIES = tuple(SPECS)
 UNITS = {name: spec.unit for name, spec in SPECS.items()}
-#: The episode works on the circle for orientation whatever a model's own output mode.
-PERIODS = {name: spec.period for name, spec in SPECS.items()}
+#: Each quantity's period where no model file declares one (``data.default_period``:
+#: orientation 180 deg, a ridge); the loop takes the models' own (``loop_period``).
+PERIODS = {name: default_period(name) for name in SPECS}
 #: Weight of the uniform floor in each tap's likelihood (robustness to outliers).
 OUTLIER_WEIGHT = 1e-6
 #: The mixture a grid posterior leaves the loop as: at most this many components, each as
@@ -93,11 +95,31 @@ class Estimate:
         )
 
 
-def on_episode_circle(name: str, mixture: Mixture) -> Mixture:
-    """A model's mixture with the quantity's period (a linear orientation model's too)."""
-    if mixture.period == PERIODS[name]:
+def loop_period(name: str, declared: float | None = None) -> float | None:
+    """The period the loop works with for ``name``: the one a model file declares
+    (``TrainedModel.label_period``), else the quantity's default (``PERIODS``). The episode
+    works on the circle for orientation whatever a model's own output mode, so a linear
+    orientation model gets the default too."""
+    return declared if declared is not None else PERIODS[name]
+
+
+def grids_for(periods: dict) -> dict:
+    """The posterior grids for quantities with these periods: a periodic quantity's a circle
+    of its period (its default grid's step), the others the defaults."""
+    grids = dict(GRIDS)
+    for name, period in periods.items():
+        if period is not None and period != GRIDS[name].period:
+            grids[name] = Grid(-period / 2, period / 2, GRIDS[name].step, period=period)
+    return grids
+
+
+def on_episode_circle(name: str, mixture: Mixture, period: float | None = None) -> Mixture:
+    """A model's mixture with the loop's period for it (``loop_period`` of ``period``, the
+    model file's; a linear orientation model's output is put on the circle too)."""
+    period = loop_period(name, period)
+    if mixture.period == period:
         return mixture
-    return Mixture(mixture.weights, mixture.means, mixture.sigmas, period=PERIODS[name])
+    return Mixture(mixture.weights, mixture.means, mixture.sigmas, period=period)
 
 
 def shift_mixture(mixture: Mixture, shift: float) -> Mixture:
@@ -184,10 +206,10 @@ def single_tap_summaries(name: str, mixture: Mixture, chunk: int = 256) -> tuple
     """Each row's posterior after one tap, as the fused policy sees it: (modes, entropies),
     the grid mode and exact differential entropy (nats) of ``QuantityPosterior`` with that
     tap alone, for many taps at once (the trust calibration's held-out taps)."""
-    grid = GRIDS[name]
+    mixture = on_episode_circle(name, mixture, mixture.period)
+    grid = grids_for({name: mixture.period})[name]
     points = grid.points
     span = grid.period if grid.period is not None else grid.hi - grid.lo
-    mixture = on_episode_circle(name, mixture)
     modes, entropies = [], []
     for start in range(0, len(mixture), chunk):
         log_density = floored(mixture[start : start + chunk].log_pdf(points), span)
@@ -210,7 +232,7 @@ class QuantityPosterior:
         self.name = name
         self.grid = grid or GRIDS[name]
         self.points = self.grid.points
-        self.period = PERIODS[name]
+        self.period = self.grid.period
         self.log_density = np.zeros(len(self.points))
         self.n_taps = 0
         self._probabilities = None

@@ -33,7 +33,7 @@ from mdn_perception.data import FLAT_STIMULUS
 from tactile_common.plate import Plate
 
 from .ambiguity import AmbiguityMap
-from .fusion import PERIODS, QUANTITIES, EpisodeFusion, Estimate, shift_mixture
+from .fusion import QUANTITIES, EpisodeFusion, Estimate, grids_for, shift_mixture
 
 POLICIES = ('paper', 'fused', 'active')
 #: What a verdict may say: localised ('accept'), nothing to localise ('flat'), or not yet.
@@ -180,7 +180,8 @@ def tap_estimates(tap: TapRecord) -> dict:
 
 
 def fuse(taps) -> EpisodeFusion:
-    fusion = EpisodeFusion()
+    """The taps' posteriors, each quantity on the grid of its mixtures' period (the models')."""
+    fusion = EpisodeFusion(grids=grids_for({q: m.period for q, m in taps[0].mixtures.items()}))
     for tap in taps:
         fusion.add_tap(tap.mixtures, tap.dx_mm, tap.dtheta_deg)
     return fusion
@@ -303,7 +304,7 @@ def expected_entropies(fusion: EpisodeFusion, ambiguity: AmbiguityMap, quantitie
         offset = support[None, :] - q_truth[:, None]  # (S, G) in steps
         table = ambiguity.log_likelihood(name)
         n_offsets = table.shape[-1]
-        if PERIODS[name] is None:
+        if ambiguity.periods[name] is None:
             offset = np.clip(offset + n_offsets // 2, 0, n_offsets - 1)
         else:
             offset = (offset + n_offsets // 2) % n_offsets

@@ -53,7 +53,7 @@ class PredictionRefused(ValueError):
         self.reason = reason
 
 
-def _mixture(estimate) -> Mixture:
+def _mixture(estimate, period: float | None) -> Mixture:
     """One estimate's mixture in the paper's units, or PredictionRefused."""
     name = estimate.name
     summaries = (estimate.mode, estimate.mean, estimate.std, estimate.entropy)
@@ -86,12 +86,15 @@ def _mixture(estimate) -> Mixture:
             'out_of_range', f'{name}: means or sigmas beyond {bound:g} {SPECS[name].si_unit}'
         )
     scale = TO_PAPER_UNITS[name]
-    return Mixture([weights], [means * scale], [sigmas * scale], period=PERIODS[name])
+    return Mixture([weights], [means * scale], [sigmas * scale], period=period)
 
 
-def prediction_mixtures(estimates, required=()) -> dict[str, Mixture]:
-    """Each estimate's mixture (paper units) by quantity; PredictionRefused when any is not
-    whole or a ``required`` quantity is missing."""
+def prediction_mixtures(estimates, required=(), periods=None) -> dict[str, Mixture]:
+    """Each estimate's mixture (paper units) by quantity, with the quantity's period in
+    ``periods`` (the models' label periods: ``AmbiguityMap.periods``; a quantity not in it,
+    or None given: ``fusion.PERIODS``); PredictionRefused when any is not whole or a
+    ``required`` quantity is missing."""
+    periods = {**PERIODS, **(periods or {})}
     if not estimates:
         raise PredictionRefused('no_estimates', 'the prediction holds no estimate')
     mixtures = {}
@@ -107,7 +110,7 @@ def prediction_mixtures(estimates, required=()) -> dict[str, Mixture]:
             raise PredictionRefused(
                 'wrong_unit', f'{name} in {estimate.unit!r}, expected {SPECS[name].si_unit!r}'
             )
-        mixtures[name] = _mixture(estimate)
+        mixtures[name] = _mixture(estimate, periods[name])
     missing = [q for q in required if q not in mixtures]
     if missing:
         raise PredictionRefused('missing_quantity', f'no {", ".join(missing)} estimate')

@@ -31,7 +31,7 @@ import numpy as np
 from mdn_perception.mixture import Mixture, difference
 
 from .episode_metrics import WRONG
-from .fusion import PERIODS, single_tap_summaries
+from .fusion import loop_period, on_episode_circle, single_tap_summaries
 
 FORMAT = 'tactile-trust/1'
 #: The entropy thresholds (nats) the counts are kept at: the caps' resolution.
@@ -68,7 +68,8 @@ class TrustCalibration:
         flat = np.asarray(truth['flat'], dtype=bool)
         for name in CALIBRATED:
             modes, entropies = summaries[name]
-            error = difference(modes, np.asarray(truth[name], dtype=float), PERIODS[name])
+            period = loop_period(name, mixtures[name].period)
+            error = difference(modes, np.asarray(truth[name], dtype=float), period)
             is_wrong = flat | (np.abs(error) > WRONG[name])
             # The first threshold each tap's entropy is at or below: counted from there on.
             first = np.searchsorted(THRESHOLDS, entropies, side='left')
@@ -89,8 +90,12 @@ class TrustCalibration:
         if missing:
             raise ValueError(f'the trust calibration needs a {", ".join(missing)} model')
         mixtures = {
-            q: Mixture.concatenate(
-                models[q].predict(x[i : i + chunk]) for i in range(0, len(x), chunk)
+            q: on_episode_circle(
+                q,
+                Mixture.concatenate(
+                    models[q].predict(x[i : i + chunk]) for i in range(0, len(x), chunk)
+                ),
+                models[q].label_period,
             )
             for q in (*CALIBRATED, 'curvature')
         }
