@@ -246,6 +246,12 @@ def test_up_restarts_a_killed_controller_and_down_restarts_nothing(env, tmp_path
         )
         restarted = state(current, 'sim_controller')['pid']
         assert restarted != killed and running(restarted)
+        probe = ['ros2', 'run', 'tactile_common', 'graph_probe', 'statuses', '--nodes', 'bridge']
+        wait_for(
+            lambda: 'OK connected to' in run(probe, env, timeout=60, check=False).stdout,
+            timeout=90,
+            what='the bridge to reconnect to the restarted controller',
+        )
         tap = ['ros2', 'run', 'abb_rapid_bridge', 'tap', '--stimulus', '5', '--position-mm', '1']
         result = run(tap, env, timeout=120, check=False)
         assert re.search(r'tap_id \d+ succeeded', result.stdout), result.stdout + result.stderr

@@ -282,28 +282,34 @@ class Supervisor:
                 self.state.last_reason = exit_reason(code)
                 self.state.last_exit_at = now
                 self.state.last_log_line = last_line(self.log_path)
-                removed = remove_dead_segments(segments, self.shm) if code < 0 else []
-                self.state.removed_segments += len(removed)
                 text = f'pid {child.pid} {self.state.last_reason} after {ran_for:.1f} s'
-                if removed:
-                    text += f'; removed its {len(removed)} Fast DDS shm segments'
                 delay = self.next_delay(now, ran_for)
                 if delay is None:
                     self.state.state = 'down'
                     self.note(f'{text}; left down: {self.state.why_down}')
-                    self.save()
-                    return 1
-                self.state.state = 'restarting'
-                self.state.next_start_at = now + delay
-                self.state.restarts += 1
-                self.note(f'{text}; restart {self.state.restarts} in {delay:g} s')
+                else:
+                    self.state.state = 'restarting'
+                    self.state.next_start_at = now + delay
+                    self.state.restarts += 1
+                    self.note(f'{text}; restart {self.state.restarts} in {delay:g} s')
                 self.save()
-                time.sleep(delay)
+                if code < 0:  # killed: its segments were never released (in the backoff)
+                    self.clean_up(child.pid, segments)
+                if delay is None:
+                    return 1
+                time.sleep(max(self.state.next_start_at - time.time(), 0.0))
         except Stopped:
             self.state.state = 'stopped'
             self.state.next_start_at = None
             self.save()
             return 0
+
+    def clean_up(self, pid: int, segments: set[str]) -> None:
+        removed = remove_dead_segments(segments, self.shm)
+        if removed:
+            self.state.removed_segments += len(removed)
+            self.note(f'removed the {len(removed)} Fast DDS shm segments pid {pid} left')
+            self.save()
 
 
 def load_states(run_dir: Path) -> dict[str, dict]:
