@@ -75,3 +75,17 @@ def test_a_fault_before_the_status_shows_it_still_waits_and_only_a_long_one_is_g
     assert r.done and not r.outcome.accepted
     assert r.outcome.reason == 'gave up: waited 300 s (fault_wait_s) for: robot: ...'
     assert r.abandon('again') == [] and 'again' not in r.outcome.reason
+
+
+def test_a_fault_that_passes_within_the_retry_delay_still_frees_its_attempt():
+    clock, missing = Clock(), ['']
+    r = runner(clock, missing, retries=0)
+    r.begin()
+    r.on_tap_result(False, 0, LOST)
+    missing[0] = 'robot: the bridge is not connected (for 0 s)'
+    clock.now += 0.1
+    assert r.poll() == []  # seen before the delay is over
+    missing[0] = ''
+    clock.now += 0.5
+    [retry] = r.poll()
+    assert retry.attempt == 0 and not r.done

@@ -291,6 +291,11 @@ class EpisodeRunner:
 
     def poll(self) -> list:
         """Deadlines: call periodically (the node's timer)."""
+        if self.state == 'waiting_retry' and self.unavailable():
+            # A fault seen while the retry waits, however short: its attempt is not counted,
+            # and the retry waits for it to pass (the node bounds the wait).
+            self.held = True
+            return []
         if self.clock() < self.deadline:
             return []
         if self.state == 'tapping':
@@ -305,9 +310,6 @@ class EpisodeRunner:
                 '(no observation, or the predictor is silent)'
             )
         if self.state == 'waiting_retry':
-            if self.unavailable():
-                self.held = True  # wait for the fault to pass (the node bounds the wait)
-                return []
             if self.held:
                 self.attempt -= 1  # the attempt the fault failed was not the target's
             elif self.attempt > self.timeouts.max_tap_retries:
