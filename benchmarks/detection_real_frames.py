@@ -254,11 +254,12 @@ def main() -> None:
     print(f'  {"all":>18}: {accepted_negatives} of {total_negatives}')
     worst = {
         key: max(r['geometry'][key] for r in positives if 'geometry' in r)
-        for key in ('folds', 'edge_ratio', 'bend', 'growth')
+        for key in ('folds', 'edge_ratio', 'bend', 'reversal', 'ring_step')
     }
     print(
         'Margins: worst realistic frame: folds {folds}, edge ratio {edge_ratio:.2f} (limit '
-        '1.8), bend {bend:.2f} (0.35), ring growth {growth:.2f} (1.2)'.format(**worst)
+        '1.8), bend {bend:.2f} (0.35), ring profile reversal {reversal:.2f} (1.2), ring '
+        'step {ring_step:.2f} (1.6)'.format(**worst)
     )
     print(f'  most of N placed by the lattice growth in any negative: {placed:.0%}')
     summary = {
@@ -274,7 +275,8 @@ def main() -> None:
         'negatives_accepted': accepted_negatives,
         'worst_edge_ratio': worst['edge_ratio'],
         'worst_bend': worst['bend'],
-        'worst_growth': worst['growth'],
+        'worst_reversal': worst['reversal'],
+        'worst_ring_step': worst['ring_step'],
         'negative_most_placed': placed,
     }
     sweep = compression_sweep()

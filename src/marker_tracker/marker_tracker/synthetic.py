@@ -481,14 +481,18 @@ MIN_SPACING_PX = {True: 4.4, False: 6.5}
 
 
 def varied_sensor_frame(
-    rng: np.random.Generator, n_markers: int | None = None, tap: bool = False
+    rng: np.random.Generator,
+    n_markers: int | None = None,
+    tap: bool = False,
+    noise_rng: np.random.Generator | None = None,
 ) -> tuple[np.ndarray, np.ndarray, dict]:
     """A ``sensor_frame`` with everything drawn from ``rng``: pin count (127 or 331), kind,
     frame size (``FRAME_SIZES``), profile direction (squeezed: outer ring 0.7-1.4 rad; or
     spread 1.2-2.0x) and strength (weakened where the frame cannot resolve it, see
     ``MIN_SPACING_PX``), pin size law (area at the rim 0.5-4x the centre's), polarity,
     housing arcs, border blobs, a clipped rim pin, and with ``tap`` a contact displacing the
-    pins by 0.1-0.3 spacings; (image, true pins, what was drawn)."""
+    pins by 0.1-0.3 spacings; ``noise_rng`` as ``sensor_frame``'s (another frame of the same
+    sensor at rest); (image, true pins, what was drawn)."""
     n = int(rng.choice((127, 331))) if n_markers is None else n_markers
     kind = str(rng.choice(SENSOR_KINDS))
     rings = rings_for(n)
@@ -517,6 +521,7 @@ def varied_sensor_frame(
         rng,
         draw['dark'],
         draw['rim_pin'],
+        noise_rng,
         angle=draw['angle'],
         spread=draw['spread'],
         size=size,
