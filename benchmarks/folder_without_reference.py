@@ -11,11 +11,13 @@ is written outside the folders. Each folder is converted by images_to_dataset
   built from the taps), the held-out folder either on its own (its own taps'
   reference) or sharing the training set's (``--reference train.h5``),
 
-and a small MDN per quantity (``mdn_perception`` train, few epochs) is trained on
+and a small MDN per quantity (``mdn_perception`` train: 64 units, few epochs, fixed L2,
+learning rate and patience, so no built-in search) is trained, with 3 seeds, on
 each training set and scored (``evaluate``) on the matching held-out set.
 Goal: MAE from the taps within 10 % of the MAE with the true reference.
 
     .venv/bin/python benchmarks/folder_without_reference.py [--train 1500 --test 400]
+    .venv/bin/python benchmarks/folder_without_reference.py --write-folders lab   # folders only
 """
 
 from __future__ import annotations
@@ -90,8 +92,8 @@ def train(data, out, quantity, args, seed):
     with contextlib.redirect_stdout(io.StringIO()):
         code = train_cli.main(
             ['--data', data, '--quantity', quantity, '--out', out, '--epochs', str(args.epochs),
-             '--patience', str(args.epochs), '--units', str(args.units), '--seed', str(seed),
-             '--quiet']
+             '--patience', str(args.epochs), '--units', str(args.units), '--l2', str(args.l2),
+             '--lr', '1e-3', '--seed', str(seed), '--quiet']
         )  # fmt: skip
     if code != 0:
         raise SystemExit(f'train failed on {data} ({quantity})')
@@ -109,9 +111,16 @@ def main() -> int:
     parser.add_argument('--epochs', type=int, default=100, help='MDN epochs (100)')
     parser.add_argument('--units', type=int, default=64, help='MDN units per layer (64)')
     parser.add_argument('--seeds', type=int, default=3, help='training seeds per set (3)')
+    parser.add_argument('--l2', type=float, default=0.1, help='MDN L2 (0.1; fixed, no search)')
     parser.add_argument('--seed', type=int, default=1)
+    parser.add_argument(
+        '--write-folders',
+        metavar='DIR',
+        help='only write the simulated folders (DIR/train, DIR/test, DIR/rest.png) and stop',
+    )
     args = parser.parse_args()
-    work = tempfile.mkdtemp(prefix='folder_without_reference_')
+    work = args.write_folders or tempfile.mkdtemp(prefix='folder_without_reference_')
+    os.makedirs(work, exist_ok=True)
     path = lambda *parts: os.path.join(work, *parts)  # noqa: E731
     rng = np.random.default_rng(args.seed)
     with TacTipSim(seed=args.seed, noise=NoiseModel(frames=1)) as sim:
@@ -119,6 +128,10 @@ def main() -> int:
         cv2.imwrite(path('rest.png'), sim.render(rest))
         truth_train = write_folder(sim, path('train'), args.train, rng, 'train folder')
         write_folder(sim, path('test'), args.test, rng, 'test folder')
+    if args.write_folders:
+        print(f'wrote {path("train")} ({args.train} taps), {path("test")} ({args.test}) and the '
+              f'true no-contact frame {path("rest.png")}')  # fmt: skip
+        return 0
 
     runs = {
         'true reference': ('true_train.h5', 'true_test.h5', ['--reference', path('rest.png')]),
