@@ -43,6 +43,7 @@ def test_a_dependency_is_missing_while_it_says_so_and_once_it_falls_silent():
     r.report('robot')
     r.report('tap_server')
     assert r.ready
+    assert r.faults == 2  # robot, tap_server: each counted once, when it began
 
 
 def test_silence_needs_a_positive_bound():

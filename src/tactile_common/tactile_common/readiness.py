@@ -48,6 +48,8 @@ class Readiness:
     def __init__(self, clock=time.monotonic):
         self._clock = clock
         self._deps: dict[str, _Dependency] = {}
+        #: Problems begun so far (a fault that came and went between two looks still counts).
+        self.faults = 0
 
     def require(self, name: str, silent_after_s: float | None = None, source: str = '') -> None:
         """A dependency; with ``silent_after_s``, missing once it has been silent that long
@@ -62,6 +64,7 @@ class Readiness:
         now = self._clock()
         if problem and not dep.problem:
             dep.problem_since = now
+            self.faults += 1
         dep.heard_at, dep.problem = now, problem
 
     def _silent(self, dep: _Dependency, now: float) -> bool:

@@ -112,6 +112,7 @@ class RosTapper:
                 STATUS_QOS,
             )
         self.readiness.require('tap_server', source=action)
+        self._faults_seen = 0
 
     @shutdown_as_interrupt()
     def missing(self) -> str:
@@ -120,7 +121,12 @@ class RosTapper:
             rclpy.spin_once(self.node, timeout_sec=0.0)
         ready = self.client.server_is_ready()
         self.readiness.report('tap_server', '' if ready else 'no Tap action server (bridge down?)')
-        return self.readiness.summary()
+        missing = self.readiness.summary()
+        if not missing and self.readiness.faults != self._faults_seen:
+            # Gone and back since the last look (within a retry's delay): still a fault.
+            missing = 'a dependency that went missing and came back (see the statuses)'
+        self._faults_seen = self.readiness.faults
+        return missing
 
     @shutdown_as_interrupt()
     def idle(self, seconds: float) -> None:
