@@ -64,7 +64,8 @@ def _with_constant(weight: np.ndarray, bias: np.ndarray) -> np.ndarray:
 
 
 class TapKernel:
-    """The linear MDNs of one predictor (``takes``) for one float32 tap at a time."""
+    """The linear MDNs of one predictor (``takes``) for one float32 tap at a time: one call
+    at a time, as its buffers are its own (the node's single-threaded executor)."""
 
     def __init__(self, models: list[MDNModel]):
         if not takes(models):
