@@ -287,6 +287,7 @@ def main(argv=None) -> int:
             plan = (0 if args.no_episodes else 1 + len(nodes)) + (
                 0 if args.no_collect else 1 + len(nodes)
             )
+            # each run's figures go to stdout as it ends (a long sweep cut short keeps them)
             bar = tqdm(total=plan, desc='chaos runs', unit='run', file=sys.stderr)
             if not args.no_episodes:
                 episodes = [
@@ -304,6 +305,7 @@ def main(argv=None) -> int:
                     result = episodes_figures(lines, code)
                     result['recovery'] = recovery
                     figures['episodes'][node or 'baseline'] = result
+                    print(f'episodes, kill {node or "nothing"}: {json.dumps(result)}', flush=True)
                     bar.update()
                     chaos.wait_whole()
             if not args.no_collect:
@@ -334,6 +336,8 @@ def main(argv=None) -> int:
                         'recovery': recovery,
                         'wall_s': round(wall, 1),
                     }
+                    figure = json.dumps(figures['collect'][node])
+                    print(f'collect, kill {node}: {figure}', flush=True)
                     bar.update()
             bar.close()
             figures['removed_shm_segments'] = {

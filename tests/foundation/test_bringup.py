@@ -197,6 +197,8 @@ def test_up_tap_status_down(env, tmp_path):
             str(ROOT / 'tactile_ws/up.sh'),
             '--sim',
             '--record',
+            '--timeout',
+            '120',
             '--params',
             str(graph_params_on_a_free_port(tmp_path)),
         ],
@@ -240,7 +242,7 @@ def test_up_tap_status_down(env, tmp_path):
             timeout=60,
         )
         tap_id = int(re.search(r'tap_id (\d+) succeeded', tap.stdout).group(1))
-        out, _ = echo.communicate(timeout=60)
+        out, _ = echo.communicate(timeout=120)  # discovery, then its own 30 s
         observation = yaml.safe_load(out.split('---\n')[0])
         live_displacement = full_tap_displacement(current / 'graph.mcap.partial', tap_id)
         assert observation['tap_id'] == tap_id
