@@ -8,14 +8,15 @@ import shutil
 import cv2
 import numpy as np
 import pytest
+from marker_tracker.ordering import rings_for
 from marker_tracker.tap_reference import TapReferenceError, reference_from_taps, sample_indices
 from tactile_common.dataset import load_dataset
 
-from marker_tracker import images_to_dataset
+from marker_tracker import images_to_dataset, synthetic
 
 sim_module = pytest.importorskip('sim_tactip.sim', reason='sim_tactip is not built')
 
-TAPS = 16
+TAPS = 12
 
 
 @pytest.fixture(scope='module')
@@ -170,3 +171,39 @@ def test_sample_indices_are_spread_sorted_and_include_both_ends():
 def test_too_few_detections_give_no_reference():
     with pytest.raises(TapReferenceError, match='none of the 1 sampled taps'):
         reference_from_taps([('a', np.zeros((5, 2)))], 127)
+
+
+def test_a_folder_of_small_thresholded_331_pin_taps_converts_with_no_configuration(tmp_path):
+    """The issue's public sets: 128x128 frames thresholded to 0/255, 331 pins of 2-3 px, every
+    frame a tap, no pin count given."""
+    size, n = 128, 331
+    rng = np.random.default_rng(3)
+    centre, outer = np.array([size / 2.0, size / 2.0]), 0.38 * size
+    dome = 1.6 * outer  # as synthetic.binary_frame draws its dome
+    spacing = dome * np.arcsin(outer / dome) / rings_for(n)
+    rest = synthetic.dome_positions(n, centre, spacing, dome_radius=dome)
+    truth, rows = [], []
+    for i in range(12):  # a contact pushes the pins out from where it presses
+        away = rest - (centre + rng.uniform(-0.3, 0.3, 2) * outer)
+        width = rng.uniform(3.0, 6.0) * spacing
+        push = np.exp(0.5 - (away**2).sum(axis=1) / (2.0 * width**2)) / width
+        truth.append(rng.uniform(0.3, 0.5) * spacing * push[:, None] * away)
+        image, _ = synthetic.binary_frame(n, size, rng=rng, positions=rest + truth[-1])
+        cv2.imwrite(str(tmp_path / f't{i:02d}.png'), image)
+        rows.append(f't{i:02d}.png,{i}\n')
+    (tmp_path / 'targets.csv').write_text('image_name,pose_2\n' + ''.join(rows))
+    out = tmp_path / 'small.h5'
+    code = images_to_dataset.main(
+        [
+            '--images', str(tmp_path), '--labels', str(tmp_path / 'targets.csv'),
+            '--map', 'position_mm=pose_2', '--out', str(out), '--quiet',
+        ]
+    )  # fmt: skip
+    assert code == 0
+    data = load_dataset(out)
+    assert data.n_markers == 331 and len(data) == 12 and (data.extra['n_matched'] == 331).all()
+    reference = np.array(data.params['reference_positions'])
+    nearest = np.argmin(np.hypot(*(reference[:, None] - rest[None]).transpose(2, 0, 1)), axis=1)
+    assert (nearest == np.arange(n)).all()
+    error = data.displacement.reshape(12, n, 2) - (np.array(truth) - (reference - rest))
+    assert np.abs(error).mean() < 0.25  # px, pins of 2-3 px thresholded
