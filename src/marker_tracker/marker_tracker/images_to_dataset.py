@@ -374,23 +374,24 @@ def widened_for_taps(suggestion, shape) -> DetectorConfig:
     )
 
 
-def _reference_from_tap_frames(paths, detector, n_markers, start_angle, min_matched):
-    """(Lattice, frame shape, decision) for a reference built from the tap frames ``paths``."""
-    images = [(path, _read_grey(path)) for path in paths]
-    images = [(path, image) for path, image in images if not isinstance(image, tuple)]
-    if not images:
-        raise ConversionError('no sampled tap frame can be read: no reference from the taps')
-    shape = Counter(image.shape for _, image in images).most_common(1)[0][0]
-    taps = []
-    for path, image in images:
-        if image.shape != shape:
+def _reference_from_tap_frames(paths, detector, n_markers, start_angle, min_matched, quiet):
+    """(Lattice, frame shape, decision) for a reference built from the tap frames ``paths``
+    (those of the size most of them have)."""
+    detected = []
+    for path in tqdm(paths, desc='reference: detect taps', unit='tap', disable=quiet):
+        image = _read_grey(path)
+        if isinstance(image, tuple):
             continue
         try:
-            taps.append((os.path.basename(path), detector.detect(image)))
+            detected.append((os.path.basename(path), image.shape, detector.detect(image)))
         except DetectionError:
             continue
+    if not detected:
+        raise ConversionError('no sampled tap frame can be read: no reference from the taps')
+    shape = Counter(s for _, s, _ in detected).most_common(1)[0][0]
+    taps = [(name, points) for name, s, points in detected if s == shape]
     try:
-        found = reference_from_taps(taps, n_markers, start_angle, min_matched)
+        found = reference_from_taps(taps, n_markers, start_angle, min_matched, progress=not quiet)
     except TapReferenceError as error:
         raise ConversionError(f'no reference from the taps: {error}') from error
     decision = {
@@ -486,7 +487,7 @@ def decide_reference(args, frames, found_by, sample, config, markers, min_matche
             'or no_contact outside the table, no row with a mapped contact of 0)'
         )
         lattice, shape, decision = _reference_from_tap_frames(
-            sample, detector, markers, args.start_angle, min_matched
+            sample, detector, markers, args.start_angle, min_matched, args.quiet
         )
         decision['why'] = why
     decision['spacing_px'] = round(lattice.spacing, 3)

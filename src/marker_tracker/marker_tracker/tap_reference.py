@@ -27,6 +27,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from tqdm import tqdm
 
 from .correspondence import ReferenceMatcher
 from .ordering import OrderingError, canonical_order, lattice_defect
@@ -84,11 +85,13 @@ def reference_from_taps(
     n_markers: int,
     start_angle_deg: float = 0.0,
     min_matched: int | None = None,
+    progress: bool = False,
 ) -> TapReference:
     """The reference from ``taps``: (name, detections (M, 2) px) in a fixed order.
 
-    ``min_matched`` (default 80 % of the markers) is the least a tap must match to count.
-    The result depends only on the taps and their order (no randomness).
+    ``min_matched`` (default 80 % of the markers) is the least a tap must match to count;
+    ``progress`` shows a progress bar per round. The result depends only on the taps and
+    their order (no randomness).
     """
     if min_matched is None:
         min_matched = int(np.ceil(0.8 * n_markers))
@@ -106,10 +109,11 @@ def reference_from_taps(
             '(every pin a blob of its own, none merged); give a no-contact frame with '
             '--reference, or --detector with a configuration that finds every pin'
         )
-    for _ in range(ROUNDS):
+    for round_ in range(ROUNDS):
         matcher = ReferenceMatcher(Lattice(reference))
         stack = []
-        for _, detections in taps:
+        desc = f'reference: match taps ({round_ + 1} of {ROUNDS})'
+        for _, detections in tqdm(taps, desc=desc, unit='tap', disable=not progress):
             found = matcher.match(detections)
             if len(found.rows) >= min_matched:
                 stack.append(found.positions(detections))
