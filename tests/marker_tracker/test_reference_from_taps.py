@@ -207,3 +207,15 @@ def test_a_folder_of_small_thresholded_331_pin_taps_converts_with_no_configurati
     assert (nearest == np.arange(n)).all()
     error = data.displacement.reshape(12, n, 2) - (np.array(truth) - (reference - rest))
     assert np.abs(error).mean() < 0.25  # px, pins of 2-3 px thresholded
+
+
+def test_a_set_not_written_by_this_tool_is_refused_as_a_reference(taps_folder, tmp_path, capsys):
+    from tactile_common.dataset import DatasetWriter
+
+    other = tmp_path / 'sim.h5'
+    with DatasetWriter(str(other), n_markers=127, attrs={'source': 'sim'}) as writer:
+        zeros = np.zeros(1)
+        writer.append(np.zeros((1, 254)), zeros, zeros, zeros, np.ones(1, np.int16), zeros > 0)
+        writer.finish()
+    assert convert(taps_folder[0], tmp_path / 'x.h5', '--reference', str(other)) == 2
+    assert 'no reference_positions in its parameters' in capsys.readouterr().err
