@@ -20,6 +20,7 @@ setup(
     entry_points={
         'console_scripts': [
             'graph_probe = tactile_common.bringup:main',
+            'parameter_docs = tactile_common.parameter_docs:main',
         ],
     },
 )

@@ -149,7 +149,7 @@ def test_every_camera_parameter_is_live_or_read_only(ros, image_folder):
 
     images = listen(ros, '/tactip/image_raw', Image, DEEP_SENSOR_QOS)
     node = make_node(ros, {'source': str(image_folder), 'frame_rate': 50.0, 'at_end': 'loop'})
-    check_parameters(node, {'frame_id': ('left_tip', lambda: node._frame_id)})
+    check_parameters(node, {'frame_id': ('left_tip', lambda: node.params.frame_id)})
     seen = len(images)
     ros.wait_for(lambda: len(images) >= seen + 2, timeout=10)
     assert images[-1][1].header.frame_id == 'left_tip'

@@ -29,7 +29,8 @@ from rclpy.utilities import remove_ros_args
 from sensor_msgs.msg import Image
 from tactile_common.conversions import stamp_to_ns
 from tactile_common.health import HealthCounters
-from tactile_common.node_support import declare, spin_node, status_message
+from tactile_common.node_support import spin_node, status_message
+from tactile_common.parameter_table import declare_table, parameter, parameter_table
 from tactile_common.qos import SENSOR_QOS, STATUS_QOS
 
 from tactile_common import topics
@@ -41,102 +42,89 @@ from .plate_geometry import load_plate_geometry
 _STATUS_TYPE = 'diagnostic_msgs/msg/DiagnosticStatus'
 
 
+@parameter_table
+class LiveViewParameters:
+    """The live view's parameters, all read-only (the server and channels are made at start)."""
+
+    host: str = parameter(
+        '127.0.0.1',
+        'address the WebSocket server binds to; 127.0.0.1 = this machine only, 0.0.0.0 = every '
+        'interface (anyone on the network can watch, no authentication)',
+    )
+    port: int = parameter(8765, 'WebSocket port (0 = any free port)', value_range=(0, 65535))
+    mcap_path: str = parameter(
+        '',
+        'also write every channel to this MCAP file (written as FILE.partial, renamed on a '
+        'clean stop; --mcap FILE sets it); empty = no file',
+    )
+    message_backlog: int = parameter(
+        32,
+        'messages buffered per viewer (all channels together); a viewer that falls further '
+        'behind loses the oldest instead of the node queueing them',
+        value_range=(1, 100000),
+    )
+    marker_full_scale_px: float = parameter(
+        10.0,
+        'marker displacement drawn in the hottest colour',
+        unit='px',
+        value_range=(0.1, 1000.0),
+    )
+    density_points: int = parameter(
+        200, 'samples of each drawn mixture density', value_range=(2, 100000)
+    )
+    scene_period_s: float = parameter(
+        0.2, 'time between 3D scene updates', unit='s', value_range=(0.01, 60.0)
+    )
+    entropy_quantity: str = parameter(
+        'position',
+        'quantity whose entropy colours the taps in the 3D scene',
+        choices=core.QUANTITIES,
+    )
+    scene_file: str = parameter(
+        '',
+        "stimulus plate layout (a scene YAML; the rig's plate is laid out as the sim's); "
+        'empty = the sim_scene.yaml installed with tactile_common',
+    )
+    tip_radius: float = parameter(
+        0.020,
+        'radius of the TacTip hemisphere drawn in the 3D scene',
+        unit='m',
+        value_range=(0.001, 0.2),
+    )
+
+
 class LiveViewNode(Node):
     """Thin ROS wrapper: subscriptions -> live_view_core -> Foxglove channels."""
 
     def __init__(self, **kwargs):
         super().__init__('live_view', **kwargs)
-        self.host = declare(
-            self,
-            'host',
-            '127.0.0.1',
-            'address the WebSocket server binds to; 127.0.0.1 = this machine only, '
-            '0.0.0.0 = every interface (anyone on the network can watch, no authentication)',
-        )
-        self.port = declare(
-            self, 'port', 8765, 'WebSocket port (0 = any free port)', value_range=(0, 65535)
-        )
-        self.mcap_path = declare(
-            self,
-            'mcap_path',
-            '',
-            'also write every channel to this MCAP file (written as FILE.partial, renamed '
-            'on a clean stop); empty = no file',
-        )
-        backlog = declare(
-            self,
-            'message_backlog',
-            32,
-            'messages buffered per viewer (all channels together); a viewer that falls further '
-            'behind loses the oldest instead of the node queueing them',
-            value_range=(1, 100000),
-        )
-        full_scale_px = declare(
-            self,
-            'marker_full_scale_px',
-            10.0,
-            'marker displacement drawn in the hottest colour, px',
-            value_range=(0.1, 1000.0),
-        )
-        density_points = declare(
-            self,
-            'density_points',
-            200,
-            'samples of each drawn mixture density',
-            value_range=(2, 100000),
-        )
-        scene_period = declare(
-            self,
-            'scene_period_s',
-            0.2,
-            'seconds between 3D scene updates',
-            value_range=(0.01, 60.0),
-        )
-        entropy_quantity = declare(
-            self,
-            'entropy_quantity',
-            'position',
-            'quantity whose entropy colours the taps in the 3D scene',
-            choices=core.QUANTITIES,
-        )
-        scene_file = declare(
-            self,
-            'scene_file',
-            '',
-            "stimulus plate layout (a scene YAML; the rig's plate is laid out as the sim's); "
-            "empty = the sim_scene.yaml installed with tactile_common",
-        )
-        tip_radius = declare(
-            self,
-            'tip_radius',
-            0.020,
-            'radius of the TacTip hemisphere drawn in the 3D scene, m',
-            value_range=(0.001, 0.2),
-        )
+        self.params = p = declare_table(self, LiveViewParameters)
         try:
-            plate = load_plate_geometry(scene_file or None, tip_radius)
+            plate = load_plate_geometry(p.scene_file or None, p.tip_radius)
         except ValueError as error:
             raise ValueError(f'scene_file: {error}') from error
 
         self._health = HealthCounters()
-        self._view = core.LiveView(plate, full_scale_px, density_points, entropy_quantity)
+        self._view = core.LiveView(
+            plate, p.marker_full_scale_px, p.density_points, p.entropy_quantity
+        )
         self._foxglove_context = foxglove.Context()
         self._channels = core.make_channels(self._foxglove_context)
         self._mcap = self._open_mcap()
         try:
             self._server = foxglove.start_server(
                 name='tactile live view',
-                host=self.host,
-                port=self.port,
+                host=p.host,
+                port=p.port,
                 context=self._foxglove_context,
-                message_backlog_size=backlog,
+                message_backlog_size=p.message_backlog,
             )
         except Exception as error:  # the SDK raises its own error types for a busy port
             self._close_mcap()
-            raise ValueError(f'cannot serve on {self.host}:{self.port}: {error}') from error
+            raise ValueError(f'cannot serve on {p.host}:{p.port}: {error}') from error
         self.get_logger().info(
-            f'Foxglove live view on ws://{self.host}:{self._server.port}'
-            + (f', writing {self.mcap_path}' if self.mcap_path else '')
+            f'Foxglove live view on ws://{p.host}:{self._server.port}'
+            + (f', writing {p.mcap_path}' if p.mcap_path else '')
         )
 
         # Topic -> (type, callback, channel whose viewers it feeds): subscribed only while watched.
@@ -155,7 +143,7 @@ class LiveViewNode(Node):
         self.create_subscription(PoseStamped, topics.ROBOT_POSE, self._on_pose, SENSOR_QOS)
         self._pub_status = self.create_publisher(DiagnosticStatus, topics.STATUS, STATUS_QOS)
         self.create_timer(0.2, self._follow_viewers)
-        self.create_timer(scene_period, self._publish_scene)
+        self.create_timer(p.scene_period_s, self._publish_scene)
         self.create_timer(1.0, self._on_second)
         self._follow_viewers()
 
@@ -163,12 +151,14 @@ class LiveViewNode(Node):
 
     def _open_mcap(self):
         return (
-            core.open_mcap_file(self.mcap_path, self._foxglove_context) if self.mcap_path else None
+            core.open_mcap_file(self.params.mcap_path, self._foxglove_context)
+            if self.params.mcap_path
+            else None
         )
 
     def _close_mcap(self) -> None:
         if self._mcap is not None:
-            core.finish_mcap_file(self._mcap, self.mcap_path)
+            core.finish_mcap_file(self._mcap, self.params.mcap_path)
             self._mcap = None
 
     def destroy_node(self):
@@ -179,7 +169,7 @@ class LiveViewNode(Node):
         if getattr(self, '_mcap', None) is not None:
             self._close_mcap()
             # After Ctrl-C the context is gone, and with it the logger's /rosout publisher.
-            print(f'live_view: wrote {self.mcap_path}', file=sys.stderr, flush=True)
+            print(f'live_view: wrote {self.params.mcap_path}', file=sys.stderr, flush=True)
         return super().destroy_node()
 
     # --- subscriptions that follow the viewers -------------------------------------------
@@ -268,8 +258,8 @@ class LiveViewNode(Node):
             self._show('health', self._view.health, time.monotonic())
         watched = sorted(topic for topic, ch in self._channels.items() if ch.has_sinks())
         values = {
-            'url': f'ws://{self.host}:{self._server.port}',
-            'mcap_path': self.mcap_path,
+            'url': f'ws://{self.params.host}:{self._server.port}',
+            'mcap_path': self.params.mcap_path,
             'watched_channels': len(watched),
             'subscribed_topics': ','.join(sorted(self._lazy_subs)),
             'status_topics': len(self._status_subs),

@@ -19,16 +19,143 @@ from tactile_common.conversions import ns_to_stamp
 from tactile_common.health import HealthCounters
 from tactile_common.image_conversion import numpy_to_image
 from tactile_common.interfaces import import_type
-from tactile_common.node_support import declare, spin_node, status_message
+from tactile_common.node_support import spin_node, status_message
+from tactile_common.parameter_table import (
+    FromNode,
+    declare_table,
+    parameter,
+    parameter_table,
+    positive,
+    rule,
+)
 from tactile_common.qos import EVENT_QOS, SENSOR_QOS, STATUS_QOS
 
 from tactile_common import topics
 
-from .capture import Capture, CaptureSettings
+from .capture import AT_END, OUTPUT_ENCODINGS, Capture, CaptureSettings
 from .sources import McapSource, SourceError, open_source
 
 REPLAY_STAMPS = ('recorded', 'now')
 NAN = float('nan')
+
+
+def _positive_or_nan(value) -> None:
+    """> 0, or NaN to leave the camera's setting"""
+    if not math.isnan(value) and value <= 0:
+        raise ValueError(f'must be > 0 (or NaN to leave it), got {value}')
+
+
+@parameter_table
+class CameraParameters:
+    """The camera node's parameters: only frame_id is live (reopening a camera would drop
+    frames mid-run)."""
+
+    source: str = parameter(
+        '0',
+        'camera index (0), /dev/video path, video file, image folder, or .mcap recording to '
+        'replay',
+    )
+    width: int = parameter(
+        640,
+        'image width: requested from a camera (status shows what it gave, camera.width); '
+        'frames of files are resized to it (INTER_AREA); 0 with height 0 keeps the source size',
+        unit='px',
+    )
+    height: int = parameter(480, 'image height (see width)', unit='px')
+    frame_rate: float = parameter(
+        30.0,
+        'frame rate requested from a camera, and the pace of an image folder (video files and '
+        'recordings keep their own rate)',
+        unit='frames/s',
+        validate=positive,
+    )
+    exposure: float = parameter(
+        NAN,
+        "camera exposure in the driver's units (V4L2: exposure_time_absolute, 100 us); a "
+        "number switches auto exposure off first; NaN leaves the camera's setting",
+        validate=_positive_or_nan,
+    )
+    brightness: float = parameter(NAN, "camera brightness in the driver's units; NaN leaves it")
+    contrast: float = parameter(NAN, "camera contrast in the driver's units; NaN leaves it")
+    drop_frames: int = parameter(
+        5,
+        'frames discarded each time a camera opens or reopens, while exposure settles (files '
+        'and recordings drop none)',
+    )
+    encoding: str = parameter(
+        'mono8',
+        'published encoding (every source is converted: BT.601 grey, mono16 keeps the high byte)',
+        choices=OUTPUT_ENCODINGS,
+    )
+    frame_id: str = parameter(
+        'tactip_camera', 'frame_id of the published images (from the next frame)', live=True
+    )
+    at_end: str = parameter(
+        'stop',
+        'when a file or recording ends: stop (the node stays up, status finished) or loop',
+        choices=AT_END,
+    )
+    replay_rate: float = parameter(
+        1.0,
+        'speed of video files, image folders and recordings relative to their recorded rate',
+    )
+    replay_image_topic: str = parameter(
+        FromNode(
+            lambda node: node.resolve_topic_name(topics.IMAGE_RAW),
+            f"this namespace's `{topics.IMAGE_RAW}` (`/{topics.IMAGE_RAW}` at the root)",
+        ),
+        'image topic read from a recording (default: this namespace\'s image topic)',
+    )
+    replay_topics: list[str] = parameter(
+        FromNode(
+            lambda node: [node.resolve_topic_name(topics.ROBOT_TAP_EVENT)],
+            f"[this namespace's `{topics.ROBOT_TAP_EVENT}`] "
+            f'(`[/{topics.ROBOT_TAP_EVENT}]` at the root)',
+        ),
+        'other topics of a recording republished at their recorded times, so the tracker sees '
+        'the taps again; [\'\'] for none; topics absent from the file are warned about and '
+        'skipped',
+    )
+    replay_stamps: str = parameter(
+        'recorded',
+        'stamps of replayed messages: recorded (as in the file, like ros2 bag play) or now '
+        '(shifted to replay time)',
+        choices=REPLAY_STAMPS,
+    )
+    retry_initial_s: float = parameter(
+        0.5, 'first wait before reopening a failed camera', unit='s'
+    )
+    retry_max_s: float = parameter(
+        5.0, 'longest wait between reopening attempts (the wait doubles each time)', unit='s'
+    )
+    stall_after_s: float = parameter(
+        1.0,
+        'a camera with no frame for this long is reported stalled (status ERROR) while its '
+        'read is still blocked',
+        unit='s',
+    )
+    status_period_s: float = parameter(
+        1.0, 'period of ~/status', unit='s', value_range=(0.01, 3600.0)
+    )
+
+    def capture_settings(self) -> CaptureSettings:
+        return CaptureSettings(
+            encoding=self.encoding,
+            width=self.width,
+            height=self.height,
+            drop_frames=self.drop_frames,
+            at_end=self.at_end,
+            rate=self.replay_rate,
+            retry_initial_s=self.retry_initial_s,
+            retry_max_s=self.retry_max_s,
+            stall_after_s=self.stall_after_s,
+        )
+
+    @rule
+    def capture(self) -> None:
+        """width and height both > 0 or both 0, drop_frames >= 0, replay_rate > 0,
+        0 < retry_initial_s <= retry_max_s, stall_after_s > 0 (CaptureSettings.validate)"""
+        self.capture_settings().validate()
 
 
 class CameraNode(Node):
@@ -38,144 +165,22 @@ class CameraNode(Node):
         """``source``: an already open source object to use instead of the ``source`` parameter
         (tests)."""
         super().__init__('camera', **kwargs)
-        p = {
-            'source': declare(
-                self,
-                'source',
-                '0',
-                'camera index (0), /dev/video path, video file, image folder, '
-                'or .mcap recording to replay',
-            ),
-            'width': declare(
-                self,
-                'width',
-                640,
-                'image width in px: requested from a camera, files are resized '
-                'to it; 0 with height 0 keeps the source size',
-            ),
-            'height': declare(self, 'height', 480, 'image height in px (see width)'),
-            'frame_rate': declare(
-                self,
-                'frame_rate',
-                30.0,
-                'frames/s requested from a camera, and the pace of '
-                'an image folder (video files and recordings keep their own rate)',
-            ),
-            'exposure': declare(
-                self,
-                'exposure',
-                NAN,
-                'camera exposure in the driver\'s units (V4L2: '
-                'exposure_time_absolute, 100 us); setting it switches auto exposure off; '
-                'NaN leaves the camera\'s setting',
-            ),
-            'brightness': declare(
-                self, 'brightness', NAN, 'camera brightness in the driver\'s units; NaN leaves it'
-            ),
-            'contrast': declare(
-                self, 'contrast', NAN, 'camera contrast in the driver\'s units; NaN leaves it'
-            ),
-            'drop_frames': declare(
-                self,
-                'drop_frames',
-                5,
-                'frames discarded each time a camera opens or reopens, '
-                'while exposure settles (files and recordings drop none)',
-            ),
-            'encoding': declare(
-                self, 'encoding', 'mono8', 'published encoding', choices=('mono8', 'bgr8')
-            ),
-            'frame_id': declare(
-                self,
-                'frame_id',
-                'tactip_camera',
-                'frame_id of the published images',
-                on_change=lambda value: setattr(self, '_frame_id', value),
-            ),
-            'at_end': declare(
-                self, 'at_end', 'stop', 'when a file or recording ends', choices=('stop', 'loop')
-            ),
-            'replay_rate': declare(
-                self,
-                'replay_rate',
-                1.0,
-                'speed of video files, image folders and recordings '
-                'relative to their recorded rate',
-            ),
-            'replay_image_topic': declare(
-                self,
-                'replay_image_topic',
-                self.resolve_topic_name(topics.IMAGE_RAW),
-                'image topic read from a recording (default: this namespace\'s image topic)',
-            ),
-            'replay_topics': declare(
-                self,
-                'replay_topics',
-                [self.resolve_topic_name(topics.ROBOT_TAP_EVENT)],
-                'other topics of a recording republished at their recorded times, so the '
-                'tracker sees the taps again; [\'\'] for none',
-            ),
-            'replay_stamps': declare(
-                self,
-                'replay_stamps',
-                'recorded',
-                'stamps of replayed messages: recorded '
-                '(as in the file, like ros2 bag play) or now (shifted to replay time)',
-                choices=REPLAY_STAMPS,
-            ),
-            'retry_initial_s': declare(
-                self, 'retry_initial_s', 0.5, 'first wait before reopening a failed camera, s'
-            ),
-            'retry_max_s': declare(
-                self,
-                'retry_max_s',
-                5.0,
-                'longest wait between reopening attempts, s (the wait doubles each time)',
-            ),
-            'stall_after_s': declare(
-                self,
-                'stall_after_s',
-                1.0,
-                'a camera with no frame for this long is '
-                'reported stalled (status ERROR) while its read is still blocked, s',
-            ),
-            'status_period_s': declare(
-                self, 'status_period_s', 1.0, 'period of ~/status, s', value_range=(0.01, 3600.0)
-            ),
-        }
-        if not p['frame_rate'] > 0:
-            raise ValueError(f'frame_rate must be > 0, got {p["frame_rate"]}')
-        if not math.isnan(p['exposure']) and p['exposure'] <= 0:
-            raise ValueError(f'exposure must be > 0 (or NaN to leave it), got {p["exposure"]}')
-        settings = CaptureSettings(
-            encoding=p['encoding'],
-            width=p['width'],
-            height=p['height'],
-            drop_frames=p['drop_frames'],
-            at_end=p['at_end'],
-            rate=p['replay_rate'],
-            retry_initial_s=p['retry_initial_s'],
-            retry_max_s=p['retry_max_s'],
-            stall_after_s=p['stall_after_s'],
-        )
-        settings.validate()
-        self._frame_id = p['frame_id']
-        self._encoding = p['encoding']
-        self._replay_now = p['replay_stamps'] == 'now'
+        self.params = p = declare_table(self, CameraParameters)
+        self._replay_now = p.replay_stamps == 'now'
         self._health = HealthCounters()
         clock = lambda: self.get_clock().now().nanoseconds  # noqa: E731 - stamps from the node's clock
         if source is None:
             try:
                 source = open_source(
-                    p['source'],
-                    width=p['width'],
-                    height=p['height'],
-                    fps=p['frame_rate'],
-                    exposure=p['exposure'],
-                    brightness=p['brightness'],
-                    contrast=p['contrast'],
-                    image_topic=p['replay_image_topic'],
-                    passthrough_topics=[t for t in p['replay_topics'] if t],
+                    p.source,
+                    width=p.width,
+                    height=p.height,
+                    fps=p.frame_rate,
+                    exposure=p.exposure,
+                    brightness=p.brightness,
+                    contrast=p.contrast,
+                    image_topic=p.replay_image_topic,
+                    passthrough_topics=[t for t in p.replay_topics if t],
                     clock=clock,
                 )
             except SourceError as error:
@@ -187,15 +192,15 @@ class CameraNode(Node):
             self._open_passthrough(source)
         self.capture = Capture(
             source,
-            settings,
+            p.capture_settings(),
             self._publish_frame,
             self._publish_passthrough,
             self._log_event,
             clock=clock,
         )
-        self.create_timer(p['status_period_s'], self._publish_status)
+        self.create_timer(p.status_period_s, self._publish_status)
         self.get_logger().info(
-            f'publishing {source.description} on {self._image_pub.topic_name} as {self._encoding}'
+            f'publishing {source.description} on {self._image_pub.topic_name} as {p.encoding}'
         )
         self.capture.start()
 
@@ -229,7 +234,7 @@ class CameraNode(Node):
 
     def _publish_frame(self, image, frame) -> None:
         msg = numpy_to_image(
-            image, self._encoding, ns_to_stamp(self._stamp(frame)), self._frame_id
+            image, self.params.encoding, ns_to_stamp(self._stamp(frame)), self.params.frame_id
         )
         self._image_pub.publish(msg)
 
