@@ -219,3 +219,33 @@ def test_each_defaults_file_loads_through_rcl_as_the_tables_defaults():
         finally:
             node.destroy_node()
             context.try_shutdown()
+
+
+def test_a_default_from_the_node_of_the_wrong_type_is_refused(make):
+    @parameter_table
+    class Wrong:
+        topic: str = parameter(FromNode(lambda node: 3, 'three'), 'a topic')
+
+    with pytest.raises(TypeError, match='Wrong.topic: default 3 is not str'):
+        make(Wrong)
+
+
+def test_the_converted_nodes_constructors_fit_one_screen():
+    """Issue 25: a node whose parameters come from a table has an __init__ of <= 60 lines."""
+    import ast
+    import importlib
+
+    from tactile_common.parameter_docs import TABLES
+
+    for entry in TABLES:
+        module = importlib.import_module(entry.table.split(':')[0])
+        tree = ast.parse(Path(module.__file__).read_text())
+        nodes = [
+            c
+            for c in tree.body
+            if isinstance(c, ast.ClassDef) and any(getattr(b, 'id', '') == 'Node' for b in c.bases)
+        ]
+        assert nodes, entry
+        for node in nodes:
+            (init,) = [f for f in node.body if getattr(f, 'name', '') == '__init__']
+            assert init.end_lineno - init.lineno + 1 <= 60, f'{node.name}.__init__'

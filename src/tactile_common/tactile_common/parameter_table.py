@@ -122,7 +122,7 @@ def parameter_table(cls):
             _check_type(f'{cls.__name__}.{item.name}', kind, spec.default)
         rows.append(Row(item.name, spec.name or item.name, kind, spec))
     cls.ROWS = tuple(rows)
-    cls.RULES = tuple(
+    cls.RULES = tuple(  # in name order
         getattr(cls, name) for name in dir(cls) if getattr(getattr(cls, name), _RULE, False)
     )
     return cls
@@ -159,7 +159,10 @@ def declare_table(node, table, on_change: dict | None = None):
         hook = hooks.pop(row.name, None)
         if hook is not None and not spec.live:
             raise ValueError(f'parameter {row.name}: read-only, so on_change has no use')
-        default = spec.default.make(node) if isinstance(spec.default, FromNode) else spec.default
+        default = spec.default
+        if isinstance(default, FromNode):
+            default = default.make(node)
+            _check_type(f'{table.__name__}.{row.attr}', row.kind, default)
         values[row.attr] = declare(
             node,
             row.name,
