@@ -186,7 +186,8 @@ def test_a_stale_file_is_found_and_rewritten(tmp_path, capsys):
 
 def test_each_defaults_file_loads_through_rcl_as_the_tables_defaults():
     """The ROS parameter-file parser (rcl's, as --params-file) reads every generated file; a
-    node of that name then starts with exactly the table's defaults and descriptions."""
+    node of that name then starts with exactly the table's defaults, and describe shows the
+    table's description, range and read-only flag."""
     import rclpy
     from rclpy.node import Node
     from tactile_common.parameter_docs import TABLES
@@ -216,6 +217,9 @@ def test_each_defaults_file_loads_through_rcl_as_the_tables_defaults():
                 described = node.describe_parameter(row.name)
                 assert described.description.startswith(row.description()), row.name
                 assert described.read_only is not row.spec.live, row.name
+                ranges = [*described.floating_point_range, *described.integer_range]
+                shown_range = [(r.from_value, r.to_value) for r in ranges]
+                assert shown_range == ([row.spec.value_range] if row.spec.value_range else [])
         finally:
             node.destroy_node()
             context.try_shutdown()
