@@ -319,34 +319,40 @@ def _masked(image, config, points, areas, chosen, n_markers, start_angle_deg):
     index = np.array([order[tuple(p)] for p in chosen])
     area = float(np.median(areas[index]))
     centre = chosen.mean(axis=0)
-    radius_of = np.hypot(*(points - centre).T)
-    outer = float(radius_of[index].max())
-    rim = radius_of[index] > 0.8 * outer
+    outer = float(np.hypot(*(chosen - centre).T).max())
+    rim = np.hypot(*(chosen - centre).T) > 0.8 * outer
     rim_spacing = float(np.median(nearest_neighbour_distances(chosen)[rim]))
-    extra = np.setdiff1d(np.arange(len(points)), index)
-    beyond = radius_of[extra][radius_of[extra] > outer]
-    radius = outer + 0.6 * rim_spacing
-    if len(beyond):
-        radius = min(radius, 0.5 * (outer + float(beyond.min())))
-    pad = config.block_size
-    x0 = int(max(0, np.floor(centre[0] - radius - pad)))
-    y0 = int(max(0, np.floor(centre[1] - radius - pad)))
-    x1 = int(min(width, np.ceil(centre[0] + radius + pad)))
-    y1 = int(min(height, np.ceil(centre[1] + radius + pad)))
-    crop = (x0, y0, x1 - x0, y1 - y0)
-    fraction = radius / (min(crop[2], crop[3]) / 2.0)
-    if fraction > 2.0:
-        return None
     config = config.updated(
         # Wide of the median area, and never narrower than the pins the lattice was found with
         # (a small or clipped rim pin must not fall out, nor a large one where pins grow).
         min_area=max(1, min(int(0.15 * area), int(0.8 * areas[index].min()))),
         max_area=max(2, int(np.ceil(4.0 * area)), int(np.ceil(1.25 * areas[index].max()))),
-        crop=None if crop == (0, 0, width, height) else crop,
-        mask_center=(round(float(centre[0] - x0), 2), round(float(centre[1] - y0), 2)),
-        mask_radius=round(float(fraction), 4),
     )
-    found = MarkerDetector(config).detect(image)
+    radius = outer + 0.6 * rim_spacing
+    others = np.delete(points, index, axis=0)
+    for _ in range(2):  # the wider area limits may admit a speck beyond the rim: mask it too
+        beyond = np.hypot(*(others - centre).T)
+        beyond = beyond[beyond > outer + 1e-6]
+        if len(beyond):
+            radius = min(radius, 0.5 * (outer + float(beyond.min())))
+        pad = config.block_size
+        x0 = int(max(0, np.floor(centre[0] - radius - pad)))
+        y0 = int(max(0, np.floor(centre[1] - radius - pad)))
+        x1 = int(min(width, np.ceil(centre[0] + radius + pad)))
+        y1 = int(min(height, np.ceil(centre[1] + radius + pad)))
+        crop = (x0, y0, x1 - x0, y1 - y0)
+        fraction = radius / (min(crop[2], crop[3]) / 2.0)
+        if fraction > 2.0:
+            return None
+        config = config.updated(
+            crop=None if crop == (0, 0, width, height) else crop,
+            mask_center=(round(float(centre[0] - x0), 2), round(float(centre[1] - y0), 2)),
+            mask_radius=round(float(fraction), 4),
+        )
+        found = MarkerDetector(config).detect(image)
+        if len(found) <= n_markers:
+            break
+        others = found[cKDTree(chosen).query(found)[0] > 0.3 * rim_spacing]  # not the pins
     if len(found) < n_markers:
         return None
     markers = _lattice(found, n_markers, start_angle_deg)
