@@ -392,9 +392,15 @@ class DecisionNode(Node):
         )
         self.create_timer(0.02, guard('tick', self._tick))
         self.create_timer(1.0, guard('status', self._publish_status))
+        trust = getattr(self.ambiguity, 'trust', None)
+        trust = (
+            f'trust calibrated on {trust.n_taps} held-out taps'
+            if trust is not None
+            else 'no trust calibration (ambiguity_map --held-out makes one): plain entropy rule'
+        )
         self.get_logger().info(
             f'decision node ready: policy {self.settings.policy}, quantities '
-            f'{list(self.settings.quantities)}, max_taps {self.settings.max_taps}; '
+            f'{list(self.settings.quantities)}, max_taps {self.settings.max_taps}, {trust}; '
             f'call {self.resolve_service_name("~/start")} to run episodes'
         )
 
