@@ -1,10 +1,11 @@
 """The closed loop as processes: the whole simulated graph, predictor and decision node included.
 
-Integration: tiny models are trained on a small simulated data set; up.sh
---sim brings up sim_controller, sim_camera, tracker, bridge, predictor and
-decision; the episodes CLI runs episodes through /decision/start; each ends
-in a Decision (accepted within stated error bounds, or given up with a
-reason). The simulated controller drops the connection during a tap
+Integration: tiny models are trained on a small simulated data set; up.sh --sim --speed max
+brings up sim_controller, sim_camera, tracker, bridge, predictor and decision on simulated
+time (the motion costs almost no wall time, and the lock-step gives each tap its frames at
+the bridge's default dwell however loaded the machine); the episodes CLI runs episodes
+through /decision/start; each ends in a Decision (accepted within stated error bounds, or
+given up with a reason). The simulated controller drops the connection during a tap
 (fault injection); that episode ends in a retry or a stated give-up and
 the next ones still complete. down.sh leaves nothing running.
 """
@@ -87,10 +88,8 @@ def graph_params(tmp_path: Path, models: Path) -> Path:
             'pose_rate': 0.2,
             'travel_speed': 0.05,
             'tap_speed': 0.02,
-            'dwell': 0.5,  # a loaded CI machine renders fewer than 30 frames/s
         }
     }
-    params['tracker'] = {'ros__parameters': {'tap_window_s': 0.5}}
     params['predictor'] = {'ros__parameters': {'models': str(models)}}
     params['decision'] = {
         'ros__parameters': {
@@ -124,6 +123,8 @@ def test_episodes_through_the_whole_graph_with_a_controller_drop(tmp_path, model
                 'bash',
                 str(ROOT / 'tactile_ws/up.sh'),
                 '--sim',
+                '--speed',
+                'max',
                 '--params',
                 str(graph_params(tmp_path, models)),
             ],
