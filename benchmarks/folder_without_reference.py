@@ -119,7 +119,14 @@ def main() -> int:
         help='only write the simulated folders (DIR/train, DIR/test, DIR/rest.png) and stop',
     )
     args = parser.parse_args()
-    work = args.write_folders or tempfile.mkdtemp(prefix='folder_without_reference_')
+    if args.write_folders:
+        return measure(args, args.write_folders)
+    with tempfile.TemporaryDirectory(prefix='folder_without_reference_') as work:
+        return measure(args, work)
+
+
+def measure(args, work: str) -> int:
+    """Write the folders in ``work``; unless --write-folders, convert, train and score."""
     os.makedirs(work, exist_ok=True)
     path = lambda *parts: os.path.join(work, *parts)  # noqa: E731
     rng = np.random.default_rng(args.seed)
