@@ -55,7 +55,8 @@ if [ -n "$SPEED" ]; then
   [ "$SPEED" = max ] || [[ "$SPEED" =~ ^[0-9]*\.?[0-9]+$ && ! "$SPEED" =~ ^0*\.?0*$ ]] \
     || { echo "up.sh: --speed needs a number > 0 or 'max', got '$SPEED'" >&2; exit 2; }
   # every node follows /clock; only sim_controller declares sim_speed: it owns the time
-  SIM_ARGS=(-p use_sim_time:=true -p "sim_speed:=$SPEED")
+  # (quoted: a string parameter, so that 3 is not taken for an integer)
+  SIM_ARGS=(-p use_sim_time:=true -p "sim_speed:='$SPEED'")
 fi
 
 if [ -L "$CURRENT_RUN" ] && compgen -G "$CURRENT_RUN/*.pid" >/dev/null; then
