@@ -119,7 +119,9 @@ def test_max_speed_goes_from_move_to_move_with_no_time_between():
 
 
 def test_finite_speed_paces_to_n_times_the_wall_and_steps_every_frame_while_moving():
-    d, clock, wall, published = driver(10.0, end=5.0)
+    # frames would cost 10 ms each, but no frame of a moving arm is waited on: a move takes
+    # its simulated time / N of wall time however slow the graph
+    d, clock, wall, published = driver(10.0, end=5.0, frame_cost=0.010)
     for _ in range(60):
         d.step()
     assert clock.now() == pytest.approx(2.0)

@@ -9,9 +9,11 @@ How the driver steps (design, docs/sim_tactip.md "Simulated time"):
 - While the arm is still, one camera frame period per step, and the next step only once the
   frame of this one has been had (``wait_frame``: the tracker's output for it, or a wall
   timeout): a lock-step, so no frame a tap needs is skipped however fast time runs.
-- While the arm moves, at ``--speed max``, steps of up to ``motion_step`` seconds, the last one
-  landing on the move's end, without waiting for frames (no tap uses frames of a moving arm;
-  the camera renders what it can); at a finite speed, frame by frame as when still.
+- While the arm moves no step waits for frames (no tap uses frames of a moving arm; the camera
+  renders what it can): at ``--speed max`` steps of up to ``motion_step`` seconds, the last one
+  landing on the move's end; at a finite speed frame periods paced to N x the wall clock, so a
+  move never takes more wall time than its simulated time / N (the bridge's TCP timeouts are
+  wall-clock).
 - At ``--speed max``, when a move has ended, up to ``handoff_s`` of wall time for the next
   command (the bridge's next move comes within a TCP round trip) before time goes on: no
   simulated time passes between back-to-back moves, and no frame is waited on for them.
@@ -154,7 +156,7 @@ class ClockDriver:
         self.clock.advance_to(t)
         self._publish(t, moving)
         self.steps += 1
-        if not (moving and math.isinf(self.speed)) and not self._wait_frame(t):
+        if not moving and not self._wait_frame(t):
             self.frames_late += 1
         if math.isfinite(self.speed) and self._wall() > due + self.frame_period / self.speed:
             # fell behind: the next step is due now, and the time lost is never caught up
