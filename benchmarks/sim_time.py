@@ -1,14 +1,20 @@
 """The simulated rig on simulated time against real time: collect and episodes, one run.
 
     .venv/bin/python benchmarks/sim_time.py [--taps-per-stimulus 10] [--episodes 100]
-                                            [--speeds real,max]
+                                            [--runs real,max,max:defaults]
 
-For each speed (``real``: ``up.sh --sim``; ``max`` or N: ``up.sh --sim --speed ...``) it brings
-up the whole simulated graph with the demo's models (bridge, tracker and camera at their
-defaults: the motion that issue 23's 3.4 s a tap measured), and runs, unchanged:
+For each run (``real``: ``up.sh --sim``; ``max`` or N: ``up.sh --sim --speed ...``) it brings
+up the whole simulated graph with the demo's models and runs, unchanged, the commands below.
+Tap timing: ``benchmarks/collect.py``'s (fast moves, 0.5 s settle, 1 s at depth and a 1 s tap
+window: what a loaded machine's real-time camera needs; with the bridge's 0.1 s / 0.25 s
+defaults real-time collect loses taps here), the same at every speed; a run named
+``SPEED:defaults`` keeps the bridge's and tracker's default settle, dwell and tap window (what
+simulated time's lock-step makes enough) with the same fast moves. The first run is the
+baseline. For each:
 
 - ``ros2 run tactile_tools collect`` of stimuli 4 and 6 x N taps (seed 11: the same poses at
-  every speed): wall time, the ratio of real time's to each speed's (goal at max: >= 10x), the
+  every speed): wall time of the whole command and of its taps alone (collect's report, from
+  the first tap), the ratio of real time's to each speed's (goal at max: >= 10x), the
   displacements against the simulator's noise-free fast path at those poses (RMS px, and the
   ratio to the simulator's own noise as test_collect_graph states it), and the RMS difference
   of each speed's set from real time's, tap by tap, against what two independent noisy taps
@@ -42,6 +48,10 @@ from processes import ROOT, under_env_sh  # noqa: E402
 
 DOMAIN_ID = '93'  # its own ROS domain: another graph on this machine uses the default one
 STIMULI = '4,6'
+#: benchmarks/collect.py's tap timing: fast moves, and long enough at depth for a loaded
+#: machine's real-time camera to deliver the tracker's 5 frames.
+MOVES = {'travel_speed': 0.05, 'tap_speed': 0.02, 'angular_speed': 1.5}
+TIMING = {'bridge': {'settle': 0.5, 'dwell': 1.0}, 'tracker': {'tap_window_s': 1.0}}
 SEED = '11'
 
 
@@ -70,28 +80,31 @@ def sh(command: str, env: dict, timeout: float | None = None) -> subprocess.Comp
 
 
 @contextlib.contextmanager
-def graph(speed: str, models: Path, folder: Path):
+def graph(run: str, models: Path, folder: Path):
     """up.sh --sim [--speed S] with the models on a free port; down.sh on leaving."""
+    speed, _, timing = run.partition(':')
     port = free_port()
     nodes = {
         'predictor': {'models': models},
         'decision': {'ambiguity_map': models / 'ambiguity.json'},
         'sim_controller': {'port': port},
-        'bridge': {'port': port},
+        'bridge': {'port': port, **MOVES, **({} if timing == 'defaults' else TIMING['bridge'])},
+        'tracker': {} if timing == 'defaults' else TIMING['tracker'],
     }
-    params = folder / f'graph-{speed}.yaml'
+    params = folder / f'graph-{run.replace(":", "-")}.yaml'
     params.write_text(
         (ROOT / 'tactile_ws/params/graph.yaml').read_text()
         + ''.join(
             f'{node}:\n  ros__parameters:\n'
             + ''.join(f'    {name}: {value}\n' for name, value in values.items())
             for node, values in nodes.items()
+            if values
         )
     )
     env = environment(folder)
     speed_args = '' if speed == 'real' else f' --speed {speed}'
-    up = sh(f'tactile_ws/up.sh --sim{speed_args} --params {params}', env)
-    try:
+    try:  # down.sh however the bring-up ends, an interrupted one included
+        up = sh(f'tactile_ws/up.sh --sim{speed_args} --params {params}', env)
         if up.returncode != 0:
             raise RuntimeError(f'up.sh failed:\n{up.stdout}\n{up.stderr}')
         yield env
@@ -102,7 +115,7 @@ def graph(speed: str, models: Path, folder: Path):
 def collect(env: dict, folder: Path, speed: str, taps: int) -> dict:
     from tactile_common.dataset import load_dataset
 
-    out = folder / f'collect-{speed}.h5'
+    out = folder / f'collect-{speed.replace(":", "-")}.h5'
     started = time.monotonic()
     run = sh(
         f'ros2 run tactile_tools collect --stimuli {STIMULI} --taps-per-stimulus {taps} '
@@ -114,7 +127,12 @@ def collect(env: dict, folder: Path, speed: str, taps: int) -> dict:
     if run.returncode != 0:
         raise RuntimeError(f'collect at {speed} failed:\n{run.stdout[-2000:]}\n{run.stderr}')
     report = json.loads(Path(f'{out}.report.json').read_text())
-    return {'wall_s': wall, 'written': report['written'], 'data': load_dataset(out)}
+    return {
+        'wall_s': wall,
+        'taps_s': report['this_run']['elapsed_s'],  # collect's own: from its first tap
+        'written': report['written'],
+        'data': load_dataset(out),
+    }
 
 
 def episodes(env: dict, count: int) -> dict:
@@ -165,12 +183,18 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     parser.add_argument('--taps-per-stimulus', type=int, default=10, help='collect: 2 stimuli')
     parser.add_argument('--episodes', type=int, default=100, help='0: no episodes')
-    parser.add_argument('--speeds', default='real,max', help="the first is the baseline")
+    parser.add_argument(
+        '--runs', default='real,max,max:defaults', help='the first is the baseline'
+    )
+    parser.add_argument(
+        '--episode-runs', default='real,max', help='the runs that also run episodes'
+    )
     parser.add_argument('--models', default=str(ROOT / 'models'))
     args = parser.parse_args(argv)
     from sim_tactip.fast_path import FastPathReference
 
-    speeds = args.speeds.split(',')
+    speeds = args.runs.split(',')
+    episode_runs = set(args.episode_runs.split(','))
     models = Path(args.models).resolve()
     results = {}
     with tempfile.TemporaryDirectory() as tmp:
@@ -179,7 +203,7 @@ def main(argv=None) -> int:
             print(f'--- {speed}: bring-up, collect, episodes', flush=True)
             with graph(speed, models, folder) as env:
                 results[speed] = {'collect': collect(env, folder, speed, args.taps_per_stimulus)}
-                if args.episodes:
+                if args.episodes and speed in episode_runs:
                     results[speed]['episodes'] = accuracy(episodes(env, args.episodes))
     base = results[speeds[0]]['collect']
     figures = {'taps': base['written'], 'speeds': {}}
@@ -193,6 +217,8 @@ def main(argv=None) -> int:
                 'collect_wall_s': round(c['wall_s'], 1),
                 'wall_s_per_tap': round(c['wall_s'] / max(c['written'], 1), 2),
                 'speedup_vs_' + speeds[0]: round(base['wall_s'] / c['wall_s'], 2),
+                'taps_s': c['taps_s'],
+                'taps_speedup': round(base['taps_s'] / max(c['taps_s'], 1e-3), 2),
                 'fast_path_ratio': agreement['ratio'],
             }
             same = np.array_equal(d.position_mm, base['data'].position_mm)
@@ -210,7 +236,8 @@ def main(argv=None) -> int:
         print(
             f'{speed:>5}: collect {figures["taps"]} taps in {entry["collect_wall_s"]:.1f} s wall '
             f'({entry["wall_s_per_tap"]:.2f} s a tap), '
-            f'{entry["speedup_vs_" + speeds[0]]:.2f}x {speeds[0]}; displacements '
+            f'{entry["speedup_vs_" + speeds[0]]:.2f}x {speeds[0]} (the taps alone, from the '
+            f'first: {entry["taps_s"]:.1f} s, {entry["taps_speedup"]:.2f}x); displacements '
             f'{entry["fast_path_ratio"]:.2f}x the simulator noise from its fast path'
             + (
                 f'; vs {speeds[0]} tap by tap {entry["rms_diff_vs_" + speeds[0] + "_px"]:.3f} '
