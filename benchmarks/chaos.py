@@ -39,11 +39,13 @@ import threading  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
+import yaml  # noqa: E402
 from policies import graph_model_params  # noqa: E402
 from processes import ROOT, stop_gently, under_env_sh  # noqa: E402
 
 NODES = ['sim_controller', 'sim_camera', 'tracker', 'bridge', 'predictor', 'decision']
 WHOLE_GOAL_S = 10.0
+TAP_WINDOW_S = 2.0  # time at depth, and the tracker's window for a tap's 5 frames
 
 
 class StatusWatcher:
@@ -149,17 +151,19 @@ class Chaos:
         reader.start()
         recovery = None
         started = time.monotonic()
-        if node:
-            while time.monotonic() - started < kill_at and process.poll() is None:
-                time.sleep(0.05)
-            if process.poll() is None:
-                recovery = self.recovery(node, self.kill(node))
-            else:
-                recovery = {'restarted_s': None, 'whole_s': None, 'why': 'run ended first'}
         try:
+            if node:
+                while time.monotonic() - started < kill_at and process.poll() is None:
+                    time.sleep(0.05)
+                if process.poll() is None:
+                    recovery = self.recovery(node, self.kill(node))
+                else:
+                    recovery = {'restarted_s': None, 'whole_s': None, 'why': 'run ended first'}
             process.wait(timeout=max(timeout - (time.monotonic() - started), 1.0))
         except subprocess.TimeoutExpired:
-            stop_gently(process)
+            pass
+        finally:
+            stop_gently(process)  # a timeout or an interrupted benchmark: SIGINT, then SIGTERM
         reader.join(timeout=10)
         return lines, process.returncode, recovery, time.monotonic() - started
 
@@ -235,6 +239,24 @@ def recording_figures(path: Path, stopped_at: float) -> dict:
     return figures
 
 
+def graph_params(models: Path, prediction_timeout: float) -> str:
+    """The benchmarks' graph parameters (models, a free port, fast moves) with allowances for
+    a loaded machine, so that the baseline loses nothing and a loss is the fault's: 2 s at
+    depth for the tracker's 5 frames (at load 27-30 the camera gave 1-4 frames in 1 s and
+    undisturbed runs lost taps), and the decision node's prediction timeout."""
+    nodes = yaml.safe_load(graph_model_params(models))
+    nodes['bridge']['ros__parameters']['dwell'] = TAP_WINDOW_S
+    nodes['tracker']['ros__parameters']['tap_window_s'] = TAP_WINDOW_S
+    nodes['decision']['ros__parameters']['prediction_timeout_s'] = prediction_timeout
+    return yaml.safe_dump(nodes)
+
+
+def keep(folder: Path | None, name: str, lines) -> None:
+    if folder:
+        folder.mkdir(parents=True, exist_ok=True)
+        (folder / name).write_text(''.join(lines))
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     parser.add_argument('--nodes', default=','.join(NODES), help='nodes to kill, in turn')
@@ -246,6 +268,16 @@ def main(argv=None) -> int:
     parser.add_argument('--no-collect', action='store_true')
     parser.add_argument('--models', type=Path, default=ROOT / 'models')
     parser.add_argument('--domain', default='232')
+    parser.add_argument(
+        '--prediction-timeout',
+        type=float,
+        default=15.0,
+        help="the decision node's prediction_timeout_s (default 15, not 3: at load 30-40 the "
+        '3 s let the baseline give up 10 of 12 episodes, which would hide what a fault costs)',
+    )
+    parser.add_argument(
+        '--logs', type=Path, help="keep each run's output and the graph's logs in this folder"
+    )
     args = parser.parse_args(argv)
     under_env_sh(__file__)
     from tqdm import tqdm
@@ -267,7 +299,8 @@ def main(argv=None) -> int:
         env = {**os.environ, 'TACTILE_RUNS_DIR': str(folder / 'runs')}
         params = folder / 'graph.yaml'
         params.write_text(
-            (ROOT / 'tactile_ws/params/graph.yaml').read_text() + graph_model_params(args.models)
+            (ROOT / 'tactile_ws/params/graph.yaml').read_text()
+            + graph_params(args.models, args.prediction_timeout)
         )
         up = subprocess.run(
             ['bash', str(ROOT / 'tactile_ws/up.sh'), '--sim', '--record', '--params', str(params)],
@@ -302,6 +335,7 @@ def main(argv=None) -> int:
                     lines, code, recovery, _wall = chaos.run_with_kill(
                         episodes, node, args.kill_at, timeout=60.0 * args.episodes
                     )
+                    keep(args.logs, f'episodes-{node or "baseline"}.txt', lines)
                     result = episodes_figures(lines, code)
                     result['recovery'] = recovery
                     figures['episodes'][node or 'baseline'] = result
@@ -315,9 +349,10 @@ def main(argv=None) -> int:
                 ]
                 base_out = folder / 'collect-baseline.h5'
                 bar.set_postfix_str('collect, kill nothing')
-                _l, code, _r, base_wall = chaos.run_with_kill(
+                lines, code, _r, base_wall = chaos.run_with_kill(
                     [*collect, '--out', str(base_out)], None, 0.0, timeout=1800.0
                 )
+                keep(args.logs, 'collect-baseline.txt', lines)
                 baseline_labels = labels(base_out) if base_out.exists() else None
                 figures['collect']['baseline'] = {
                     **collect_figures(base_out, code),
@@ -328,9 +363,10 @@ def main(argv=None) -> int:
                     out = folder / f'collect-{node}.h5'
                     bar.set_postfix_str(f'collect, kill {node}')
                     chaos.wait_whole()
-                    _l, code, recovery, wall = chaos.run_with_kill(
+                    lines, code, recovery, wall = chaos.run_with_kill(
                         [*collect, '--out', str(out)], node, 0.4 * base_wall, timeout=1800.0
                     )
+                    keep(args.logs, f'collect-{node}.txt', lines)
                     figures['collect'][node] = {
                         **collect_figures(out, code, baseline_labels),
                         'recovery': recovery,
@@ -353,6 +389,8 @@ def main(argv=None) -> int:
         figures['load_average_end'] = round(os.getloadavg()[0], 1)
         figures['recording'] = recording_figures(run_dir / 'graph.mcap', stopped_at)
         figures['restarts_log'] = (run_dir / 'restarts.log').read_text().splitlines()
+        for log in run_dir.glob('*.log'):
+            keep(args.logs, log.name, log.read_text(errors='replace'))
     report(figures)
     print(json.dumps(figures))
     return 0
