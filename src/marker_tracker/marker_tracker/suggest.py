@@ -225,13 +225,12 @@ def suggest_config(image: np.ndarray, n_markers: int, start_angle_deg: float = 0
 
 def _sweep(image, binary, invert, thresholds, markers, start_angle_deg) -> dict:
     """One polarity's threshold sweep: its candidates, blob counts and refusal reasons."""
-    result = {'candidates': [], 'counts': [], 'reasons': [], 'spacing': None, 'dropped': 0}
+    result = {'candidates': [], 'counts': [], 'reasons': [], 'dropped': 0, 'rings': {}}
     measured = _measured_base(image, binary, invert)
     if measured is None:
         result['reasons'].append(f'fewer than {HEX_COUNTS[0]} blobs at any scale')
         return result
     base, result['spacing'], result['diameter'] = measured
-    result['base'] = base
     for threshold in thresholds:
         config = base.updated(threshold=threshold)
         points, areas = MarkerDetector(config).detect_with_areas(image)
@@ -245,6 +244,7 @@ def _sweep(image, binary, invert, thresholds, markers, start_angle_deg) -> dict:
         n = markers
         if n is None:
             n, text = lattice_count(pins, start_angle_deg)
+            result['rings'][threshold] = text
             if not n:
                 result['reasons'].append(f'threshold {threshold:g}: {text}')
                 continue
@@ -293,7 +293,7 @@ def _report(image, binary, chosen, side, votes, markers, thresholds) -> list[str
         agreed = ', '.join(f'{n}: {votes[n]}' for n in sorted(votes))
         count = (
             f'count: {chosen.n_markers} pins found (rings 0-{rings}; counts per threshold '
-            f'{agreed})'
+            f'{agreed}; at the chosen one {side["rings"][cfg.threshold]})'
         )
     else:
         count = f'count: {chosen.n_markers} pins given (rings 0-{rings})'
@@ -302,7 +302,9 @@ def _report(image, binary, chosen, side, votes, markers, thresholds) -> list[str
         count,
         f'polarity: {chosen.polarity}',
         f'scale: pin spacing {chosen.spacing_px:.1f} px (centre {centre_nn:.1f}, rim '
-        f'{rim_nn:.1f}: {way} {ratio:.2f}x towards the rim); window {cfg.block_size} px from it',
+        f'{rim_nn:.1f}: {way} {ratio:.2f}x towards the rim); window {cfg.block_size} px from '
+        f'the measured spacing {side["spacing"]:.1f} px and pin diameter '
+        f'{side["diameter"]:.1f} px',
         f'decided: threshold {cfg.threshold:g}, areas {cfg.min_area}-{cfg.max_area} px2, blur '
         f'{cfg.blur_sigma:g} px, downscale {cfg.downscale}, mask radius {cfg.mask_radius:g} of '
         f'the ROI {cfg.crop}',
