@@ -7,8 +7,8 @@ Brings up the simulated graph with the demo's models (``tactile_ws/up.sh --sim -
 node under its supervisor, which restarts what dies), runs an undisturbed baseline of
 ``episodes --count N`` and of ``collect``, then for each node in turn (controller, camera,
 tracker, bridge, predictor, decision node) the same runs with that node killed (SIGKILL, as a
-crash or a power cut) ``--kill-at`` seconds into the episodes and 40 % of the baseline's time
-into ``collect``. Measures, per kill:
+crash or a power cut) ``--kill-at`` seconds after the first episode began and 40 % of the
+baseline's time into ``collect``. Measures, per kill:
 
 - time until the graph is whole again: the killed node's new process (from its supervisor's
   state) and its first ``~/status`` heard after the kill (goal: within 10 s);
@@ -136,15 +136,17 @@ class Chaos:
     def ros2(self, args: list) -> subprocess.Popen:
         return subprocess.Popen(
             ['bash', '-c', f'source {ROOT}/tactile_ws/env.sh && exec ros2 "$@"', 'ros2', *args],
-            env=self.env,
+            env={**self.env, 'PYTHONUNBUFFERED': '1'},  # its lines as they come
             stdout=subprocess.PIPE,
             stderr=subprocess.STDOUT,
             text=True,
         )
 
-    def run_with_kill(self, args: list, node: str | None, kill_at: float, timeout: float):
+    def run_with_kill(
+        self, args: list, node: str | None, kill_at: float, timeout: float, after: str = ''
+    ):
         """Run ``ros2 ARGS``, killing ``node`` ``kill_at`` s in: (lines, exit code, recovery,
-        seconds)."""
+        seconds). With ``after``, ``kill_at`` counts from the first output line holding it."""
         process = self.ros2(args)
         lines = []
         reader = threading.Thread(target=lambda: lines.extend(process.stdout), daemon=True)
@@ -153,7 +155,11 @@ class Chaos:
         started = time.monotonic()
         try:
             if node:
-                while time.monotonic() - started < kill_at and process.poll() is None:
+                begun = started
+                while after and process.poll() is None and not any(after in x for x in lines):
+                    time.sleep(0.05)
+                    begun = time.monotonic()
+                while time.monotonic() - begun < kill_at and process.poll() is None:
                     time.sleep(0.05)
                 if process.poll() is None:
                     recovery = self.recovery(node, self.kill(node))
@@ -263,7 +269,9 @@ def main(argv=None) -> int:
     parser.add_argument('--episodes', type=int, default=12, help='episodes per run')
     parser.add_argument('--stimuli', default='4-5', help="collect's stimuli")
     parser.add_argument('--taps', type=int, default=4, help="collect's taps per stimulus")
-    parser.add_argument('--kill-at', type=float, default=12.0, help='s into the episodes run')
+    parser.add_argument(
+        '--kill-at', type=float, default=12.0, help='s after the first episode has started'
+    )
     parser.add_argument('--no-episodes', action='store_true')
     parser.add_argument('--no-collect', action='store_true')
     parser.add_argument('--models', type=Path, default=ROOT / 'models')
@@ -314,7 +322,6 @@ def main(argv=None) -> int:
         run_dir = (folder / 'runs' / 'current').resolve()
         watcher = StatusWatcher(NODES)
         chaos = Chaos(run_dir, env, watcher)
-        stopped_at = None
         try:
             chaos.wait_whole()
             plan = (0 if args.no_episodes else 1 + len(nodes)) + (
@@ -333,7 +340,7 @@ def main(argv=None) -> int:
                 for node in [None, *nodes]:
                     bar.set_postfix_str(f'episodes, kill {node or "nothing"}')
                     lines, code, recovery, _wall = chaos.run_with_kill(
-                        episodes, node, args.kill_at, timeout=60.0 * args.episodes
+                        episodes, node, args.kill_at, 60.0 * args.episodes, after='start over'
                     )
                     keep(args.logs, f'episodes-{node or "baseline"}.txt', lines)
                     result = episodes_figures(lines, code)
@@ -381,10 +388,10 @@ def main(argv=None) -> int:
             }
         finally:
             watcher.close()
+            stopped_at = time.time()  # down.sh's SIGINT ends the publishers and the recorder
             down = subprocess.run(
                 ['bash', str(ROOT / 'tactile_ws/down.sh')], env=env, capture_output=True, text=True
             )
-            stopped_at = time.time()
             figures['down_clean'] = down.returncode == 0 and 'SIGKILL' not in down.stdout
         figures['load_average_end'] = round(os.getloadavg()[0], 1)
         figures['recording'] = recording_figures(run_dir / 'graph.mcap', stopped_at)
