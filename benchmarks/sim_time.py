@@ -18,10 +18,14 @@ baseline. For each:
   displacements against the simulator's noise-free fast path at those poses (RMS px, and the
   ratio to the simulator's own noise as test_collect_graph states it), and the RMS difference
   of each speed's set from real time's, tap by tap, against what two independent noisy taps
-  differ by (sqrt 2 x the simulator's noise: ratio 1 = within the marker noise);
-- ``ros2 run sequential_decision episodes --count E``: position and orientation RMS error of
-  the accepted decisions with their bootstrap spread (standard deviation over resamples of
-  the episodes), taps per episode, give-up rate and wall time.
+  differ by (sqrt 2 x the simulator's noise: ratio 1 = within the marker noise; the graph's
+  detection error is in both runs, so this is above 1 even for two equally good runs) and
+  against the two runs' own errors from the fast path (sqrt(a^2 + b^2): ratio 1 = the speeds
+  differ by nothing but independent errors);
+- ``ros2 run sequential_decision episodes --count E`` (the decision node's seed fixed: the same
+  episodes at every speed): position and orientation RMS error of the accepted decisions
+  with their bootstrap spread (standard deviation over resamples of the episodes), taps per
+  episode, give-up rate and wall time.
 
 Wall times are wall-clock; so are the latency figures the episodes print. The graph runs in
 its own ROS domain, on a free port, with its runs directory in a temporary folder. Needs the
@@ -53,6 +57,11 @@ STIMULI = '4,6'
 MOVES = {'travel_speed': 0.05, 'tap_speed': 0.02, 'angular_speed': 1.5}
 TIMING = {'bridge': {'settle': 0.5, 'dwell': 1.0}, 'tracker': {'tap_window_s': 1.0}}
 SEED = '11'
+#: The decision node's seed in every run: the same episode starts and re-tap draws at every
+#: speed (its default 0 draws new ones each run, and position errors are heavy-tailed: a few
+#: aliased taps whose mixture's mode flips with the noise, so two unpaired draws of 100
+#: episodes differed by 2 bootstrap spreads at one speed).
+EPISODE_SEED = 7
 
 
 def free_port() -> int:
@@ -79,28 +88,30 @@ def sh(command: str, env: dict, timeout: float | None = None) -> subprocess.Comp
     )
 
 
-@contextlib.contextmanager
-def graph(run: str, models: Path, folder: Path):
-    """up.sh --sim [--speed S] with the models on a free port; down.sh on leaving."""
-    speed, _, timing = run.partition(':')
-    port = free_port()
+def graph_params(run: str, models: Path, port: int) -> str:
+    """The graph's parameter file for one run: graph.yaml and this run's nodes' settings."""
+    timing = run.partition(':')[2]
     nodes = {
         'predictor': {'models': models},
-        'decision': {'ambiguity_map': models / 'ambiguity.json'},
+        'decision': {'ambiguity_map': models / 'ambiguity.json', 'seed': EPISODE_SEED},
         'sim_controller': {'port': port},
         'bridge': {'port': port, **MOVES, **({} if timing == 'defaults' else TIMING['bridge'])},
         'tracker': {} if timing == 'defaults' else TIMING['tracker'],
     }
-    params = folder / f'graph-{run.replace(":", "-")}.yaml'
-    params.write_text(
-        (ROOT / 'tactile_ws/params/graph.yaml').read_text()
-        + ''.join(
-            f'{node}:\n  ros__parameters:\n'
-            + ''.join(f'    {name}: {value}\n' for name, value in values.items())
-            for node, values in nodes.items()
-            if values
-        )
+    return (ROOT / 'tactile_ws/params/graph.yaml').read_text() + ''.join(
+        f'{node}:\n  ros__parameters:\n'
+        + ''.join(f'    {name}: {value}\n' for name, value in values.items())
+        for node, values in nodes.items()
+        if values
     )
+
+
+@contextlib.contextmanager
+def graph(run: str, models: Path, folder: Path):
+    """up.sh --sim [--speed S] with the models on a free port; down.sh on leaving."""
+    speed = run.partition(':')[0]
+    params = folder / f'graph-{run.replace(":", "-")}.yaml'
+    params.write_text(graph_params(run, models, free_port()))
     env = environment(folder)
     speed_args = '' if speed == 'real' else f' --speed {speed}'
     try:  # down.sh however the bring-up ends, an interrupted one included
@@ -213,6 +224,8 @@ def main(argv=None) -> int:
             d = c['data']
             labels = (d.stimulus, d.position_mm, d.orientation_deg, 4.0)
             agreement = reference.agreement(d.displacement, *labels)
+            if speed == speeds[0]:
+                base_agreement = agreement
             entry = {
                 'collect_wall_s': round(c['wall_s'], 1),
                 'wall_s_per_tap': round(c['wall_s'] / max(c['written'], 1), 2),
@@ -229,6 +242,8 @@ def main(argv=None) -> int:
                 entry['diff_ratio_to_noise'] = round(
                     rms / (math.sqrt(2) * agreement['baseline_rms_px']), 3
                 )
+                own = math.hypot(agreement['observed_rms_px'], base_agreement['observed_rms_px'])
+                entry['diff_ratio_to_own_errors'] = round(rms / own, 3)
             if 'episodes' in results[speed]:
                 entry['episodes'] = results[speed]['episodes']
             figures['speeds'][speed] = entry
@@ -241,7 +256,8 @@ def main(argv=None) -> int:
             f'{entry["fast_path_ratio"]:.2f}x the simulator noise from its fast path'
             + (
                 f'; vs {speeds[0]} tap by tap {entry["rms_diff_vs_" + speeds[0] + "_px"]:.3f} '
-                f'px RMS = {entry["diff_ratio_to_noise"]:.2f}x two noisy taps\' difference'
+                f'px RMS = {entry["diff_ratio_to_noise"]:.2f}x two noisy taps\' difference, '
+                f'{entry["diff_ratio_to_own_errors"]:.2f}x the two runs\' own errors'
                 if 'diff_ratio_to_noise' in entry
                 else ''
             )

@@ -86,3 +86,21 @@ def test_collect_at_max_speed_gets_every_frame_a_tap_needs(graph, tmp_path):
     print(json.dumps({'at_the_poses': agreement}))
     assert agreement['ratio'] <= MAX_RATIO, (agreement, logs)
     assert 'simulated time at max speed' in graph[0].log()
+
+
+def test_benchmark_runs_the_same_episodes_at_every_speed(tmp_path):
+    """benchmarks/sim_time.py compares speeds on the same episodes: the decision node's seed is
+    fixed and equal in every run's parameters (its default 0 draws new starts each run, and
+    two unpaired draws of heavy-tailed position errors differed by 2 bootstrap spreads)."""
+    import yaml
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[2] / 'benchmarks'))
+    import sim_time
+
+    seeds = {
+        run: yaml.safe_load(sim_time.graph_params(run, tmp_path, 5000))['decision'][
+            'ros__parameters'
+        ].get('seed', 0)
+        for run in ('real', 'max', 'max:defaults', '3')
+    }
+    assert len(set(seeds.values())) == 1 and seeds['real'] != 0, seeds
