@@ -142,14 +142,14 @@ def _measured_base(image: np.ndarray, binary: bool, invert: bool):
         spacing = float(np.median(nearest_neighbour_distances(points)))
         diameter, largest = 2.0 * np.sqrt(np.percentile(areas, [50, 90]) / np.pi)
         found = (spacing, float(diameter), float(np.percentile(areas, 5)), float(areas.max()))
-        block = _odd(max(spacing, 2.0 * largest), 5)  # two diameters of the largest pins
+        block = _odd(max(spacing, 1.5 * largest), 5)  # 1.5 diameters of the largest pins
     if found is None:
         return None
     spacing, diameter, smallest, largest = found
     base = DetectorConfig(
         blur_sigma=0.0 if binary else round(min(1.0, diameter / 6.0), 2),
         block_size=block,
-        min_area=max(1, int(0.25 * smallest)),
+        min_area=max(2, int(0.1 * smallest)),  # foreshortened rim pins are small
         max_area=max(10, int(4.0 * largest)),
         downscale=2 if diameter >= 12.0 and not binary else 1,
         invert=invert,
@@ -211,7 +211,8 @@ def suggest_detector(
     chosen.count_found = markers is None
     chosen.polarity = (
         f'{"dark" if invert else "bright"} pins: the lattice at {len(candidates)} of '
-        f'{len(thresholds)} thresholds, {other} with {"bright" if invert else "dark"} pins'
+        f'{side["tried"]} thresholds and windows, {other} with '
+        f'{"bright" if invert else "dark"} pins'
     )
     chosen.lines = _report(image, binary, chosen, side, votes, markers, thresholds)
     return chosen
@@ -225,14 +226,18 @@ def suggest_config(image: np.ndarray, n_markers: int, start_angle_deg: float = 0
 
 def _sweep(image, binary, invert, thresholds, markers, start_angle_deg) -> dict:
     """One polarity's threshold sweep: its candidates, blob counts and refusal reasons."""
-    result = {'candidates': [], 'counts': [], 'reasons': [], 'dropped': 0, 'rings': {}}
+    result = {'candidates': [], 'counts': [], 'reasons': [], 'dropped': 0, 'rings': {}, 'tried': 0}
     measured = _measured_base(image, binary, invert)
     if measured is None:
         result['reasons'].append(f'fewer than {HEX_COUNTS[0]} blobs at any scale')
         return result
     base, result['spacing'], result['diameter'] = measured
-    for threshold in thresholds:
-        config = base.updated(threshold=threshold)
+    # Two windows: the measured one, and a narrower one that keeps faint, foreshortened rim
+    # pins of a squeezed dome above their local mean.
+    windows = sorted({base.block_size, _odd(0.7 * base.block_size, 5)}, reverse=True)
+    for block, threshold in ((b, t) for b in windows for t in thresholds):
+        result['tried'] += 1
+        config = base.updated(threshold=threshold, block_size=block)
         points, areas = MarkerDetector(config).detect_with_areas(image)
         result['counts'].append(len(points))
         keep = pin_like(points, areas)
@@ -244,7 +249,7 @@ def _sweep(image, binary, invert, thresholds, markers, start_angle_deg) -> dict:
         n = markers
         if n is None:
             n, text = lattice_count(pins, start_angle_deg)
-            result['rings'][threshold] = text
+            result['rings'][block, threshold] = text
             if not n:
                 result['reasons'].append(f'threshold {threshold:g}: {text}')
                 continue
@@ -293,7 +298,7 @@ def _report(image, binary, chosen, side, votes, markers, thresholds) -> list[str
         agreed = ', '.join(f'{n}: {votes[n]}' for n in sorted(votes))
         count = (
             f'count: {chosen.n_markers} pins found (rings 0-{rings}; counts per threshold '
-            f'{agreed}; at the chosen one {side["rings"][cfg.threshold]})'
+            f'{agreed}; at the chosen one {side["rings"][cfg.block_size, cfg.threshold]})'
         )
     else:
         count = f'count: {chosen.n_markers} pins given (rings 0-{rings})'
