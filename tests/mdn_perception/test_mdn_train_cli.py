@@ -108,3 +108,18 @@ def test_an_old_set_with_nan_lost_markers_is_refused_saying_how_to_fill_it(tmp_p
     assert '670 lost markers in 67 of 200 taps are NaN' in error
     assert 'images_to_dataset' in error and 'fills them' in error
     assert not (tmp_path / 'p.pt').exists()
+
+
+def test_a_missing_model_folder_is_made_before_training(tmp_path, data_file, capsys):
+    out = tmp_path / 'models' / 'lab' / 'position.pt'
+    argv = ['--data', str(data_file), '--quantity', 'position', '--out', str(out), '--quiet']
+    assert main(argv + ['--epochs', '1', '--units', '4', '--no-search']) == 0
+    assert load_model(out, quantity='position', input_length=254).kind == 'mdn'
+
+
+def test_an_out_path_under_a_file_exits_2_before_training(tmp_path, data_file, capsys):
+    blocker = tmp_path / 'not_a_folder'
+    blocker.write_text('')
+    argv = ['--data', str(data_file), '--quantity', 'position', '--quiet']
+    assert main(argv + ['--out', str(blocker / 'position.pt'), '--epochs', '1']) == 2
+    assert 'error:' in capsys.readouterr().err

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import time
 from dataclasses import fields
@@ -226,6 +227,8 @@ def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     torch.set_num_threads(max(1, args.threads))
     try:
+        # the model's folder first: a missing one would fail only after the whole training
+        os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
         if args.optimize:
             base = given_settings(args)
             kind = base.pop('kind', 'mdn')
