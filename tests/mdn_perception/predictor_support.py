@@ -28,6 +28,16 @@ def train_tiny_models(directory, seed: int = 0) -> dict:
     return models
 
 
+#: (head, value, the refusal's reason): outputs ``broken`` plants and the predictor must refuse.
+BROKEN_OUTPUTS = (
+    ('means', float('inf'), 'non_finite_output'),
+    ('means', float('nan'), 'non_finite_output'),
+    ('sigmas', float('inf'), 'non_finite_output'),
+    ('logits', float('nan'), 'non_finite_output'),
+    ('means', 1e6, 'absurd_output'),
+)
+
+
 def broken(model, head, value):
     """A copy of ``model`` whose ``head`` output layer's bias is ``value``."""
     other = copy.deepcopy(model)

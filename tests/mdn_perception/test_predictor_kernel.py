@@ -11,7 +11,7 @@ from mdn_perception.neural import mdn_components
 from mdn_perception.predictor_core import PredictorCore, TapHandler, to_si
 from mdn_perception.tap_kernel import SUMMARIES, TapKernel, takes
 from mdn_perception.training import TrainConfig, train_model
-from predictor_support import N_VALUES, Harness, broken
+from predictor_support import BROKEN_OUTPUTS, N_VALUES, Harness, broken
 
 K = 3
 
@@ -114,13 +114,7 @@ def test_refusals_after_the_kernel_keep_their_reasons(linear):
     TapHandler counts it."""
     x = linear['x'][0]
     others = [linear['orientation'], linear['curvature']]
-    for head, value, expected in (
-        ('means', float('inf'), 'non_finite_output'),
-        ('means', float('nan'), 'non_finite_output'),
-        ('sigmas', float('inf'), 'non_finite_output'),
-        ('logits', float('nan'), 'non_finite_output'),
-        ('means', 1e6, 'absurd_output'),
-    ):
+    for head, value, expected in BROKEN_OUTPUTS:
         core = PredictorCore([broken(linear['position'], head, value), *others])
         assert takes(list(core.models.values()))
         handler = TapHandler(core)

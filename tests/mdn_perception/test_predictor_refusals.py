@@ -21,7 +21,7 @@ from mdn_perception.trained import (
     SPREAD_MARGIN_PX,
     TrainedModel,
 )
-from predictor_support import broken, train_tiny_models
+from predictor_support import BROKEN_OUTPUTS, broken, train_tiny_models
 
 
 @pytest.fixture(scope='module')
@@ -114,13 +114,7 @@ def test_the_stacked_path_equals_the_per_model_path(three):
 def test_non_finite_and_absurd_outputs_are_refused(three):
     x = three['x'][0]
     others = [three['orientation'], three['curvature']]
-    for head, value, expected in (
-        ('means', float('inf'), 'non_finite_output'),
-        ('means', float('nan'), 'non_finite_output'),
-        ('sigmas', float('inf'), 'non_finite_output'),
-        ('logits', float('nan'), 'non_finite_output'),
-        ('means', 1e6, 'absurd_output'),
-    ):
+    for head, value, expected in BROKEN_OUTPUTS:
         core = PredictorCore([broken(three['position'], head, value), *others])
         assert reason(core, x) == expected, (head, value)
     nn_core = PredictorCore([three['position'], broken(three['curvature'], 'output', 1e9)])
