@@ -171,8 +171,11 @@ def accuracy(summary: dict) -> dict:
     localised = [r for r in summary['results'] if r['accepted'] and r['outcome'] == 'localised']
     figures = {}
     for quantity in ('position', 'orientation'):
-        rms, spread = rms_with_spread([r['errors'].get(quantity) for r in localised])
-        figures[quantity] = {'rms': rms, 'spread': spread}
+        errors = [abs(e) for r in localised if (e := r['errors'].get(quantity)) is not None]
+        rms, spread = rms_with_spread(errors)
+        # the RMS of tens of episodes is one or two outliers' (heavy tails): the median too
+        median = float(np.median(errors)) if errors else None
+        figures[quantity] = {'rms': rms, 'spread': spread, 'median': median}
     return {
         'episodes': summary['episodes'],
         'localised': len(localised),
@@ -187,7 +190,7 @@ def rms_text(episodes_figures: dict, quantity: str, unit: str) -> str:
     r = episodes_figures[quantity]
     if r['rms'] is None:
         return f'{quantity} n/a'
-    return f'{quantity} RMS {r["rms"]:.2f} +/- {r["spread"]:.2f} {unit}'
+    return f'{quantity} RMS {r["rms"]:.2f} +/- {r["spread"]:.2f} {unit} (median {r["median"]:.2f})'
 
 
 def main(argv=None) -> int:
